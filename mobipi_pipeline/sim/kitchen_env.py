@@ -55,9 +55,9 @@ EYE_IN_HAND = "robot0_eye_in_hand"
 CAMERAS = ("agentview_left", "agentview_right", EYE_IN_HAND, "topdown")
 ROBOT_PREFIXES = ("robot0_", "mobilebase0_", "gripper0_")
 LABEL_BACKGROUND, LABEL_ROBOT = 0, 1
-# Arm joints at reset: tucked (gripper 0.29 m ahead of the base point, 1.19 m high, pointing down) so the arm
+# Arm joints at reset: tucked (gripper 0.34 m ahead of the base point, 1.28 m high, pointing down) so the arm
 # clears countertop appliances at the training poses and occludes less of the base cameras' view.
-INIT_ARM_QPOS = np.array([0.0, -0.8, 0.0, -2.9, 0.0, 2.1, math.pi / 4])
+INIT_ARM_QPOS = np.array([0.0, -0.7, 0.0, -2.6, 0.0, 1.9, math.pi / 4])
 
 
 class KitchenArena(Arena):
@@ -132,11 +132,13 @@ class KitchenTaskEnv(ManipulationEnv):
                                               "quat": fmt(camera_look_quat(forward), 6), "fovy": "60"})
         arena = KitchenArena(self._mjcf_text)
         self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot_model])
-        # software rendering: no MSAA, no shadow map (robosuite's defaults would otherwise win the merge)
-        q = self.model.root.find("visual/quality")
-        if q is not None:
-            q.set("offsamples", "0")
-            q.set("shadowsize", "0")
+
+    def _initialize_sim(self, xml_string=None):
+        super()._initialize_sim(xml_string)
+        # Software rendering: no MSAA and no shadow map, set on the compiled model before any render context
+        # exists (robosuite's base model carries its own <visual> that would win an MJCF merge).
+        self.sim.model._model.vis.quality.offsamples = 0
+        self.sim.model._model.vis.quality.shadowsize = 0
 
     def _setup_references(self):
         super()._setup_references()

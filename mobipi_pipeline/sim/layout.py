@@ -2,8 +2,8 @@
 
 Counter runs follow one to three walls (``one_wall``, ``L``, ``galley``, ``U``). Each run is a row of base
 modules (plain counters, door cabinets, drawer cabinets, a sink, a stove); a microwave sits on one plain
-counter; wall cabinets hang above part of the north run, one of them a single-door cabinet that is the target
-of ``close_door``. Sizes, order and positions come from the layout seed, colours and textures from the style
+counter (its hinged door is the target of ``close_door``, its start button that of ``turn_on_microwave``);
+wall cabinets hang above part of the north run, one of them with a single hinged door. Sizes, order and positions come from the layout seed, colours and textures from the style
 seed. A layout is re-drawn (deterministically, with the attempt number mixed into the seed) until every
 task's training base pose is collision-free, so every scene supports every task.
 """
@@ -248,13 +248,13 @@ def _materialise(key: str, layout_seed: int, style_seed: int, draw: dict) -> Sce
                 mname = new_name("microwave")
                 mw = FixtureSpec(name=mname, kind="microwave", wall=wall, x=_round(mx), y=_round(my), yaw=_round(WALL_YAW[wall]),
                                  width=_round(mw_w), depth=_round(mw_d), height=_round(mw_h), z=COUNTER_HEIGHT,
-                                 params={"on_counter": name, "panel": 0.12})
+                                 params={"on_counter": name, "panel": 0.14})
                 mw.joints = _joints_for(mname, "microwave", mw.params)
                 fixtures.append(mw)
             t += w
 
-    # Wall cabinets over the north run (not over the stove, the sink's faucet or a corner).
-    cand = [(f, t) for f, t in north_modules if f.kind not in ("stove",) and not f.params.get("corner")]
+    # Wall cabinets over the north run (not over the stove, the sink or a corner).
+    cand = [(f, t) for f, t in north_modules if f.kind not in ("stove", "sink") and not f.params.get("corner")]
     target_idx = int(rng.integers(len(cand)))
     for k, (f, t) in enumerate(cand):
         if k != target_idx and rng.uniform() < 0.35:
@@ -274,7 +274,7 @@ def _materialise(key: str, layout_seed: int, style_seed: int, draw: dict) -> Sce
         fixtures.append(wc)
 
     targets = {
-        "close_door": [f.name for f in fixtures if f.kind == "wall_cabinet" and f.params.get("single_door")][0],
+        "close_door": [f.name for f in fixtures if f.kind == "microwave"][0],
         "turn_on_faucet": [f.name for f in fixtures if f.kind == "sink"][0],
         "turn_on_microwave": [f.name for f in fixtures if f.kind == "microwave"][0],
         "close_drawer": [f.name for f in fixtures if f.kind == "drawer_cabinet"][0],

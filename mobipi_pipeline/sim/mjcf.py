@@ -19,10 +19,30 @@ from mobipi_pipeline.sim.style import MATERIAL_SLOTS
 STATIC = {"contype": "4", "conaffinity": "1", "group": "1"}
 MOVING = {"contype": "8", "conaffinity": "1", "group": "1"}
 VISUAL = {"contype": "0", "conaffinity": "0", "group": "1"}
+BUTTON_PROUD = 0.075    # the microwave's start button stands this far proud of its panel (a plunger)
 FRONT_T = 0.02          # thickness of doors and fixed fronts
 COUNTER_TOP_T = 0.04
 TOE = 0.10              # fronts start this high
 FRONT_TOP = 0.84        # base fronts end here (countertop above)
+
+
+KNOB_SLOT_ORDER = (0, 3, 1, 4, 2, 5)  # knob i sits at x slot KNOB_SLOT_ORDER.index(i): rear/front pairs, left to right
+
+
+def stove_knob_local(f: FixtureSpec, knob: int) -> tuple[float, float]:
+    """(x, y) of stove knob ``knob`` in the stove's module frame."""
+    w = f.width
+    slot = KNOB_SLOT_ORDER.index(knob)
+    return -(w / 2 - 0.09) + slot * (w - 0.18) / 5, 0.19
+
+
+def microwave_door_width(f: FixtureSpec) -> float:
+    return f.width - float(f.params.get("panel", 0.14))
+
+
+def microwave_button_local(f: FixtureSpec) -> tuple[float, float]:
+    """(x, z) of the microwave's start button centre in its module frame (z above the microwave's bottom)."""
+    return f.width / 2 - 0.055, 0.32 * f.height
 
 
 class _Builder:
@@ -229,15 +249,13 @@ class _Builder:
                  "kit_handle")
         self.box(b, f"{f.name}__cooktop", (-w / 2 + 0.02, 0.0, top), (w / 2 - 0.02, d - 0.04, top + 0.012), "kit_cooktop")
         bx = (w / 2 - 0.02) * 0.58
-        positions = [(-bx, 0.44), (0.0, 0.44), (bx, 0.44), (-bx, 0.25), (0.0, 0.25), (bx, 0.25)]
+        positions = [(-bx, 0.485), (0.0, 0.485), (bx, 0.485), (-bx, 0.34), (0.0, 0.34), (bx, 0.34)]
         for i, (x, y) in enumerate(positions):
             ET.SubElement(b, "geom", {"name": f"{f.name}__burner{i}", "type": "cylinder", "pos": fmt([x, y, top + 0.0135]),
-                                      "size": fmt([0.07 if i % 3 != 1 else 0.055, 0.0015]), "material": "kit_burner", **VISUAL})
-        xs = [-(w / 2 - 0.09) + i * (w - 0.18) / 5 for i in range(6)]
-        order = [0, 3, 1, 4, 2, 5]  # knob i sits at x slot order.index(i): rear/front pairs left to right
+                                      "size": fmt([0.062 if i % 3 != 1 else 0.05, 0.0015]), "material": "kit_burner", **VISUAL})
         for i in range(6):
-            kx = xs[order.index(i)]
-            k = ET.SubElement(b, "body", {"name": f"{f.name}__knob{i}_body", "pos": fmt([kx, 0.075, top + 0.012])})
+            kx, ky = stove_knob_local(f, i)
+            k = ET.SubElement(b, "body", {"name": f"{f.name}__knob{i}_body", "pos": fmt([kx, ky, top + 0.012])})
             self.inertial(k, 0.05, (0.022, 0.022, 0.015), (0, 0, 0.015))
             ET.SubElement(k, "joint", {"name": f"{f.name}__knob{i}", "type": "hinge", "axis": "0 0 1", "limited": "false",
                                       "damping": "0.01", "frictionloss": "0.02", "armature": "0.002"})
@@ -258,7 +276,7 @@ class _Builder:
     def microwave(self, f: FixtureSpec):
         b = self.module_body(f)
         w, d, h = f.width, f.depth, f.height
-        panel = float(f.params.get("panel", 0.12))
+        panel = float(f.params.get("panel", 0.14))
         t = 0.015
         self.box(b, f"{f.name}__bottom", (-w / 2, 0, 0), (w / 2, d, t), "kit_microwave")
         self.box(b, f"{f.name}__top", (-w / 2, 0, h - t), (w / 2, d, h), "kit_microwave")
@@ -267,7 +285,7 @@ class _Builder:
         self.box(b, f"{f.name}__panel", (w / 2 - panel, 0, 0), (w / 2, d, h), "kit_microwave")
         self.box(b, f"{f.name}__cavity", (-w / 2 + t, d - t - 0.002, t), (w / 2 - panel, d - t, h - t), "kit_dark", VISUAL)
         # door: hinged on the left edge; glass window; handle on the free edge
-        dw = w - panel
+        dw = microwave_door_width(f)
         dbody = ET.SubElement(b, "body", {"name": f"{f.name}__door_body", "pos": fmt([-w / 2, -0.01, h / 2])})
         self.inertial(dbody, 1.0, (dw / 2, 0.01, h / 2), (dw / 2, 0, 0))
         ET.SubElement(dbody, "joint", {"name": f"{f.name}__door", "type": "hinge", "axis": "0 0 -1",
@@ -279,15 +297,15 @@ class _Builder:
         self.box(dbody, f"{f.name}__door_handle", (dw - 0.045, -0.035, -h / 2 + 0.05), (dw - 0.03, -0.012, h / 2 - 0.05),
                  "kit_handle", MOVING)
         # start button on the control panel (spring-loaded slide into the panel)
-        bx = w / 2 - panel / 2
-        btn = ET.SubElement(b, "body", {"name": f"{f.name}__button_body", "pos": fmt([bx, -0.012, 0.32 * h])})
+        bx, bz = microwave_button_local(f)
+        btn = ET.SubElement(b, "body", {"name": f"{f.name}__button_body", "pos": fmt([bx, -0.012, bz])})
         self.inertial(btn, 0.05, (0.03, 0.01, 0.02))
         ET.SubElement(btn, "joint", {"name": f"{f.name}__button", "type": "slide", "axis": "0 1 0", "range": fmt([0, 0.012]),
                                     "limited": "true", "stiffness": "40", "springref": "0", "damping": "1.0",
                                     "armature": "0.01"})
-        self.box(btn, f"{f.name}__button", (-0.03, -0.006, -0.02), (0.03, 0.012, 0.02), "kit_button", MOVING)
+        self.box(btn, f"{f.name}__button", (-0.022, -BUTTON_PROUD + 0.012, -0.018), (0.022, 0.012, 0.018), "kit_button", MOVING)
         # "on" display: slides out of the panel when the button latches the microwave on (env sets it)
-        disp = ET.SubElement(b, "body", {"name": f"{f.name}__display_body", "pos": fmt([bx, 0.006, 0.72 * h])})
+        disp = ET.SubElement(b, "body", {"name": f"{f.name}__display_body", "pos": fmt([w / 2 - panel / 2, 0.006, 0.72 * h])})
         self.inertial(disp, 0.01, (0.035, 0.004, 0.018))
         ET.SubElement(disp, "joint", {"name": f"{f.name}__on_flag", "type": "slide", "axis": "0 -1 0", "range": fmt([0, 0.012]),
                                      "limited": "true", "damping": "50", "armature": "0.1"})

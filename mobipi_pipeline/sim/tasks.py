@@ -27,6 +27,7 @@ GRIPPER_FAR_FROM_BUTTON = 0.10   # metres between gripper and button for microwa
 BACK_FROM_COUNTER = 0.20         # training pose: base point this far behind the counter's front edge
 DRAWER_BACK = 0.23
 DRAWER_SIDE_EXTRA = 0.30
+CLOSE_DOOR_SIDE_SHIFT = 0.12
 
 
 @dataclass(frozen=True)
@@ -41,7 +42,7 @@ class Task:
 TASKS: dict[str, Task] = {
     t.name: t
     for t in (
-        Task("close_door", "wall_cabinet", "close the cabinet door", "cabinet door"),
+        Task("close_door", "microwave", "close the microwave door", "microwave door"),
         Task("turn_on_faucet", "sink", "turn on the sink faucet", "sink faucet"),
         Task("turn_on_microwave", "microwave", "press the start button on the microwave", "microwave"),
         Task("close_drawer", "drawer_cabinet", "close the drawer", "open drawer"),
@@ -66,13 +67,12 @@ def training_base_pose(spec: SceneSpec, task: str) -> np.ndarray:
     """The fixed base pose (x, y, yaw) the task's demos are collected from, relative to its target fixture."""
     get_task(task)
     f = spec.fixture(spec.targets[task])
-    if task == "close_door":
-        # wall cabinet frame: its front is (counter depth - cabinet depth) behind the counter's front edge
-        return _pose_in_front(spec, f, 0.0, -(spec.counter_depth - f.depth) - BACK_FROM_COUNTER)
-    if task == "turn_on_microwave":
+    if task in ("close_door", "turn_on_microwave"):
         from mobipi_pipeline.sim.layout import MICROWAVE_SETBACK
 
-        return _pose_in_front(spec, f, 0.0, -MICROWAVE_SETBACK - BACK_FROM_COUNTER)
+        # close_door: shifted towards the control panel so the door's swing (hinge on the left) clears the arm
+        lx = CLOSE_DOOR_SIDE_SHIFT if task == "close_door" else 0.0
+        return _pose_in_front(spec, f, lx, -MICROWAVE_SETBACK - BACK_FROM_COUNTER)
     if task == "close_drawer":
         side = f.width / 2 + DRAWER_SIDE_EXTRA
         state = initial_fixture_state(spec, task)
