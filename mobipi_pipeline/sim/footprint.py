@@ -16,6 +16,9 @@ from mobipi_pipeline.sim.scene_spec import SceneSpec
 
 FOOTPRINT_OFFSET = (-0.20, 0.0)
 FOOTPRINT_HALF = (0.35, 0.25)
+# The tucked arm reaches ARM_FRONT ahead of the base point (above counter height): the floor check uses the
+# footprint stretched to it, so the arm never ends up in a wall.
+ARM_FRONT = 0.45
 BASE_KINDS = ("counter", "door_cabinet", "drawer_cabinet", "sink", "stove")
 COUNTER_OVERHANG = 0.03
 DOOR_THICKNESS = 0.02
@@ -107,8 +110,15 @@ def rect_corners(r: np.ndarray) -> np.ndarray:
 
 
 def inside_floor(spec: SceneSpec, poses: np.ndarray, margin: float = 0.0) -> np.ndarray:
-    """Whether each pose's footprint lies inside the floor rectangle, ``margin`` metres from the walls."""
-    corners = rect_corners(footprint_rects(poses))
+    """Whether each pose's footprint (stretched to the arm's reach) lies ``margin`` inside the floor rectangle."""
+    r = footprint_rects(poses)
+    back = FOOTPRINT_OFFSET[0] - FOOTPRINT_HALF[0]
+    half_x = (ARM_FRONT - back) / 2
+    shift = back + half_x - FOOTPRINT_OFFSET[0]
+    r[:, 0] += np.cos(r[:, 4]) * shift
+    r[:, 1] += np.sin(r[:, 4]) * shift
+    r[:, 2] = half_x
+    corners = rect_corners(r)
     x, y = corners[..., 0], corners[..., 1]
     return ((x >= margin) & (x <= spec.width - margin) & (y >= margin) & (y <= spec.depth - margin)).all(-1)
 

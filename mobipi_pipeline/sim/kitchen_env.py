@@ -51,8 +51,7 @@ BASE_CAMERAS = {
     "agentview_left": ((-0.5, 0.35, 1.05), (0.824, -0.178, -0.537)),
     "agentview_right": ((-0.5, -0.35, 1.05), (0.824, 0.178, -0.537)),
 }
-EYE_IN_HAND = "robot0_eye_in_hand"
-CAMERAS = ("agentview_left", "agentview_right", EYE_IN_HAND, "topdown")
+from mobipi_pipeline.sim.cameras import CAMERAS, EYE_IN_HAND  # noqa: E402,F401
 ROBOT_PREFIXES = ("robot0_", "mobilebase0_", "gripper0_")
 LABEL_BACKGROUND, LABEL_ROBOT = 0, 1
 # Arm joints at reset: tucked (gripper 0.34 m ahead of the base point, 1.28 m high, pointing down) so the arm

@@ -1,0 +1,1 @@
+"""Dagster software-defined assets: thin wrappers (decode partition -> call library -> write -> metadata)."""

@@ -1,0 +1,20 @@
+"""The Dagster code location: ``dagster dev`` (workspace.yaml) and ``dagster asset materialize -m`` load this."""
+
+from __future__ import annotations
+
+import os
+
+import dagster as dg
+
+from mobipi_pipeline.io.data_lake import PROJECT_ROOT
+
+os.environ.setdefault("DAGSTER_HOME", str(PROJECT_ROOT / ".dagster_home"))
+
+from mobipi_pipeline.assets.kitchen_scenes import kitchen_scene_training_poses, kitchen_scenes  # noqa: E402
+from mobipi_pipeline.resources import DataLakeResource, MlflowTracking  # noqa: E402
+
+defs = dg.Definitions(
+    assets=[kitchen_scenes],
+    asset_checks=[kitchen_scene_training_poses],
+    resources={"data_lake": DataLakeResource(), "mlflow": MlflowTracking()},
+)

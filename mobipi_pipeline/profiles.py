@@ -1,0 +1,78 @@
+"""Named run profiles, defined in one place: ``smoke`` (2-core CPU, minutes), ``small`` (one GPU, under an
+hour) and ``paper`` (the paper's scale). Chosen by ``MOBIPI_PROFILE`` (default ``smoke``) or ``--profile``.
+
+Every later stage reads its sizes from here, so a profile is the whole description of an experiment's scale.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass
+
+from mobipi_pipeline.errors import unknown_choice
+
+ALL_TASKS = ("close_door", "turn_on_faucet", "turn_on_microwave", "close_drawer", "turn_on_stove")
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    description: str
+    tasks: tuple[str, ...]
+    train_scenes: tuple[str, ...]
+    test_scenes: tuple[str, ...]
+    camera_size: int = 128
+    # demos (MimicGen-style): successful demos per task, spread over the training scenes
+    demos_per_task: int = 10
+    # policies
+    policy_train_steps: int = 200
+    # scans / splats
+    scan_positions: int = 8          # random base positions; x 4 cameras each
+    scan_image_size: int = 64
+    splat_steps: int = 300
+    # pose search
+    search_init: int = 64
+    search_iterations: int = 4
+    search_batch: int = 5
+    # evaluation
+    eval_episodes: int = 1           # per test scene and seed
+    eval_seeds: int = 1
+    feasibility_sigmas: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3)
+    feasibility_episodes: int = 2
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+_TRAIN = tuple(f"train-{i}" for i in range(5))
+_TEST = tuple(f"test-{i}" for i in range(5))
+
+PROFILES: dict[str, Profile] = {
+    "smoke": Profile(
+        name="smoke", description="2-core CPU in minutes: one task, two training and two test scenes, tiny sizes",
+        tasks=("close_drawer",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2],
+    ),
+    "small": Profile(
+        name="small", description="one GPU in under an hour: two tasks, all scenes, reduced sizes",
+        tasks=("close_drawer", "turn_on_stove"), train_scenes=_TRAIN, test_scenes=_TEST,
+        demos_per_task=100, policy_train_steps=5_000, scan_positions=100, scan_image_size=256, splat_steps=7_000,
+        search_init=1_000, search_iterations=40, search_batch=5, eval_episodes=4, eval_seeds=2,
+        feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=10,
+    ),
+    "paper": Profile(
+        name="paper", description="the paper's scale: 5 tasks, 300 demos, 1,000-view scans, 30k splat steps",
+        tasks=ALL_TASKS, train_scenes=_TRAIN, test_scenes=_TEST,
+        demos_per_task=300, policy_train_steps=100_000, scan_positions=250, scan_image_size=512, splat_steps=30_000,
+        search_init=2_500, search_iterations=100, search_batch=5, eval_episodes=10, eval_seeds=3,
+        feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=50,
+    ),
+}
+
+
+def get_profile(name: str | None = None) -> Profile:
+    """The named profile, else ``$MOBIPI_PROFILE``, else ``smoke``."""
+    name = name or os.environ.get("MOBIPI_PROFILE") or "smoke"
+    if name not in PROFILES:
+        raise unknown_choice("profile", name, PROFILES)
+    return PROFILES[name]

@@ -1,0 +1,87 @@
+"""MLflow tracking resource: an embedded sqlite store under the data lake by default, any URI by config.
+
+Every run it opens is tagged with the Dagster run id, the asset key and the partition key, so MLflow runs and
+Dagster materialisations point at each other. sqlite allows one writer at a time: ``start_run`` retries on
+"database is locked".
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from pathlib import Path
+from typing import Iterator, Optional
+
+import dagster as dg
+
+from mobipi_pipeline.io.data_lake import DataLake
+
+
+class MlflowTracking(dg.ConfigurableResource):
+    tracking_uri: Optional[str] = None     # default: sqlite:///<data lake>/mlflow/mlflow.db
+    data_lake_root: Optional[str] = None
+    experiment_prefix: str = "mobipi"
+
+    def resolved_uri(self) -> str:
+        if self.tracking_uri:
+            return self.tracking_uri
+        root = DataLake(self.data_lake_root).root / "mlflow"
+        root.mkdir(parents=True, exist_ok=True)
+        return f"sqlite:///{root / 'mlflow.db'}"
+
+    def artifact_root(self) -> Path:
+        return DataLake(self.data_lake_root).root / "mlflow" / "artifacts"
+
+    def _client(self):
+        import mlflow
+
+        mlflow.set_tracking_uri(self.resolved_uri())
+        return mlflow
+
+    def experiment_id(self, name: str) -> str:
+        mlflow = self._client()
+        full = f"{self.experiment_prefix}/{name}"
+        for attempt in range(5):
+            try:
+                exp = mlflow.get_experiment_by_name(full)
+                if exp is not None:
+                    return exp.experiment_id
+                return mlflow.create_experiment(full, artifact_location=(self.artifact_root() / name).as_uri())
+            except Exception as e:  # sqlite contention or a concurrent create
+                if attempt == 4 or ("locked" not in str(e) and "already exists" not in str(e) and "UNIQUE" not in str(e)):
+                    raise
+                time.sleep(0.5 * (attempt + 1))
+        raise AssertionError("unreachable")
+
+    @contextlib.contextmanager
+    def start_run(self, experiment: str, run_name: str, context: dg.AssetExecutionContext | None = None,
+                  tags: dict | None = None, nested: bool = False) -> Iterator[object]:
+        """An MLflow run tagged with the Dagster run id, asset and partition of ``context``."""
+        mlflow = self._client()
+        all_tags = dict(tags or {})
+        if context is not None:
+            all_tags["dagster.run_id"] = context.run.run_id
+            all_tags["dagster.asset"] = context.asset_key.to_user_string()
+            if context.has_partition_key:
+                all_tags["dagster.partition"] = context.partition_key
+        exp_id = self.experiment_id(experiment)
+        for attempt in range(5):
+            try:
+                run = mlflow.start_run(experiment_id=exp_id, run_name=run_name, tags=all_tags, nested=nested)
+                break
+            except Exception as e:
+                if attempt == 4 or "locked" not in str(e):
+                    raise
+                time.sleep(0.5 * (attempt + 1))
+        try:
+            yield run
+        except BaseException:
+            mlflow.end_run(status="FAILED")
+            raise
+        mlflow.end_run()
+
+    def run_url(self, run) -> str:
+        uri = self.resolved_uri()
+        if uri.startswith("http"):
+            return f"{uri.rstrip('/')}/#/experiments/{run.info.experiment_id}/runs/{run.info.run_id}"
+        return f"mlflow run {run.info.run_id} (experiment {run.info.experiment_id}) in {uri}"

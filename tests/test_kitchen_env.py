@@ -1,0 +1,89 @@
+"""Every task x canonical scene: builds, resets unsolved, is solved when its joints reach the goal state; the
+training pose is collision-free (MuJoCo contacts) and the target is visible from the right camera."""
+
+import numpy as np
+import pytest
+
+from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+from mobipi_pipeline.sim.layout import CANONICAL_SCENES
+from mobipi_pipeline.sim.tasks import TASKS, goal_state, training_base_pose
+
+
+@pytest.mark.parametrize("scene_key", list(CANONICAL_SCENES))
+def test_every_task_in_every_scene(scenes, scene_key):
+    spec = scenes(scene_key)
+    for task in TASKS:
+        env = KitchenTaskEnv(spec, task, camera_names=[])
+        try:
+            env.reset_episode(seed=1)
+            assert not env._check_success(), (scene_key, task)
+            np.testing.assert_allclose(env.base_pose(), training_base_pose(spec, task), atol=1e-6)
+            assert not env.base_pose_collides(env.base_pose()), (scene_key, task, env.robot_contacts())
+            views = env.render_views(["agentview_right"], size=128, depth=True)
+            v = views["agentview_right"]
+            assert v.rgb.shape == (128, 128, 3) and v.rgb.dtype == np.uint8
+            assert (v.labels == env.target_label()).sum() > 0, (scene_key, task)
+            assert np.isfinite(v.depth).all() and v.depth.min() > 0.05
+            env.set_fixture_state(goal_state(spec, task, env.episode_info))
+            assert env._check_success(), (scene_key, task)
+        finally:
+            env.close()
+
+
+def test_initial_states_are_seeded(scenes):
+    spec = scenes("train-0")
+    env = KitchenTaskEnv(spec, "close_drawer", camera_names=[])
+    j = spec.fixture(spec.targets["close_drawer"]).joint("drawer")
+    env.reset_episode(seed=5)
+    a = env.fixture_state()[j.name]
+    env.reset_episode(seed=5)
+    assert env.fixture_state()[j.name] == a
+    assert 0.9 <= j.normalised(a) <= 1.0
+    env.reset_episode(seed=6)
+    assert env.fixture_state()[j.name] != a
+    env.close()
+
+
+def test_teleport_and_collision_check(scenes):
+    spec = scenes("test-1")
+    env = KitchenTaskEnv(spec, "turn_on_stove", camera_names=[])
+    env.reset_episode(0)
+    pose = np.array([spec.width / 2, spec.depth / 2 - 0.3, 0.7])
+    env.set_base_pose(pose)
+    np.testing.assert_allclose(env.base_pose(), pose, atol=1e-9)
+    assert not env.base_pose_collides(pose)
+    stove = spec.fixture(spec.targets["turn_on_stove"])
+    inside_counter = np.array([stove.x, stove.y, 0.0])  # base point on the counter front edge
+    assert env.base_pose_collides(inside_counter)
+    # the check restores the state it found
+    np.testing.assert_allclose(env.base_pose(), pose, atol=1e-9)
+    env.close()
+
+
+def test_rendering_settings_and_images_upright(scenes):
+    spec = scenes("train-2")
+    env = KitchenTaskEnv(spec, "turn_on_faucet", camera_names=["agentview_left"])
+    obs = env.reset_episode(0)
+    m = env.sim.model._model
+    assert m.vis.quality.offsamples == 0 and m.vis.quality.shadowsize == 0
+    img = obs["agentview_left_image"]
+    assert img.shape == (128, 128, 3)
+    # right way up: the floor/counter (closer, lower) is at the bottom, so depth grows towards the top rows
+    d = env.render_views(["agentview_left"], size=64)["agentview_left"].depth
+    assert np.median(d[:8]) > np.median(d[-8:])
+    np.testing.assert_array_equal(env.render_views(["agentview_left"], size=128, depth=False, segmentation=False)["agentview_left"].rgb, img)
+    env.close()
+
+
+def test_bad_inputs(scenes):
+    spec = scenes("train-0")
+    with pytest.raises(InputError, match="unknown task 'fly'"):
+        KitchenTaskEnv(spec, "fly")
+    with pytest.raises(InputError, match="unknown camera 'roof'"):
+        KitchenTaskEnv(spec, "close_door", camera_names=["roof"])
+    env = KitchenTaskEnv(spec, "close_door", camera_names=[])
+    env.reset_episode(0)
+    with pytest.raises(InputError, match="7 entries"):
+        env.step_arm(np.zeros(6))
+    env.close()

@@ -1,0 +1,34 @@
+import json
+
+import pytest
+
+from mobipi_pipeline import scene_registry
+from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.profiles import PROFILES, get_profile
+
+
+def test_profiles(monkeypatch):
+    assert set(PROFILES) == {"smoke", "small", "paper"}
+    monkeypatch.delenv("MOBIPI_PROFILE", raising=False)
+    assert get_profile().name == "smoke"
+    monkeypatch.setenv("MOBIPI_PROFILE", "small")
+    assert get_profile().name == "small"
+    assert get_profile("paper").demos_per_task == 300
+    assert get_profile("paper").search_init == 2500
+    with pytest.raises(InputError, match="unknown profile 'huge'.*smoke, small, paper"):
+        get_profile("huge")
+
+
+def test_extra_scenes_file(tmp_path, monkeypatch):
+    f = tmp_path / "scenes.json"
+    monkeypatch.setenv("MOBIPI_SCENES_FILE", str(f))
+    assert scene_registry.scene_keys()[-1] == "test-4"
+    key = scene_registry.add_scene(31, 4242, key="my-kitchen")
+    assert json.loads(f.read_text()) == {"my-kitchen": {"layout_seed": 31, "style_seed": 4242}}
+    assert scene_registry.scene_keys()[-1] == "my-kitchen"
+    assert scene_registry.load_scene(key).layout_seed == 31
+    with pytest.raises(InputError):
+        scene_registry.add_scene(1, 2, key="train-0")
+    f.write_text("[1, 2]")
+    with pytest.raises(InputError, match="malformed"):
+        scene_registry.extra_scenes()
