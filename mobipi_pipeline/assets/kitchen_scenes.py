@@ -1,6 +1,5 @@
 """Asset ``kitchen_scenes``: one procedural kitchen per scene partition (spec + MJCF + images), and its check."""
 
-from __future__ import annotations
 
 import json
 

@@ -41,14 +41,31 @@ def _rect(origin_xy, yaw, lc, lh, lyaw=0.0):
     return (cx, cy, lh[0], lh[1], yaw + lyaw)
 
 
+def _door_rect(o, yaw, hinge_x, width, q, left: bool):
+    """Rectangle of a door of ``width`` hinged at local (hinge_x, 0), opened by angle q towards -y."""
+    sign = -1.0 if left else 1.0
+    ddir = np.array([-sign * math.cos(q), -math.sin(q)])
+    centre = np.array([hinge_x, -DOOR_THICKNESS / 2]) + ddir * width / 2
+    lyaw = math.atan2(ddir[1], ddir[0])
+    return _rect(o, yaw, tuple(centre), (width / 2, DOOR_THICKNESS / 2 + 0.01), lyaw)
+
+
 def obstacle_rects(spec: SceneSpec, fixture_state: dict[str, float] | None = None) -> np.ndarray:
     """Floor-level obstacles as oriented rectangles, array (M, 5) of (cx, cy, half_x, half_y, yaw)."""
     fixture_state = fixture_state or {}
     rects = []
     for f in spec.fixtures:
+        o = (f.x, f.y)
+        if f.kind == "microwave":
+            # an open microwave door hangs at counter height over the floor in front of the counter, where the
+            # robot's arm mount passes: treat it as a floor obstacle too
+            q = fixture_state.get(f.joint("door").name)
+            if q is not None and abs(f.joint("door").normalised(q)) >= 0.02:
+                dw = f.width - float(f.params.get("panel", 0.14))
+                rects.append(_door_rect(o, f.yaw, -f.width / 2, dw, q, left=True))
+            continue
         if f.kind not in BASE_KINDS:
             continue
-        o = (f.x, f.y)
         d = f.depth + COUNTER_OVERHANG
         rects.append(_rect(o, f.yaw, (0.0, f.depth - d / 2), (f.width / 2, d / 2)))
         for j in f.joints:
@@ -58,15 +75,9 @@ def obstacle_rects(spec: SceneSpec, fixture_state: dict[str, float] | None = Non
             if j.name.endswith("__drawer"):
                 rects.append(_rect(o, f.yaw, (0.0, -q / 2), ((f.width - 0.02) / 2, q / 2)))
             elif j.name.endswith("__door"):
-                sign = -1.0 if f.params.get("hinge", "left") == "left" else 1.0
-                hx = sign * (f.width / 2 - 0.005)
-                w = f.width - 0.01
-                # door direction from the hinge: left hinge points +x when closed, rotating towards -y
-                phi = q
-                ddir = np.array([-sign * math.cos(phi), -math.sin(phi)])
-                centre = np.array([hx, -DOOR_THICKNESS / 2]) + ddir * w / 2
-                lyaw = math.atan2(ddir[1], ddir[0])
-                rects.append(_rect(o, f.yaw, tuple(centre), (w / 2, DOOR_THICKNESS / 2 + 0.01), lyaw))
+                left = f.params.get("hinge", "left") == "left"
+                hx = (-1.0 if left else 1.0) * (f.width / 2 - 0.005)
+                rects.append(_door_rect(o, f.yaw, hx, f.width - 0.01, q, left))
     return np.asarray(rects, dtype=float).reshape(-1, 5)
 
 
