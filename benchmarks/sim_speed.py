@@ -1,0 +1,68 @@
+"""Simulation speed on one core: env build, reset, and steps/s with no camera, one 128^2 RGB camera, and both
+base cameras as RGB-D + segmentation (fixture labels).
+
+    .venv/bin/python benchmarks/sim_speed.py [--scene train-0] [--task turn_on_stove] [--steps 200]
+
+Pins itself to one CPU core and asks Mesa's llvmpipe for one render thread (LP_NUM_THREADS=1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+os.environ.setdefault("LP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scene", default="train-0")
+    ap.add_argument("--task", default="turn_on_stove")
+    ap.add_argument("--steps", type=int, default=200)
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    import numpy as np
+
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+    from mobipi_pipeline.sim.layout import scene_for_key
+
+    t = time.perf_counter()
+    spec = scene_for_key(args.scene)
+    t_spec = time.perf_counter() - t
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus visible, pinned to 1 core; "
+          f"MUJOCO_GL={os.environ['MUJOCO_GL']}")
+    print(f"scene {args.scene} spec generation: {t_spec * 1000:.1f} ms")
+    rows = []
+    for label, cams, per_step in (("no camera", [], False), ("1x 128^2 RGB", ["agentview_left"], False),
+                                  ("2x 128^2 RGB-D + segmentation", [], True)):
+        t = time.perf_counter()
+        env = KitchenTaskEnv(spec, args.task, camera_names=cams, has_offscreen_renderer=True)
+        build = time.perf_counter() - t
+        env.reset_episode(0)
+        resets = []
+        for s in range(5):
+            t = time.perf_counter()
+            env.reset_episode(s)
+            resets.append(time.perf_counter() - t)
+        a = np.zeros(7)
+        for _ in range(10):
+            env.step_arm(a)
+        t = time.perf_counter()
+        for _ in range(args.steps):
+            env.step_arm(a)
+            if per_step:
+                env.render_views(["agentview_left", "agentview_right"], size=128, depth=True, segmentation=True)
+        sps = args.steps / (time.perf_counter() - t)
+        rows.append((label, build, float(np.median(resets)), sps))
+        env.close()
+    print(f"{'config':34s} {'build s':>8s} {'reset ms':>9s} {'steps/s':>8s}")
+    for label, build, reset, sps in rows:
+        print(f"{label:34s} {build:8.2f} {reset * 1000:9.1f} {sps:8.1f}")
+
+
+if __name__ == "__main__":
+    main()
