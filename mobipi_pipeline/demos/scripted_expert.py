@@ -181,7 +181,7 @@ def waypoint_world(spec: SceneSpec, task: str, wp: Waypoint) -> np.ndarray:
 
 
 def run_expert(env, rng: np.random.Generator | None = None, action_noise: float = 0.0, max_steps: int | None = None,
-               stop_on_success: bool = True, settle_steps: int = 5) -> ExpertResult:
+               settle_steps: int = 5, on_step=None) -> ExpertResult:
     """Execute the expert from the env's current (just reset) state; returns the actions taken and success."""
     spec, task = env.scene, env.task.name
     wps = task_waypoints(spec, task, env.fixture_state(), env.episode_info)
@@ -189,7 +189,6 @@ def run_expert(env, rng: np.random.Generator | None = None, action_noise: float 
     max_steps = max_steps or env.horizon
     actions, segs, wpi = [], [], []
     success = False
-    steps_since_success = 0
     for i, wp in enumerate(wps):
         target = waypoint_world(spec, task, wp)
         held = 0
@@ -204,6 +203,8 @@ def run_expert(env, rng: np.random.Generator | None = None, action_noise: float 
             actions.append(a)
             segs.append(wp.segment)
             wpi.append(i)
+            if on_step is not None:
+                on_step(env, a)
             if env._check_success():
                 success = True
             if np.linalg.norm(target - tracker.eef_world()) < wp.tol:
@@ -222,7 +223,8 @@ def run_expert(env, rng: np.random.Generator | None = None, action_noise: float 
         actions.append(a)
         segs.append("retreat")
         wpi.append(len(wps) - 1)
+        if on_step is not None:
+            on_step(env, a)
         success = env._check_success()
-    del steps_since_success, stop_on_success
     return ExpertResult(actions=np.asarray(actions, dtype=np.float32).reshape(-1, 7), success=bool(success),
                         steps=len(actions), segments=segs, waypoint_index=wpi)

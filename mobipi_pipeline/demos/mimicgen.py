@@ -1,0 +1,307 @@
+"""MimicGen-style demonstration generation (Mandlekar et al., 2023), implemented for our kitchens.
+
+Mechanism:
+1. *Source demos*: the scripted waypoint expert (``scripted_expert``) from the task's training base pose; each
+   is split into object-centric subtasks at its segment labels: subtask 0 = approach + contact, subtask 1 =
+   interact + retreat. Per step we keep the end-effector pose reached and the gripper command.
+2. *Generation* in a new scene (a training layout with a fresh style and a fresh fixture state): for each
+   subtask, pick a source demo (nearest object pose in the robot's base frame, random among the top k, as
+   MimicGen's ``nearest_neighbor_object`` strategy), transform its end-effector poses into the new object frame
+   (``T_new @ inv(T_src) @ T_eef``), interpolate from the current pose to the segment's first pose, and replay
+   the poses through the OSC controller (pose error -> delta action) with optional action noise.
+3. Keep only successful episodes; their observations are rendered by replaying the recorded simulator states.
+
+Every attempt is seeded by (seed, attempt index), attempts are assigned to scenes round-robin and results are
+kept in attempt order, so the output does not depend on the number of worker processes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mobipi_pipeline.demos.frames import eef_in_base, eef_pose_world, object_frame, base_frame
+from mobipi_pipeline.demos.scripted_expert import POS_SCALE, ROT_SCALE, _axis_angle, run_expert
+from mobipi_pipeline.sim.scene_spec import SceneSpec
+from mobipi_pipeline.sim.style import DEMO_STYLE_RANGE, make_style
+
+OBS_CAMERAS = ("agentview_left", "agentview_right", "robot0_eye_in_hand")
+SUBTASK_OF_SEGMENT = {"approach": 0, "contact": 0, "interact": 1, "retreat": 1}
+
+
+@dataclass
+class SourceDemo:
+    demo_id: int
+    scene: str
+    episode_seed: int
+    object_T: np.ndarray            # (4, 4) world
+    object_in_base: np.ndarray      # (4, 4)
+    eef: np.ndarray                 # (T, 4, 4) world pose reached after each step
+    grip: np.ndarray                # (T,)
+    subtasks: list[tuple[int, int]]  # [start, end) step ranges
+
+
+@dataclass
+class GeneratedEpisode:
+    attempt: int
+    scene: str
+    layout_seed: int
+    style_seed: int
+    episode_seed: int
+    success: bool
+    actions: np.ndarray
+    states: np.ndarray
+    episode_info: dict
+    spec_json: str
+    model_xml: str = ""
+    obs: dict[str, np.ndarray] = field(default_factory=dict)
+    datagen: dict[str, np.ndarray] = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+# --------------------------------------------------------------------------------------------------------
+def _env(spec: SceneSpec, task: str, camera_size: int = 128, render: bool = False):
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+
+    return KitchenTaskEnv(spec, task, camera_names=[], camera_size=camera_size, has_offscreen_renderer=render)
+
+
+def collect_source_demos(task: str, specs: list[SceneSpec], num: int = 3, seed: int = 0) -> list[SourceDemo]:
+    """Scripted source demos from the training base pose, cycling through ``specs``; failures are skipped."""
+    out: list[SourceDemo] = []
+    attempt = 0
+    while len(out) < num and attempt < 4 * num:
+        spec = specs[attempt % len(specs)]
+        env = _env(spec, task)
+        ep_seed = 10_000 * (seed + 1) + attempt
+        env.reset_episode(ep_seed)
+        obj = object_frame(spec, task, env.fixture_state(), env.episode_info)
+        obj_b = np.linalg.inv(base_frame(env)) @ obj
+        eefs, grips = [], []
+        res = run_expert(env, on_step=lambda e, a: (eefs.append(eef_pose_world(e)), grips.append(a[6])))
+        env.close()
+        attempt += 1
+        if not res.success:
+            continue
+        labels = [SUBTASK_OF_SEGMENT[s] for s in res.segments]
+        first_interact = labels.index(1) if 1 in labels else len(labels)
+        out.append(SourceDemo(len(out), spec.key, ep_seed, obj, obj_b, np.asarray(eefs), np.asarray(grips),
+                              [(0, first_interact), (first_interact, len(labels))]))
+    if not out:
+        raise RuntimeError(f"{task}: the scripted expert produced no successful source demo")
+    return out
+
+
+def _pose_action(env, target: np.ndarray, grip: float, R_ref_base: np.ndarray | None = None) -> np.ndarray:
+    """Delta OSC action (base frame) that drives the end effector towards the world pose ``target``."""
+    base = base_frame(env)
+    cur = eef_pose_world(env)
+    Rb = base[:3, :3]
+    dpos = Rb.T @ (target[:3, 3] - cur[:3, 3])
+    a_pos = np.clip(dpos / POS_SCALE, -1, 1)
+    R_err = (Rb.T @ target[:3, :3]) @ (Rb.T @ cur[:3, :3]).T
+    a_rot = np.clip(_axis_angle(R_err) / ROT_SCALE, -1, 1)
+    return np.concatenate([a_pos, a_rot, [grip]])
+
+
+def _interpolate(a: np.ndarray, b: np.ndarray, n: int) -> list[np.ndarray]:
+    """Poses from a to b (exclusive of a, inclusive of b): linear in position, yaw-slerp on the rotation."""
+    out = []
+    R_rel = a[:3, :3].T @ b[:3, :3]
+    aa = _axis_angle(R_rel)
+    ang = float(np.linalg.norm(aa))
+    axis = aa / ang if ang > 1e-9 else np.array([0.0, 0.0, 1.0])
+    for k in range(1, n + 1):
+        t = k / n
+        K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        R = a[:3, :3] @ (np.eye(3) + math.sin(t * ang) * K + (1 - math.cos(t * ang)) * K @ K)
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = (1 - t) * a[:3, 3] + t * b[:3, 3]
+        out.append(T)
+    return out
+
+
+def _choose_source(sources: list[SourceDemo], obj_in_base: np.ndarray, rng: np.random.Generator, k: int = 3) -> SourceDemo:
+    def dist(s: SourceDemo) -> float:
+        dp = np.linalg.norm(s.object_in_base[:3, 3] - obj_in_base[:3, 3])
+        R = s.object_in_base[:3, :3].T @ obj_in_base[:3, :3]
+        return float(dp + 0.2 * np.linalg.norm(_axis_angle(R)))
+
+    ranked = sorted(sources, key=dist)[:k]
+    return ranked[int(rng.integers(len(ranked)))]
+
+
+def attempt_seeds(seed: int, attempt: int) -> tuple[int, int]:
+    """(style seed, episode seed) of an attempt; styles come from the demo range, disjoint from test scenes."""
+    rng = np.random.default_rng([int(seed), int(attempt), 0xDE705])
+    return int(rng.integers(*DEMO_STYLE_RANGE)), int(rng.integers(0, 2**31 - 1))
+
+
+def generate_attempt(task: str, base_spec_json: str, attempt: int, seed: int, sources: list[SourceDemo],
+                     action_noise: float = 0.05, interp_steps: int = 5, render: bool = True,
+                     camera_size: int = 128, horizon: int = 500) -> GeneratedEpisode:
+    """One MimicGen attempt in the layout of ``base_spec_json`` with a fresh style; see the module docstring."""
+    t0 = time.perf_counter()
+    base = SceneSpec.from_json(base_spec_json)
+    style_seed, ep_seed = attempt_seeds(seed, attempt)
+    spec = SceneSpec.from_dict({**base.to_dict(), "style_seed": style_seed, "style": make_style(style_seed)})
+    rng = np.random.default_rng([int(seed), int(attempt), 0x6E7])
+    env = _env(spec, task, camera_size, render=render)
+    try:
+        env.reset_episode(ep_seed)
+        info = dict(env.episode_info)
+        obj = object_frame(spec, task, env.fixture_state(), info)
+        obj_b = np.linalg.inv(base_frame(env)) @ obj
+        states = [env.sim.get_state().flatten()]
+        actions, targets, eefs, chosen, bounds = [], [], [], [], []
+        success = False
+
+        def act(target, grip):
+            nonlocal success
+            a = _pose_action(env, target, grip)
+            if action_noise > 0:
+                a[:6] = np.clip(a[:6] + rng.normal(0.0, action_noise, 6), -1, 1)
+            env.step_arm(a)
+            actions.append(a.astype(np.float32))
+            targets.append(target)
+            eefs.append(eef_pose_world(env))
+            states.append(env.sim.get_state().flatten())
+            success = success or env._check_success()
+
+        for sub in range(2):
+            src = _choose_source(sources, obj_b, rng)
+            chosen.append(src.demo_id)
+            a, b = src.subtasks[sub]
+            if b <= a:
+                continue
+            rel = obj @ np.linalg.inv(src.object_T)
+            seg = [rel @ T for T in src.eef[a:b]]
+            start = len(actions)
+            for T in _interpolate(eef_pose_world(env), seg[0], interp_steps):
+                if len(actions) >= horizon:
+                    break
+                act(T, src.grip[a])
+            for T, g in zip(seg, src.grip[a:b]):
+                if len(actions) >= horizon:
+                    break
+                act(T, g)
+            bounds.append((start, len(actions)))
+        success = bool(env._check_success())  # final state decides (e.g. gripper away from the button)
+        ep = GeneratedEpisode(attempt=attempt, scene=base.key, layout_seed=base.layout_seed, style_seed=style_seed,
+                              episode_seed=ep_seed, success=success, actions=np.asarray(actions, np.float32).reshape(-1, 7),
+                              states=np.asarray(states[:-1]), episode_info=info, spec_json=spec.to_json())
+        ep.datagen = {
+            "source_demo_ids": np.asarray(chosen, np.int64),
+            "subtask_boundaries": np.asarray(bounds, np.int64).reshape(-1, 2),
+            "object_pose": obj.astype(np.float64),
+            "target_pose": np.asarray(targets, np.float64).reshape(-1, 4, 4),
+            "eef_pose": np.asarray(eefs, np.float64).reshape(-1, 4, 4),
+            "gripper_action": ep.actions[:, 6:7].copy(),
+            "seeds": np.asarray([seed, attempt, style_seed, ep_seed], np.int64),
+        }
+        if success and render:
+            ep.obs = render_observations(env, ep.states, camera_size)
+            ep.model_xml = env.sim.model.get_xml()
+        ep.seconds = time.perf_counter() - t0
+        return ep
+    finally:
+        env.close()
+
+
+def render_observations(env, states: np.ndarray, camera_size: int = 128) -> dict[str, np.ndarray]:
+    """Observations at each recorded state: base + eye-in-hand RGB, end-effector pose in the base frame, gripper."""
+    imgs = {c: [] for c in OBS_CAMERAS}
+    eef_pos, eef_quat, grip = [], [], []
+    g_idx = env.robots[0]._ref_gripper_joint_pos_indexes["right"]
+    for s in states:
+        env.sim.set_state_from_flattened(s)
+        env.sim.forward()
+        views = env.render_views(OBS_CAMERAS, size=camera_size, depth=False, segmentation=False)
+        for c in OBS_CAMERAS:
+            imgs[c].append(views[c].rgb)
+        p = eef_in_base(env)
+        eef_pos.append(p[:3])
+        eef_quat.append(p[3:])
+        grip.append(np.asarray(env.sim.data.qpos[g_idx]))
+    obs = {f"{c}_image": np.asarray(v, np.uint8) for c, v in imgs.items()}
+    obs["robot0_eef_pos_base"] = np.asarray(eef_pos, np.float32)
+    obs["robot0_eef_quat_base"] = np.asarray(eef_quat, np.float32)
+    obs["robot0_gripper_qpos"] = np.asarray(grip, np.float32)
+    return obs
+
+
+# --------------------------------------------------------------------------------------------------------
+def _worker_init():
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+def _run(args):
+    return generate_attempt(*args)
+
+
+@dataclass
+class GenerationReport:
+    task: str
+    episodes: list[GeneratedEpisode]
+    attempts: int
+    successes: int
+    seconds: float
+    sources: list[SourceDemo]
+
+    @property
+    def success_rate(self) -> float:
+        return self.successes / max(self.attempts, 1)
+
+
+def generate_demos(task: str, specs: list[SceneSpec], num: int, seed: int = 0, workers: int = 1,
+                   action_noise: float = 0.05, camera_size: int = 128, max_attempts: int | None = None,
+                   num_sources: int = 3, progress: bool = True) -> GenerationReport:
+    """``num`` successful demos of ``task`` spread round-robin over the training layouts ``specs``."""
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    sources = collect_source_demos(task, specs, num_sources, seed)
+    max_attempts = max_attempts or max(4 * num, num + 8)
+    spec_json = [s.to_json() for s in specs]
+    kept: list[GeneratedEpisode] = []
+    attempts = 0
+    bar = tqdm(total=num, desc=f"mimicgen {task}", unit="demo", disable=not progress)
+    ctx = mp.get_context("spawn")
+    pool = ctx.Pool(workers, initializer=_worker_init) if workers > 1 else None
+    try:
+        while len(kept) < num and attempts < max_attempts:
+            batch = min(max(workers, num - len(kept)), max_attempts - attempts)
+            jobs = [(task, spec_json[(attempts + i) % len(specs)], attempts + i, seed, sources, action_noise, 5, True,
+                     camera_size) for i in range(batch)]
+            results = pool.map(_run, jobs) if pool else [_run(j) for j in jobs]
+            for ep in sorted(results, key=lambda e: e.attempt):
+                attempts += 1
+                if ep.success and len(kept) < num:
+                    kept.append(ep)
+                    bar.update(1)
+            bar.set_postfix(attempts=attempts, rate=f"{len(kept) / max(attempts, 1):.0%}")
+    finally:
+        bar.close()
+        if pool:
+            pool.close()
+            pool.join()
+    return GenerationReport(task=task, episodes=kept, attempts=attempts, successes=len(kept),
+                            seconds=time.perf_counter() - t0, sources=sources)
+
+
+def episode_attrs(ep: GeneratedEpisode) -> dict:
+    return {"scene": ep.scene, "layout_seed": ep.layout_seed, "style_seed": ep.style_seed,
+            "episode_seed": ep.episode_seed, "attempt": ep.attempt, "episode_info": json.dumps(ep.episode_info)}
