@@ -29,30 +29,30 @@ def test_materialize_in_process(tmp_path):
     lake = tmp_path / "lake"
     with dg.instance_for_test() as instance:
         res = dg.materialize([kitchen_scenes, kitchen_scene_training_poses], partition_key="test-3",
-                             resources={"data_lake": DataLakeResource(root=str(lake))}, instance=instance)
+                             resources={"data_lake": DataLakeResource(root=str(lake), profile="smoke")}, instance=instance)
         assert res.success
         checks = res.get_asset_check_evaluations()
         assert len(checks) == 1 and checks[0].passed
         md = res.asset_materializations_for_node("kitchen_scenes")[0].metadata
         assert md["training_poses_ok"].value == 5
         assert "data:image/png;base64" in md["images"].value
-    out = lake / "kitchen_scenes" / "test-3"
+    out = lake / "smoke" / "kitchen_scenes" / "test-3"
     assert {p.name for p in out.iterdir()} >= {"spec.json", "scene.xml", "topdown.png", "views", "manifest.json"}
     assert len(list((out / "views").glob("*.png"))) == 5
     spec = json.loads((out / "spec.json").read_text())
     assert spec["key"] == "test-3"
-    assert not (lake / ".tmp").exists() or not any((lake / ".tmp").iterdir())
+    assert not (lake / "smoke" / ".tmp").exists() or not any((lake / "smoke" / ".tmp").iterdir())
 
 
 def test_dagster_cli_materialize(tmp_path):
-    env = dict(os.environ, MOBIPI_DATA_LAKE=str(tmp_path / "lake"), DAGSTER_HOME=str(tmp_path / "home"))
+    env = dict(os.environ, MOBIPI_DATA_LAKE=str(tmp_path / "lake"), DAGSTER_HOME=str(tmp_path / "home"), MOBIPI_PROFILE="smoke")
     (tmp_path / "home").mkdir()
     dagster = Path(sys.executable).with_name("dagster")
     proc = subprocess.run([str(dagster), "asset", "materialize", "-m", "mobipi_pipeline.definitions",
                            "--select", "kitchen_scenes", "--partition", "train-0"],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert (tmp_path / "lake" / "kitchen_scenes" / "train-0" / "scene.xml").exists()
+    assert (tmp_path / "lake" / "smoke" / "kitchen_scenes" / "train-0" / "scene.xml").exists()
     with dg.DagsterInstance.from_config(str(tmp_path / "home")) as instance:
         recs = instance.get_event_records(dg.EventRecordsFilter(event_type=dg.DagsterEventType.ASSET_CHECK_EVALUATION))
         evals = [r.event_log_entry.dagster_event.event_specific_data for r in recs]

@@ -40,7 +40,10 @@ def object_frame(spec: SceneSpec, task: str, fixture_state: dict[str, float], in
         return pose_matrix(_module_point(f, (-f.width / 2, -0.01), f.z + f.height / 2), f.yaw - phi)
     if task == "close_drawer":
         q = fixture_state[f.joint("drawer").name]
-        return pose_matrix(_module_point(f, (0.0, -0.02 - q), COUNTER_HEIGHT - 0.06), f.yaw)
+        from mobipi_pipeline.sim.mjcf import FRONT_TOP
+
+        dh = float(f.params.get("drawer_height", 0.15))
+        return pose_matrix(_module_point(f, (0.0, -0.02 - q), FRONT_TOP - dh), f.yaw)  # bottom edge of its front
     if task == "turn_on_faucet":
         fx = float(f.params.get("faucet_side", 0.0))
         return pose_matrix(_module_point(f, (fx, 0.52), COUNTER_HEIGHT + 0.245), f.yaw)

@@ -42,7 +42,7 @@ class SourceDemo:
     episode_seed: int
     object_T: np.ndarray            # (4, 4) world
     object_in_base: np.ndarray      # (4, 4)
-    eef: np.ndarray                 # (T, 4, 4) world pose reached after each step
+    eef: np.ndarray                 # (T, 4, 4) world pose the controller was commanded to at each step
     grip: np.ndarray                # (T,)
     subtasks: list[tuple[int, int]]  # [start, end) step ranges
 
@@ -83,8 +83,17 @@ def collect_source_demos(task: str, specs: list[SceneSpec], num: int = 3, seed: 
         env.reset_episode(ep_seed)
         obj = object_frame(spec, task, env.fixture_state(), env.episode_info)
         obj_b = np.linalg.inv(base_frame(env)) @ obj
+        # MimicGen replays controller *targets*, not reached poses (reached poses stop short wherever contact
+        # pushes back, e.g. a spring-loaded button): target = pose before the step (+) the commanded delta
         eefs, grips = [], []
-        res = run_expert(env, on_step=lambda e, a: (eefs.append(eef_pose_world(e)), grips.append(a[6])))
+        prev = [eef_pose_world(env)]
+
+        def record(e, a):
+            eefs.append(commanded_target(e, prev[0], a))
+            grips.append(a[6])
+            prev[0] = eef_pose_world(e)
+
+        res = run_expert(env, on_step=record)
         env.close()
         attempt += 1
         if not res.success:
@@ -96,6 +105,24 @@ def collect_source_demos(task: str, specs: list[SceneSpec], num: int = 3, seed: 
     if not out:
         raise RuntimeError(f"{task}: the scripted expert produced no successful source demo")
     return out
+
+
+def _rotvec_matrix(v: np.ndarray) -> np.ndarray:
+    ang = float(np.linalg.norm(v))
+    if ang < 1e-12:
+        return np.eye(3)
+    k = v / ang
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(ang) * K + (1 - math.cos(ang)) * K @ K
+
+
+def commanded_target(env, eef_before: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """World pose the OSC controller was asked to reach by ``action`` from ``eef_before`` (base-frame deltas)."""
+    Rb = base_frame(env)[:3, :3]
+    T = np.eye(4)
+    T[:3, 3] = eef_before[:3, 3] + Rb @ (np.asarray(action[:3]) * POS_SCALE)
+    T[:3, :3] = Rb @ _rotvec_matrix(np.asarray(action[3:6]) * ROT_SCALE) @ Rb.T @ eef_before[:3, :3]
+    return T
 
 
 def _pose_action(env, target: np.ndarray, grip: float, R_ref_base: np.ndarray | None = None) -> np.ndarray:

@@ -108,7 +108,8 @@ def task_waypoints(spec: SceneSpec, task: str, fixture_state: dict[str, float], 
         return [
             W((bx, front - 0.18), bz + 0.12, segment="approach", speed=0.6, tol=0.03, max_steps=100),
             W((bx, front - 0.05), bz + 0.01, segment="contact", speed=0.4, tol=0.01, max_steps=80),
-            W((bx, front + 0.012), bz + 0.01, segment="interact", speed=0.25, tol=0.005, max_steps=40, hold=3),
+            # press past the button's 12 mm travel: it bottoms out, so the latch (6 mm) is passed with margin
+            W((bx, front + 0.025), bz + 0.01, segment="interact", speed=0.25, tol=0.004, max_steps=25, hold=4),
             W((bx, front - 0.18), bz + 0.10, segment="retreat", speed=0.6, tol=0.03, max_steps=40, hold=2),
         ]
     if task == "turn_on_stove":

@@ -10,12 +10,20 @@ from mobipi_pipeline.io.data_lake import DataLake
 
 
 class DataLakeResource(dg.ConfigurableResource):
-    """Where artifacts live. ``root`` defaults to ``$MOBIPI_DATA_LAKE`` or ``<project>/data_lake``."""
+    """Where artifacts live: ``<root>/<profile>/<asset>/<partition>``.
+
+    ``root`` defaults to ``$MOBIPI_DATA_LAKE`` or ``<project>/data_lake``; ``profile`` to ``$MOBIPI_PROFILE`` or
+    ``smoke``, so runs of different profiles never overwrite each other.
+    """
 
     root: Optional[str] = None
+    profile: Optional[str] = None
 
     def lake(self) -> DataLake:
-        return DataLake(self.root)
+        from mobipi_pipeline.profiles import get_profile
+
+        base = DataLake(self.root).root
+        return DataLake(base / get_profile(self.profile).name)
 
     def asset_path(self, context, asset: str):
         """The folder of the asset partition being materialised in ``context``."""

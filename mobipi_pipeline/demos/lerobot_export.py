@@ -1,0 +1,114 @@
+"""Export a demo dataset to the LeRobotDataset v3 layout (parquet + JSON metadata), images stored in parquet.
+
+    OUT/meta/info.json                         codebase_version v3.0, fps, features, totals, paths
+    OUT/meta/stats.json                        per-feature min / max / mean / std
+    OUT/meta/tasks.parquet                     task string -> task_index
+    OUT/meta/episodes/chunk-000/file-000.parquet   one row per episode (length, index ranges, tasks)
+    OUT/data/chunk-000/file-000.parquet        one row per frame
+
+Images use LeRobot's ``image`` feature type (PNG bytes in a {bytes, path} struct), so no video codec is needed.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from PIL import Image
+
+from mobipi_pipeline.demos.dataset import IMAGE_KEYS, DemoDataset
+from mobipi_pipeline.io.data_lake import atomic_output_dir
+
+STATE_KEYS = ("robot0_eef_pos_base", "robot0_eef_quat_base", "robot0_gripper_qpos")
+
+
+def _png(img: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def _stats(x: np.ndarray) -> dict:
+    x = np.asarray(x, dtype=np.float64)
+    return {"min": x.min(0).tolist(), "max": x.max(0).tolist(), "mean": x.mean(0).tolist(), "std": x.std(0).tolist(),
+            "count": [int(x.shape[0])]}
+
+
+def export_lerobot(dataset_path: str | Path, out_dir: str | Path, fps: int = 20) -> dict:
+    """Write the LeRobot v3 layout of ``dataset_path`` into ``out_dir`` (atomically); returns info.json."""
+    from mobipi_pipeline.sim.tasks import task_language
+
+    with DemoDataset(dataset_path) as ds:
+        task = ds.task
+        rows = {k: [] for k in ("observation.state", "action", "timestamp", "frame_index", "episode_index", "index",
+                                "task_index")}
+        images = {f"observation.images.{k.replace('_image', '')}": [] for k in IMAGE_KEYS}
+        episodes = []
+        tasks: dict[str, int] = {}
+        index = 0
+        h = w = None
+        for e, name in enumerate(ds.demo_names):
+            d = ds.demo(name)
+            lang = task_language(task, d.episode_info.get("knob"))
+            t_idx = tasks.setdefault(lang, len(tasks))
+            T = len(d.actions)
+            state = np.concatenate([d.obs[k] for k in STATE_KEYS], axis=1)
+            rows["observation.state"].extend(state.astype(np.float32).tolist())
+            rows["action"].extend(d.actions.astype(np.float32).tolist())
+            rows["timestamp"].extend((np.arange(T) / fps).astype(np.float32).tolist())
+            rows["frame_index"].extend(range(T))
+            rows["episode_index"].extend([e] * T)
+            rows["index"].extend(range(index, index + T))
+            rows["task_index"].extend([t_idx] * T)
+            for k in IMAGE_KEYS:
+                col = f"observation.images.{k.replace('_image', '')}"
+                images[col].extend({"bytes": _png(img), "path": None} for img in d.obs[k])
+                h, w = d.obs[k].shape[1:3]
+            episodes.append({"episode_index": e, "tasks": [lang], "length": T, "data/chunk_index": 0, "data/file_index": 0,
+                             "dataset_from_index": index, "dataset_to_index": index + T, "source_demo": name,
+                             "scene": d.attrs.get("scene", "")})
+            index += T
+    img_type = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
+    table = pa.table({
+        **{k: pa.array(v, type=img_type) for k, v in images.items()},
+        "observation.state": pa.array(rows["observation.state"], type=pa.list_(pa.float32(), 9)),
+        "action": pa.array(rows["action"], type=pa.list_(pa.float32(), 7)),
+        "timestamp": pa.array(rows["timestamp"], type=pa.float32()),
+        "frame_index": pa.array(rows["frame_index"], type=pa.int64()),
+        "episode_index": pa.array(rows["episode_index"], type=pa.int64()),
+        "index": pa.array(rows["index"], type=pa.int64()),
+        "task_index": pa.array(rows["task_index"], type=pa.int64()),
+    })
+    features = {
+        **{k: {"dtype": "image", "shape": [int(h), int(w), 3], "names": ["height", "width", "channels"]} for k in images},
+        "observation.state": {"dtype": "float32", "shape": [9], "names": ["eef_x", "eef_y", "eef_z", "eef_qx", "eef_qy",
+                                                                          "eef_qz", "eef_qw", "gripper_l", "gripper_r"]},
+        "action": {"dtype": "float32", "shape": [7], "names": ["dx", "dy", "dz", "dax", "day", "daz", "gripper"]},
+        "timestamp": {"dtype": "float32", "shape": [1], "names": None},
+        "frame_index": {"dtype": "int64", "shape": [1], "names": None},
+        "episode_index": {"dtype": "int64", "shape": [1], "names": None},
+        "index": {"dtype": "int64", "shape": [1], "names": None},
+        "task_index": {"dtype": "int64", "shape": [1], "names": None},
+    }
+    info = {"codebase_version": "v3.0", "robot_type": "panda_omron", "fps": fps, "total_episodes": len(episodes),
+            "total_frames": index, "total_tasks": len(tasks), "chunks_size": 1000, "data_files_size_in_mb": 100,
+            "video_files_size_in_mb": 500, "splits": {"train": f"0:{len(episodes)}"},
+            "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet", "video_path": None,
+            "features": features, "source_dataset": str(Path(dataset_path).resolve()), "source_task": task}
+    state = np.asarray(rows["observation.state"])
+    action = np.asarray(rows["action"])
+    stats = {"observation.state": _stats(state), "action": _stats(action)}
+    with atomic_output_dir(out_dir) as tmp:
+        (tmp / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
+        (tmp / "data" / "chunk-000").mkdir(parents=True)
+        pq.write_table(table, tmp / "data" / "chunk-000" / "file-000.parquet")
+        ep_table = pa.table({k: [e[k] for e in episodes] for k in episodes[0]})
+        pq.write_table(ep_table, tmp / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+        pq.write_table(pa.table({"task_index": list(tasks.values()), "task": list(tasks.keys())}), tmp / "meta" / "tasks.parquet")
+        (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=2) + "\n")
+        (tmp / "meta" / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
+    return info
