@@ -89,12 +89,13 @@ class KitchenTaskEnv(ManipulationEnv):
         camera_size: side of the square observation images.
         camera_depths / camera_segmentations: robosuite observation options (``None`` = off).
         seed: seeds robosuite's generator; episodes are seeded by ``reset_episode(seed)``.
+        low_detail_robot: render the robot with decimated visual meshes (``mesh_lod``; physics unchanged).
     """
 
     def __init__(self, scene: SceneSpec, task: str, camera_names=("agentview_left", "agentview_right"),
                  camera_size: int = 128, camera_depths: bool = False, use_camera_obs: bool = True,
                  has_offscreen_renderer: bool = True, horizon: int | None = None, seed: int = 0,
-                 arm_controller_overrides: dict | None = None):
+                 arm_controller_overrides: dict | None = None, low_detail_robot: bool = True):
         self.scene = scene
         self.task = get_task(task)
         camera_names = list(camera_names)
@@ -102,6 +103,7 @@ class KitchenTaskEnv(ManipulationEnv):
             if c not in CAMERAS:
                 raise unknown_choice("camera", c, CAMERAS)
         self._mjcf_text = scene_to_mjcf(scene)
+        self._low_detail_robot = low_detail_robot
         self._requested_pose: np.ndarray | None = None
         self._episode_seed = 0
         self.episode_info: dict = {}
@@ -129,6 +131,10 @@ class KitchenTaskEnv(ManipulationEnv):
         for name, (pos, forward) in BASE_CAMERAS.items():
             ET.SubElement(support, "camera", {"name": name, "mode": "fixed", "pos": fmt(pos),
                                               "quat": fmt(camera_look_quat(forward), 6), "fovy": "60"})
+        if self._low_detail_robot:
+            from mobipi_pipeline.sim.mesh_lod import decimate_visual_meshes
+
+            decimate_visual_meshes(robot_model)
         arena = KitchenArena(self._mjcf_text)
         self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot_model])
 

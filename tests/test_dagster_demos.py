@@ -1,0 +1,44 @@
+"""mimicgen_demos through a real Dagster instance: upstream kitchen scenes, the asset, its replay check."""
+
+import dataclasses
+
+import dagster as dg
+import pytest
+
+from mobipi_pipeline import profiles
+from mobipi_pipeline.assets.kitchen_scenes import kitchen_scene_training_poses, kitchen_scenes
+from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos, mimicgen_demos_replay
+from mobipi_pipeline.demos.dataset import DemoDataset
+from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.resources import DataLakeResource
+
+
+@pytest.fixture()
+def tiny_profile(monkeypatch):
+    tiny = dataclasses.replace(profiles.PROFILES["smoke"], name="tiny", train_scenes=("train-0", "train-1"),
+                               demos_per_task=2, camera_size=32)
+    monkeypatch.setitem(profiles.PROFILES, "tiny", tiny)
+    return tiny
+
+
+def test_mimicgen_demos_asset_and_check(tmp_path, tiny_profile):
+    res = {"data_lake": DataLakeResource(root=str(tmp_path), profile="tiny")}
+    with dg.instance_for_test() as instance:
+        with pytest.raises(InputError, match="kitchen_scenes partition train-0 is not materialised"):
+            dg.materialize([mimicgen_demos], partition_key="turn_on_faucet", resources=res, instance=instance,
+                           raise_on_error=True)
+        for s in tiny_profile.train_scenes:
+            assert dg.materialize([kitchen_scenes, kitchen_scene_training_poses], partition_key=s, resources=res,
+                                  instance=instance).success
+        out = dg.materialize([mimicgen_demos, mimicgen_demos_replay], partition_key="turn_on_faucet", resources=res,
+                             instance=instance)
+        assert out.success
+        md = out.asset_materializations_for_node("mimicgen_demos")[0].metadata
+        assert md["successes"].value == 2 and 0 < md["success_rate"].value <= 1
+        assert md["demos_per_scene"].value == {"train-0": 1, "train-1": 1}
+        assert md["throughput_demos_per_core_hour"].value > 0
+        assert "data:image/png;base64" in md["first_frames"].value
+        checks = out.get_asset_check_evaluations()
+        assert len(checks) == 1 and checks[0].passed
+    with DemoDataset(tmp_path / "tiny" / "mimicgen_demos" / "turn_on_faucet" / "demos.hdf5") as ds:
+        assert len(ds) == 2

@@ -1,0 +1,169 @@
+"""MimicGen-style generation, the HDF5 dataset (writer, validating reader), replay and the LeRobot export."""
+
+import json
+import shutil
+
+import h5py
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from mobipi_pipeline.cli import main
+from mobipi_pipeline.demos.dataset import DatasetError, DemoDataset, write_dataset
+from mobipi_pipeline.demos.lerobot_export import export_lerobot
+from mobipi_pipeline.demos.mimicgen import generate_demos
+from mobipi_pipeline.demos.replay import replay_demo
+from mobipi_pipeline.sim.geometry import world_to_local_xy
+from mobipi_pipeline.sim.scene_spec import SceneSpec
+from mobipi_pipeline.sim.style import DEMO_STYLE_RANGE, TEST_STYLE_BASE
+from mobipi_pipeline.sim.tasks import TASKS
+
+SIZE = 32  # tiny images keep the suite fast; the pipeline uses 128
+
+
+@pytest.fixture(scope="module")
+def generated(scenes, tmp_path_factory):
+    specs = [scenes("train-0"), scenes("train-1")]
+    out = {}
+    root = tmp_path_factory.mktemp("demos")
+    for task in TASKS:
+        rep = generate_demos(task, specs, num=2 if task == "turn_on_stove" else 1, seed=11, camera_size=SIZE,
+                             progress=False, num_sources=2)
+        path = write_dataset(root / f"{task}.hdf5", task, rep.episodes, camera_size=SIZE)
+        out[task] = (rep, path)
+    return out
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_generated_demos_replay_to_success(generated, task):
+    rep, path = generated[task]
+    assert rep.successes >= 1 and rep.attempts >= rep.successes
+    with DemoDataset(path) as ds:
+        assert len(ds) == rep.successes
+        for name in ds.demo_names:
+            d = ds.demo(name, images=False)
+            res = replay_demo(d, task)
+            assert res["start_state_error"] < 1e-9
+            assert res["success"], res
+            info = d.datagen_info
+            assert info["source_demo_ids"].shape == (2,)
+            assert info["target_pose"].shape == (len(d.actions), 4, 4)
+            style = int(d.attrs["style_seed"])
+            assert DEMO_STYLE_RANGE[0] <= style < DEMO_STYLE_RANGE[1] and style != TEST_STYLE_BASE
+
+
+def test_dataset_round_trip(generated):
+    rep, path = generated["turn_on_stove"]
+    with DemoDataset(path) as ds:
+        assert ds.task == "turn_on_stove"
+        assert ds.env_args["env_kwargs"]["camera_size"] == SIZE
+        assert int(ds.data.attrs["total"]) == sum(len(e.actions) for e in rep.episodes)
+        assert sorted(ds.mask("train") + ds.mask("valid")) == sorted(ds.demo_names)
+        for name, ep in zip(ds.demo_names, rep.episodes):
+            d = ds.demo(name)
+            np.testing.assert_array_equal(d.actions, ep.actions)
+            np.testing.assert_array_equal(d.states, ep.states)
+            for k, v in ep.obs.items():
+                np.testing.assert_array_equal(d.obs[k], v)
+            assert d.obs["agentview_left_image"].shape == (len(d.actions), SIZE, SIZE, 3)
+            assert d.episode_info["knob"] == ep.episode_info["knob"]
+            assert d.attrs["model_file"].startswith("<mujoco")
+            assert ds.mask(f"scene_{ep.scene}").count(name) == 1
+
+
+def test_first_frames_differ_but_pose_is_task_relative(generated):
+    rep, _ = generated["turn_on_stove"]
+    a, b = rep.episodes[:2]
+    assert a.scene != b.scene
+    fa, fb = a.obs["agentview_right_image"][0].astype(int), b.obs["agentview_right_image"][0].astype(int)
+    assert np.abs(fa - fb).mean() > 10  # different layouts and textures
+    rel = []
+    for ep in (a, b):
+        spec = SceneSpec.from_json(ep.spec_json)
+        stove = spec.fixture(spec.targets["turn_on_stove"])
+        from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+
+        env = KitchenTaskEnv(spec, "turn_on_stove", camera_names=[], has_offscreen_renderer=False)
+        env.reset_episode(ep.episode_seed)
+        env.sim.set_state_from_flattened(ep.states[0])
+        env.sim.forward()
+        pose = env.base_pose()
+        env.close()
+        rel.append(np.r_[world_to_local_xy((stove.x, stove.y), stove.yaw, pose[:2]), pose[2] - stove.yaw])
+    np.testing.assert_allclose(rel[0], rel[1], atol=1e-6)
+
+
+def test_same_seed_same_demos(scenes):
+    specs = [scenes("train-2")]
+    r1 = generate_demos("turn_on_faucet", specs, 1, seed=5, camera_size=SIZE, progress=False, num_sources=1)
+    r2 = generate_demos("turn_on_faucet", specs, 1, seed=5, camera_size=SIZE, progress=False, num_sources=1)
+    np.testing.assert_array_equal(r1.episodes[0].actions, r2.episodes[0].actions)
+    for k in ("agentview_left_image", "agentview_right_image"):
+        np.testing.assert_array_equal(r1.episodes[0].obs[k][0], r2.episodes[0].obs[k][0])
+
+
+def test_parallel_workers_match_serial(scenes):
+    specs = [scenes("train-3")]
+    serial = generate_demos("turn_on_faucet", specs, 2, seed=9, camera_size=SIZE, progress=False, num_sources=1)
+    par = generate_demos("turn_on_faucet", specs, 2, seed=9, camera_size=SIZE, progress=False, num_sources=1, workers=2)
+    assert [e.attempt for e in serial.episodes] == [e.attempt for e in par.episodes]
+    for a, b in zip(serial.episodes, par.episodes):
+        np.testing.assert_array_equal(a.actions, b.actions)
+
+
+def _copy(path, tmp_path, name):
+    dst = tmp_path / name
+    shutil.copy(path, dst)
+    return dst
+
+
+def test_corruptions_are_caught(generated, tmp_path):
+    _, path = generated["turn_on_stove"]
+    trunc = _copy(path, tmp_path, "trunc.hdf5")
+    data = trunc.read_bytes()
+    trunc.write_bytes(data[: len(data) // 2])
+    with pytest.raises(DatasetError, match="truncated|cannot be"):
+        DemoDataset(trunc)
+    missing = _copy(path, tmp_path, "missing.hdf5")
+    with h5py.File(missing, "a") as f:
+        del f["data/demo_1/actions"]
+    with pytest.raises(DatasetError, match="demo_1 is missing 'actions'"):
+        DemoDataset(missing)
+    nan = _copy(path, tmp_path, "nan.hdf5")
+    with h5py.File(nan, "a") as f:
+        f["data/demo_0/actions"][3, 2] = np.nan
+    with pytest.raises(DatasetError, match="demo_0/actions has a non-finite value at step 3"):
+        DemoDataset(nan)
+    assert main(["demos", "validate", str(nan)]) == 2
+    assert main(["demos", "validate", str(path)]) == 0
+
+
+def test_lerobot_export_matches_episodes(generated, tmp_path):
+    _, path = generated["turn_on_stove"]
+    out = tmp_path / "lerobot"
+    info = export_lerobot(path, out)
+    meta = json.loads((out / "meta" / "info.json").read_text())
+    assert meta == info and meta["codebase_version"] == "v3.0" and meta["fps"] == 20
+    with DemoDataset(path) as ds:
+        lengths = [len(ds.data[n]["actions"]) for n in ds.demo_names]
+    assert meta["total_episodes"] == len(lengths) and meta["total_frames"] == sum(lengths)
+    eps = pq.read_table(out / "meta" / "episodes" / "chunk-000" / "file-000.parquet").to_pylist()
+    assert [e["length"] for e in eps] == lengths
+    assert [e["dataset_to_index"] - e["dataset_from_index"] for e in eps] == lengths
+    frames = pq.read_table(out / "data" / "chunk-000" / "file-000.parquet")
+    assert frames.num_rows == sum(lengths)
+    assert set(meta["features"]) <= set(frames.column_names)
+    tasks = pq.read_table(out / "meta" / "tasks.parquet").to_pylist()
+    assert all("burner" in t["task"] for t in tasks)
+    stats = json.loads((out / "meta" / "stats.json").read_text())
+    assert len(stats["action"]["mean"]) == 7
+
+
+def test_cli_generate_bad_input(tmp_path, capsys):
+    out = tmp_path / "d.hdf5"
+    assert main(["demos", "generate", "--task", "fly", "--scene", "train-0", "--num", "1", "--out", str(out)]) == 2
+    assert main(["demos", "generate", "--task", "close_door", "--scene", "nowhere", "--num", "1", "--out", str(out)]) == 2
+    assert main(["demos", "generate", "--task", "close_door", "--scene", "train-0", "--num", "0", "--out", str(out)]) == 2
+    assert not out.exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and "unknown task 'fly'" in err[0] and "unknown scene 'nowhere'" in err[1]
