@@ -64,14 +64,8 @@ class DataLake:
     @contextlib.contextmanager
     def writing(self, asset, partition=None) -> Iterator[Path]:
         """Yield a temp folder; on success it atomically becomes the partition's folder (replacing the old one)."""
-        dest = self.path(asset, partition)
-        tmp = self._tmp()
-        try:
+        with _staged(self._tmp(), self.path(asset, partition)) as tmp:
             yield tmp
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        replace_dir(tmp, dest)
 
     def write_bytes(self, asset, partition, name: str, data: bytes) -> Path:
         dest = self.path(asset, partition) / name
@@ -117,6 +111,13 @@ def atomic_output_dir(dest: str | Path) -> Iterator[Path]:
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = dest.with_name(f".{dest.name}.tmp-{uuid.uuid4().hex[:8]}")
     tmp.mkdir()
+    with _staged(tmp, dest) as t:
+        yield t
+
+
+@contextlib.contextmanager
+def _staged(tmp: Path, dest: Path) -> Iterator[Path]:
+    """Yield ``tmp``; if the body succeeds it replaces ``dest``, if it fails it is removed."""
     try:
         yield tmp
     except BaseException:
