@@ -326,25 +326,42 @@ class KitchenTaskEnv(ManipulationEnv):
         if self.sim._render_context_offscreen is None:
             raise RuntimeError("this env was built without an offscreen renderer")
         out = {}
-        m = self.sim.model
-        extent = m.stat.extent
-        near, far = m.vis.map.znear * extent, m.vis.map.zfar * extent
         for cam in cameras:
             if cam not in CAMERAS:
                 raise unknown_choice("camera", cam, CAMERAS)
-            if depth:
-                rgb, z = self.sim.render(width=size, height=size, camera_name=cam, depth=True)
-                z = (near / (1.0 - z * (1.0 - near / far))).astype(np.float32)[::-1].copy()
-            else:
-                rgb, z = self.sim.render(width=size, height=size, camera_name=cam), None
-            labels = None
-            if segmentation:
-                seg = self.sim.render(width=size, height=size, camera_name=cam, segmentation=True)
-                geom_ids = np.where(seg[..., 0] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 1], -1)
-                labels = self._geom_label[geom_ids][::-1].copy()
-                labels[geom_ids[::-1] < 0] = LABEL_BACKGROUND
-            out[cam] = RenderedView(rgb=np.ascontiguousarray(rgb[::-1]), depth=z, labels=labels)
+            out[cam] = self._render(cam, size, depth, segmentation)
         return out
+
+    def _render(self, cam: str, size: int, depth: bool, segmentation: bool) -> RenderedView:
+        m = self.sim.model
+        extent = m.stat.extent
+        near, far = m.vis.map.znear * extent, m.vis.map.zfar * extent
+        if depth:
+            rgb, z = self.sim.render(width=size, height=size, camera_name=cam, depth=True)
+            z = (near / (1.0 - z * (1.0 - near / far))).astype(np.float32)[::-1].copy()
+        else:
+            rgb, z = self.sim.render(width=size, height=size, camera_name=cam), None
+        labels = None
+        if segmentation:
+            seg = self.sim.render(width=size, height=size, camera_name=cam, segmentation=True)
+            geom_ids = np.where(seg[..., 0] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 1], -1)
+            labels = self._geom_label[geom_ids][::-1].copy()
+            labels[geom_ids[::-1] < 0] = LABEL_BACKGROUND
+        return RenderedView(rgb=np.ascontiguousarray(rgb[::-1]), depth=z, labels=labels)
+
+    def render_from_pose(self, c2w: np.ndarray, size: int, fovy_deg: float = 60.0, depth: bool = True,
+                         segmentation: bool = True) -> RenderedView:
+        """Render from an arbitrary camera pose (4x4 camera-to-world, OpenGL axes: x right, y up, looking -z)."""
+        from mobipi_pipeline.sim.geometry import mat_to_quat
+        from mobipi_pipeline.sim.mjcf import SCAN_CAMERA
+
+        m = self.sim.model._model
+        cid = self.sim.model.camera_name2id(SCAN_CAMERA)
+        m.cam_pos[cid] = np.asarray(c2w)[:3, 3]
+        m.cam_quat[cid] = mat_to_quat(np.asarray(c2w)[:3, :3])
+        m.cam_fovy[cid] = fovy_deg
+        self.sim.forward()
+        return self._render(SCAN_CAMERA, size, depth, segmentation)
 
     def target_label(self) -> int:
         return self.label_names.index(self._target.name)

@@ -19,6 +19,7 @@ from mobipi_pipeline.sim.style import MATERIAL_SLOTS
 STATIC = {"contype": "4", "conaffinity": "1", "group": "1"}
 MOVING = {"contype": "8", "conaffinity": "1", "group": "1"}
 VISUAL = {"contype": "0", "conaffinity": "0", "group": "1"}
+SCAN_CAMERA = "scan_cam"
 BUTTON_PROUD = 0.075    # the microwave's start button stands this far proud of its panel (a plunger)
 FRONT_T = 0.02          # thickness of doors and fixed fronts
 COUNTER_TOP_T = 0.04
@@ -331,6 +332,9 @@ class _Builder:
                                             "diffuse": "0.25 0.25 0.25", "specular": "0 0 0"})
         ET.SubElement(self.world, "camera", {"name": "topdown", "mode": "fixed", "pos": fmt([W / 2, D / 2, 8.0]),
                                              "quat": "1 0 0 0", "orthographic": "true", "fovy": fmt([max(W, D) + 0.4])})
+        # a free camera for scans: its pose and fovy are set on the compiled model before each render
+        ET.SubElement(self.world, "camera", {"name": SCAN_CAMERA, "mode": "fixed", "pos": fmt([W / 2, D / 2, 1.5]),
+                                             "quat": "1 0 0 0", "fovy": "60"})
 
     def build(self) -> str:
         self.room()
