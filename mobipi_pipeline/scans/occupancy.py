@@ -1,0 +1,128 @@
+"""A 2-D occupancy grid from a scan's depth points, and a vectorised robot-footprint check on it.
+
+Obstacles are points between 0.05 m and 1.0 m above the floor (the reference's collision band) for the base
+box; the tucked arm, which reaches ahead of the base above counter height, is checked against a second grid of
+points between 1.0 m and 1.6 m (walls, tall appliances). The floor's extent is the rectangle covered by floor
+points. ``is_free(x, y, yaw)`` takes arrays.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mobipi_pipeline.scans.nerfstudio_format import Scan
+from mobipi_pipeline.scans.pointcloud import backproject
+from mobipi_pipeline.sim.footprint import ARM_FRONT, FOOTPRINT_HALF, FOOTPRINT_OFFSET
+
+Z_MIN, Z_MAX = 0.05, 1.0
+ARM_Z_MAX = 1.6
+ARM_HALF_WIDTH = 0.12
+
+
+@dataclass
+class OccupancyGrid:
+    occupied: np.ndarray       # (H, W) bool, row = y index, col = x index: obstacles 0.05-1.0 m
+    origin: np.ndarray         # world xy of cell (0, 0)'s corner
+    resolution: float
+    floor: np.ndarray          # [xmin, ymin, xmax, ymax] of the floor
+    occupied_high: np.ndarray  # (H, W) bool: obstacles 1.0-1.6 m (for the arm)
+
+    def to_npz(self, path: Path) -> None:
+        np.savez_compressed(path, occupied=self.occupied, occupied_high=self.occupied_high, origin=self.origin,
+                            resolution=self.resolution, floor=self.floor)
+
+    @classmethod
+    def from_npz(cls, path: Path) -> "OccupancyGrid":
+        d = np.load(path)
+        return cls(d["occupied"].astype(bool), d["origin"], float(d["resolution"]), d["floor"], d["occupied_high"].astype(bool))
+
+    def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ij = np.floor((xy - self.origin) / self.resolution).astype(np.int64)
+        inside = (ij[..., 0] >= 0) & (ij[..., 0] < self.occupied.shape[1]) & (ij[..., 1] >= 0) & (ij[..., 1] < self.occupied.shape[0])
+        return ij[..., 0].clip(0, self.occupied.shape[1] - 1), ij[..., 1].clip(0, self.occupied.shape[0] - 1), inside
+
+    def is_free(self, x, y, yaw, margin: float = 0.0, floor_margin: float = 0.0) -> np.ndarray:
+        """Vectorised footprint check: arrays x, y, yaw (broadcast) -> bool array."""
+        x, y, yaw = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float), np.asarray(yaw, float))
+        shape = x.shape
+        x, y, yaw = x.reshape(-1), y.reshape(-1), yaw.reshape(-1)
+        back = FOOTPRINT_OFFSET[0] - FOOTPRINT_HALF[0] - margin
+        base_front = FOOTPRINT_OFFSET[0] + FOOTPRINT_HALF[0] + margin
+        half_y = FOOTPRINT_HALF[1] + margin
+        base = self._box_samples(back, base_front, -half_y, half_y)
+        arm = self._box_samples(base_front, ARM_FRONT + margin, -ARM_HALF_WIDTH - margin, ARM_HALF_WIDTH + margin)
+        free = np.ones(len(x), bool)
+        fx0, fy0, fx1, fy1 = self.floor
+        for samples, grid in ((base, self.occupied), (arm, self.occupied_high)):
+            c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+            wx = x[:, None] + c * samples[None, :, 0] - s * samples[None, :, 1]
+            wy = y[:, None] + s * samples[None, :, 0] + c * samples[None, :, 1]
+            i, j, inside = self.cells(np.stack([wx, wy], -1))
+            in_floor = (wx >= fx0 + floor_margin) & (wx <= fx1 - floor_margin) & (wy >= fy0 + floor_margin) & (wy <= fy1 - floor_margin)
+            free &= ~(grid[j, i] & inside).any(1) & in_floor.all(1)
+        return free.reshape(shape)
+
+    def _box_samples(self, x0, x1, y0, y1) -> np.ndarray:
+        step = self.resolution * 0.7
+        LX, LY = np.meshgrid(np.r_[np.arange(x0, x1, step), x1], np.r_[np.arange(y0, y1, step), y1])
+        return np.stack([LX.ravel(), LY.ravel()], 1)
+
+    def image(self) -> np.ndarray:
+        """RGB image (north up): white free floor, black obstacles, grey outside the floor."""
+        h, w = self.occupied.shape
+        img = np.full((h, w, 3), 255, np.uint8)
+        ys, xs = np.mgrid[0:h, 0:w]
+        cx = self.origin[0] + (xs + 0.5) * self.resolution
+        cy = self.origin[1] + (ys + 0.5) * self.resolution
+        fx0, fy0, fx1, fy1 = self.floor
+        img[~((cx >= fx0) & (cx <= fx1) & (cy >= fy0) & (cy <= fy1))] = 160
+        img[self.occupied] = 0
+        return img[::-1].copy()
+
+
+def scan_points(scan: Scan, stride: int = 1) -> np.ndarray:
+    pts = []
+    for i in range(len(scan)):
+        d = scan.depth(i)
+        if d is None:
+            continue
+        p, _ = backproject(d[::stride, ::stride], scan.K / np.array([[stride], [stride], [1]]), scan.c2w[i])
+        pts.append(p)
+    return np.concatenate(pts)
+
+
+def build_occupancy(scan: Scan, resolution: float = 0.025, z_min: float = Z_MIN, z_max: float = Z_MAX) -> OccupancyGrid:
+    pts = scan_points(scan)
+    floor_pts = pts[np.abs(pts[:, 2]) < 0.02]
+    if len(floor_pts) < 100:
+        raise ValueError(f"scan {scan.root}: too few floor points ({len(floor_pts)}) to find the floor")
+    lo = np.percentile(floor_pts[:, :2], 0.2, axis=0)
+    hi = np.percentile(floor_pts[:, :2], 99.8, axis=0)
+    origin = lo - 0.25
+    shape = np.ceil((hi + 0.25 - origin) / resolution).astype(int)
+    grids = []
+    for a, b in ((z_min, z_max), (z_max, ARM_Z_MAX)):
+        occ = np.zeros((shape[1], shape[0]), bool)
+        obs = pts[(pts[:, 2] >= a) & (pts[:, 2] <= b)]
+        ij = np.floor((obs[:, :2] - origin) / resolution).astype(np.int64)
+        ok = (ij[:, 0] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < shape[1])
+        occ[ij[ok, 1], ij[ok, 0]] = True
+        grids.append(occ)
+    return OccupancyGrid(grids[0], origin, resolution, np.r_[lo, hi], grids[1])
+
+
+def write_occupancy(grid: OccupancyGrid, out_dir: Path) -> dict:
+    from mobipi_pipeline.sim.scene_artifacts import png_bytes
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    grid.to_npz(out_dir / "occupancy.npz")
+    (out_dir / "occupancy.png").write_bytes(png_bytes(grid.image()))
+    meta = {"resolution": grid.resolution, "origin": grid.origin.tolist(), "floor": grid.floor.tolist(),
+            "shape": list(grid.occupied.shape), "occupied_fraction": float(grid.occupied.mean())}
+    (out_dir / "occupancy.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return meta
