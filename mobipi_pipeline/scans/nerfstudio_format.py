@@ -23,6 +23,7 @@ from PIL import Image
 from mobipi_pipeline.errors import InputError
 
 DEPTH_SCALE = 0.001  # metres per unit in the 16-bit depth PNGs
+MAX_DEPTH = 30.0     # beyond this (sky past the walls) depth is stored as 0 = no measurement
 
 
 class ScanError(InputError):
@@ -38,7 +39,8 @@ def intrinsics(size: int, fovy_deg: float = 60.0) -> dict:
 def write_frame(root: Path, i: int, rgb: np.ndarray, depth: np.ndarray, labels: np.ndarray | None) -> dict:
     name = f"frame_{i:05d}.png"
     Image.fromarray(rgb).save(root / "images" / name)
-    d = np.clip(np.nan_to_num(depth, nan=0.0) / DEPTH_SCALE, 0, 65535).astype(np.uint16)
+    depth = np.where(np.isfinite(depth) & (depth < MAX_DEPTH), depth, 0.0)
+    d = np.clip(depth / DEPTH_SCALE, 0, 65535).astype(np.uint16)
     Image.fromarray(d).save(root / "depth" / name)
     frame = {"file_path": f"images/{name}", "depth_file_path": f"depth/{name}"}
     if labels is not None:

@@ -1,0 +1,106 @@
+"""Gaussian splat parameters, camera conversions, rendering through either backend, and .ply export."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+SH_C0 = 0.28209479177387814
+
+
+def gl_c2w_to_viewmat(c2w: np.ndarray) -> np.ndarray:
+    """OpenGL-axes camera-to-world (nerfstudio) -> OpenCV world-to-camera (gsplat's viewmats)."""
+    c2w = np.asarray(c2w, dtype=np.float64).reshape(-1, 4, 4) @ np.diag([1.0, -1.0, -1.0, 1.0])
+    return np.linalg.inv(c2w)
+
+
+def get_rasterizer(backend: str = "auto"):
+    """gsplat's CUDA ``rasterization`` when asked for (or auto with CUDA), else the project's torch one."""
+    if backend not in ("auto", "gsplat", "torch"):
+        raise ValueError(f"backend {backend!r}: auto, gsplat or torch")
+    if backend == "gsplat" or (backend == "auto" and torch.cuda.is_available()):
+        from gsplat import rasterization
+
+        return rasterization, "gsplat"
+    from mobipi_pipeline.splats.rasterizer_torch import rasterization
+
+    return rasterization, "torch"
+
+
+def init_params(xyz: np.ndarray, rgb: np.ndarray, labels: np.ndarray, n_labels: int, device="cpu") -> dict:
+    """Parameters from a coloured, labelled cloud: scale from the mean distance to the 3 nearest neighbours."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(xyz).query(xyz, k=4)
+    scale = np.clip(d[:, 1:].mean(1), 1e-3, 0.2)
+    n = len(xyz)
+    onehot = np.full((n, n_labels), -4.0, np.float32)
+    onehot[np.arange(n), np.clip(labels, 0, n_labels - 1)] = 4.0
+    rgbf = np.clip(rgb.astype(np.float32) / 255.0, 0.02, 0.98)
+    p = {
+        "means": torch.tensor(xyz, dtype=torch.float32),
+        "scales": torch.tensor(np.log(np.repeat(scale[:, None], 3, 1)), dtype=torch.float32),
+        "quats": torch.tensor(np.tile([1.0, 0, 0, 0], (n, 1)), dtype=torch.float32),
+        "opacities": torch.full((n,), float(np.log(0.5 / 0.5)), dtype=torch.float32),  # logit(0.5)
+        "colors": torch.tensor(np.log(rgbf / (1 - rgbf)), dtype=torch.float32),
+        "labels": torch.tensor(onehot),
+    }
+    return {k: torch.nn.Parameter(v.to(device)) for k, v in p.items()}
+
+
+def render(params: dict, viewmats: torch.Tensor, Ks: torch.Tensor, width: int, height: int, rasterize,
+           with_labels: bool = True, background: float = 1.0):
+    """Render colour [C,H,W,3], expected depth [C,H,W], label probabilities [C,H,W,L] (or None), alpha, meta."""
+    colors = torch.sigmoid(params["colors"])
+    feats = [colors]
+    if with_labels:
+        feats.append(torch.softmax(params["labels"], -1))
+    feat = torch.cat(feats, -1)
+    C = viewmats.shape[0]
+    bg = torch.zeros(C, feat.shape[-1], device=feat.device, dtype=feat.dtype)
+    bg[:, :3] = background
+    out, alpha, meta = rasterize(params["means"], params["quats"], torch.exp(params["scales"]),
+                                 torch.sigmoid(params["opacities"]), feat, viewmats, Ks, width, height,
+                                 render_mode="RGB+ED", backgrounds=bg, packed=False)
+    rgb = out[..., :3]
+    labels = out[..., 3:-1] if with_labels else None
+    return rgb, out[..., -1], labels, alpha[..., 0], meta
+
+
+def save_splat(params: dict, out_dir: Path, label_names: list[str], meta: dict) -> None:
+    out_dir = Path(out_dir)
+    torch.save({k: v.detach().cpu() for k, v in params.items()}, out_dir / "splat.pt")
+    (out_dir / "splat.json").write_text(json.dumps({**meta, "labels": label_names}, indent=2) + "\n")
+    export_ply(params, out_dir / "splat.ply")
+
+
+def load_splat(folder: Path, device="cpu") -> tuple[dict, dict]:
+    folder = Path(folder)
+    if not (folder / "splat.pt").is_file():
+        from mobipi_pipeline.errors import InputError
+
+        raise InputError(f"splat folder {folder} has no splat.pt")
+    raw = torch.load(folder / "splat.pt", map_location=device, weights_only=True)
+    return {k: v.to(device) for k, v in raw.items()}, json.loads((folder / "splat.json").read_text())
+
+
+def export_ply(params: dict, path: Path) -> None:
+    """Standard 3DGS binary .ply (x y z nx ny nz f_dc_* opacity scale_* rot_*), plus the argmax label."""
+    p = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in params.items()}
+    n = len(p["means"])
+    rgb = 1 / (1 + np.exp(-p["colors"]))
+    f_dc = (rgb - 0.5) / SH_C0
+    q = p["quats"] / np.linalg.norm(p["quats"], axis=1, keepdims=True)
+    cols = [p["means"], np.zeros((n, 3), np.float32), f_dc, p["opacities"][:, None], p["scales"], q,
+            p["labels"].argmax(1)[:, None].astype(np.float32)]
+    names = ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2", "opacity", "scale_0", "scale_1", "scale_2",
+             "rot_0", "rot_1", "rot_2", "rot_3", "label"]
+    data = np.concatenate(cols, 1).astype("<f4")
+    header = "ply\nformat binary_little_endian 1.0\nelement vertex %d\n" % n
+    header += "".join(f"property float {nm}\n" for nm in names) + "end_header\n"
+    with open(path, "wb") as f:
+        f.write(header.encode())
+        f.write(data.tobytes())

@@ -1,0 +1,132 @@
+"""The torch rasteriser (gradients vs finite differences, basic geometry) and CPU splat training on a scan."""
+
+import numpy as np
+import pytest
+import torch
+
+from mobipi_pipeline.scans.nerfstudio_format import read_scan
+from mobipi_pipeline.scans.scan import capture_scan
+from mobipi_pipeline.splats.model import export_ply, get_rasterizer, gl_c2w_to_viewmat, render
+from mobipi_pipeline.splats.rasterizer_torch import rasterization
+from mobipi_pipeline.splats.trainer import heldout_indices, train_splat
+
+
+def _tiny(dtype=torch.float64, n=6, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    means = torch.cat([torch.rand(n, 2, generator=g, dtype=dtype) - 0.5, 2 + torch.rand(n, 1, generator=g, dtype=dtype)], 1)
+    quats = torch.randn(n, 4, generator=g, dtype=dtype)
+    scales = 0.08 + 0.1 * torch.rand(n, 3, generator=g, dtype=dtype)
+    op = 0.3 + 0.5 * torch.rand(n, generator=g, dtype=dtype)
+    col = torch.rand(n, 3, generator=g, dtype=dtype)
+    vm = torch.eye(4, dtype=dtype)[None]
+    K = torch.tensor([[[14.0, 0, 8], [0, 14.0, 8], [0, 0, 1]]], dtype=dtype)
+    return means, quats, scales, op, col, vm, K
+
+
+def test_single_gaussian_lands_where_projected():
+    means = torch.tensor([[0.3, -0.2, 4.0]])
+    K = torch.tensor([[[50.0, 0, 32], [0, 50.0, 32], [0, 0, 1]]])
+    out, alpha, meta = rasterization(means, torch.tensor([[1.0, 0, 0, 0]]), torch.full((1, 3), 0.05), torch.tensor([0.9]),
+                                     torch.tensor([[1.0, 0.0, 0.0]]), torch.eye(4)[None], K, 64, 64, render_mode="RGB+ED")
+    u, v = 50 * 0.3 / 4 + 32, 50 * -0.2 / 4 + 32
+    np.testing.assert_allclose(meta["means2d"][0, 0].detach().numpy(), [u, v], atol=1e-5)
+    peak = np.unravel_index(int(alpha[0, ..., 0].argmax()), (64, 64))
+    assert abs(peak[1] + 0.5 - u) <= 1 and abs(peak[0] + 0.5 - v) <= 1
+    assert abs(float(out[0, peak[0], peak[1], 3]) - 4.0) < 1e-4  # expected depth = z
+    assert float(out[0, peak[0], peak[1], 0]) > 0.8 and float(out[0, peak[0], peak[1], 1]) < 1e-6
+    assert meta["radii"].shape == (1, 1, 2) and int(meta["radii"][0, 0, 0]) >= 1
+
+
+def test_gradients_match_finite_differences():
+    means, quats, scales, op, col, vm, K = _tiny()
+    params = [means, quats, scales, op, col]
+    for p in params:
+        p.requires_grad_(True)
+    w = torch.rand(1, 16, 16, 4, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+
+    def f():
+        out, _, _ = rasterization(means, quats, scales, op, col, vm, K, 16, 16, render_mode="RGB+ED",
+                                  backgrounds=torch.ones(1, 3, dtype=torch.float64))
+        return (out * w).sum()
+
+    f().backward()
+    eps = 1e-6
+    for p in params:
+        g = p.grad.clone()
+        flat = p.data.view(-1)
+        for k in range(0, flat.numel(), max(flat.numel() // 7, 1)):
+            old = float(flat[k])
+            flat[k] = old + eps
+            up = float(f())
+            flat[k] = old - eps
+            down = float(f())
+            flat[k] = old
+            fd = (up - down) / (2 * eps)
+            assert abs(fd - float(g.view(-1)[k])) <= 1e-4 * max(1.0, abs(fd)), (p.shape, k, fd, float(g.view(-1)[k]))
+
+
+def test_backend_choice_without_cuda():
+    fn, name = get_rasterizer("auto")
+    if not torch.cuda.is_available():
+        assert name == "torch" and fn is rasterization
+    with pytest.raises(ValueError):
+        get_rasterizer("vulkan")
+
+
+@pytest.fixture(scope="module")
+def trained(scenes, tmp_path_factory):
+    root = tmp_path_factory.mktemp("splat")
+    capture_scan(scenes("train-0"), root / "scan", positions=8, size=48, seed=0)
+    scan = read_scan(root / "scan")
+    pts = dict(np.load(root / "scan" / "points.npz"))
+    sub = np.random.default_rng(0).choice(len(pts["xyz"]), min(4000, len(pts["xyz"])), replace=False)
+    pts = {k: v[sub] for k, v in pts.items()}
+    res = train_splat(scan, pts, steps=300, seed=0, backend="torch", densify=False)
+    return scan, res, root
+
+
+def test_training_beats_initialisation(trained):
+    scan, res, _ = trained
+    assert res.backend == "torch" and res.steps == 300
+    assert res.heldout["psnr"] > res.init_heldout["psnr"] + 1.0, (res.init_heldout, res.heldout)
+    assert res.heldout["depth_l1_m"] < res.init_heldout["depth_l1_m"]
+    assert res.history[-1]["loss"] < res.history[0]["loss"]
+
+
+def test_rendered_depth_and_labels_match_the_simulator(trained, scenes):
+    scan, res, root = trained
+    spec = scenes("train-0")
+    rasterize, _ = get_rasterizer("torch")
+    vm = torch.tensor(gl_c2w_to_viewmat(scan.c2w), dtype=torch.float32)
+    Ks = torch.tensor(np.repeat(scan.K[None], len(scan), 0), dtype=torch.float32)
+    w, h = scan.size
+    errs, hits, total = [], 0, 0
+    target = scan.label_names.index(spec.targets["turn_on_stove"])
+    with torch.no_grad():
+        for i in range(len(scan)):
+            _, d, lp, a, _ = render(res.params, vm[i:i + 1], Ks[i:i + 1], w, h, rasterize)
+            gt = scan.depth(i)
+            well = (a[0].numpy() > 0.95) & (gt > 0)
+            errs.append(np.abs(d[0].numpy() - gt)[well])
+            lab = scan.labels(i)
+            sel = lab == target
+            hits += int((lp[0].argmax(-1).numpy() == target)[sel].sum())
+            total += int(sel.sum())
+    err = np.concatenate(errs)
+    assert len(err) > 500
+    assert np.median(err) < 0.10, np.median(err)  # stated tolerance: median 10 cm where the splat is opaque
+    assert total > 20 and hits / total > 0.7, (hits, total)
+
+
+def test_ply_export(trained, tmp_path):
+    _, res, _ = trained
+    export_ply(res.params, tmp_path / "s.ply")
+    head = (tmp_path / "s.ply").read_bytes()[:2000].split(b"end_header\n")[0].decode()
+    assert f"element vertex {res.n_gaussians}" in head and "property float f_dc_0" in head and "rot_3" in head
+    size = (tmp_path / "s.ply").stat().st_size
+    assert size == len(head) + len("end_header\n") + res.n_gaussians * 18 * 4
+
+
+def test_heldout_split():
+    assert heldout_indices(16) == [7, 15]
+    assert heldout_indices(4) == [3]
