@@ -1,0 +1,90 @@
+"""Splat speed: training time for K steps on a scan (GPU: gsplat; CPU: the torch rasteriser), batched render
+throughput at 224^2 for 1, 16, 64, 256 cameras, and the torch rasteriser's time per 128^2 view.
+
+    python benchmarks/splat_speed.py --scan DIR [--steps 7000,30000] [--backend auto]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import torch
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scan", required=True)
+    ap.add_argument("--steps", default="7000,30000")
+    ap.add_argument("--backend", default="auto")
+    ap.add_argument("--cpu-views", type=int, default=5)
+    ap.add_argument("--out", default=None, help="write the figures as JSON here")
+    args = ap.parse_args()
+    from mobipi_pipeline.scans.nerfstudio_format import read_scan
+    from mobipi_pipeline.splats.model import get_rasterizer, gl_c2w_to_viewmat, render
+    from mobipi_pipeline.splats.rasterizer_torch import rasterization as torch_rast
+    from mobipi_pipeline.splats.trainer import train_splat
+
+    scan = read_scan(args.scan)
+    pts = dict(np.load(f"{args.scan}/points.npz"))
+    rast, backend = get_rasterizer(args.backend)
+    dev = "cuda" if backend == "gsplat" else "cpu"
+    name = torch.cuda.get_device_name(0) if dev == "cuda" else "cpu"
+    print(f"scan {args.scan}: {len(scan)} views at {scan.size[0]}^2, {len(pts['xyz'])} init points; backend {backend} on {name}")
+    figures = {"device": name, "backend": backend, "views": len(scan), "size": scan.size[0], "train": []}
+    params = None
+    for steps in [int(s) for s in args.steps.split(",")]:
+        res = train_splat(scan, pts, steps=steps, seed=0, backend=args.backend)
+        params = res.params
+        row = {"steps": steps, "seconds": round(res.seconds, 1), "gaussians": res.n_gaussians,
+               "heldout_psnr": round(res.heldout["psnr"], 2), "heldout_ssim": round(res.heldout["ssim"], 3),
+               "depth_l1_m": round(res.heldout["depth_l1_m"], 3), "init_psnr": round(res.init_heldout["psnr"], 2)}
+        figures["train"].append(row)
+        print(json.dumps(row), flush=True)
+    vm_all = torch.tensor(gl_c2w_to_viewmat(scan.c2w), dtype=torch.float32, device=dev)
+    K224 = torch.tensor(scan.K * (224 / scan.size[0]), dtype=torch.float32, device=dev)
+    K224[2, 2] = 1.0
+    figures["render_224_ms_per_view"] = {}
+    with torch.no_grad():
+        for with_labels in (False, True):
+            key = "rgb+depth+labels" if with_labels else "rgb+depth"
+            figures["render_224_ms_per_view"][key] = {}
+            for C in (1, 16, 64, 256):
+                idx = torch.arange(C, device=dev) % len(scan)
+                vm = vm_all[idx]
+                Ks = K224.expand(C, 3, 3).contiguous()
+                for _ in range(3):
+                    render(params, vm, Ks, 224, 224, rast, with_labels=with_labels)
+                if dev == "cuda":
+                    torch.cuda.synchronize()
+                reps = 10 if dev == "cuda" else 1
+                t = time.perf_counter()
+                for _ in range(reps):
+                    render(params, vm, Ks, 224, 224, rast, with_labels=with_labels)
+                if dev == "cuda":
+                    torch.cuda.synchronize()
+                ms = (time.perf_counter() - t) / reps / C * 1000
+                figures["render_224_ms_per_view"][key][C] = round(ms, 4)
+                print(f"batched render 224^2 {key}, {C:3d} cameras: {ms:.4f} ms/view ({len(params['means'])} Gaussians)",
+                      flush=True)
+                if dev == "cpu" and C >= 16:
+                    break
+    with torch.no_grad():
+        cpu_params = {k: v.detach().cpu() for k, v in params.items()}
+        K128 = torch.tensor(scan.K * (128 / scan.size[0]), dtype=torch.float32)
+        K128[2, 2] = 1.0
+        t = time.perf_counter()
+        for i in range(args.cpu_views):
+            render(cpu_params, vm_all[i:i + 1].cpu(), K128[None], 128, 128, torch_rast)
+        ms = (time.perf_counter() - t) / args.cpu_views * 1000
+        figures["torch_rasteriser_128_ms_per_view"] = round(ms, 1)
+        print(f"torch rasteriser on CPU, 128^2: {ms:.1f} ms/view ({len(params['means'])} Gaussians)")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(figures, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

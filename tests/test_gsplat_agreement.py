@@ -1,0 +1,58 @@
+"""On a CUDA machine: gsplat's rasterization and the project's torch rasteriser agree on the same Gaussians and
+cameras (colour within 2e-3 mean / 5e-2 max absolute, expected depth within 1 cm median where alpha > 0.5)."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+pytestmark = pytest.mark.gpu
+cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA (gsplat has no CPU path)")
+
+
+def _scene(n=4000, seed=0, device="cuda"):
+    g = torch.Generator().manual_seed(seed)
+    means = torch.cat([(torch.rand(n, 2, generator=g) - 0.5) * 3, 2.5 + 2 * torch.rand(n, 1, generator=g)], 1)
+    quats = torch.randn(n, 4, generator=g)
+    scales = 0.01 + 0.05 * torch.rand(n, 3, generator=g)
+    op = 0.2 + 0.7 * torch.rand(n, generator=g)
+    col = torch.rand(n, 5, generator=g)  # RGB + two label channels
+    C = 3
+    vms = []
+    for c in range(C):
+        a = 0.15 * (c - 1)
+        R = torch.tensor([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+        vm = torch.eye(4)
+        vm[:3, :3] = R
+        vm[:3, 3] = torch.tensor([0.1 * c, -0.05 * c, 0.2 * c])
+        vms.append(vm)
+    K = torch.tensor([[90.0, 0, 64], [0, 90.0, 64], [0, 0, 1]]).expand(C, 3, 3).contiguous()
+    return [t.to(device) for t in (means, quats, scales, op, col, torch.stack(vms), K)]
+
+
+@cuda
+def test_gsplat_and_torch_rasterisers_agree():
+    from gsplat import rasterization as gs_rast
+
+    from mobipi_pipeline.splats.rasterizer_torch import rasterization as torch_rast
+
+    means, quats, scales, op, col, vm, K = _scene()
+    bg = torch.ones(vm.shape[0], col.shape[1], device="cuda")
+    a, aa, ma = gs_rast(means, quats, scales, op, col, vm, K, 128, 128, render_mode="RGB+ED", backgrounds=bg, packed=False)
+    b, bb, mb = torch_rast(means, quats, scales, op, col, vm, K, 128, 128, render_mode="RGB+ED", backgrounds=bg)
+    d_col = (a[..., :-1] - b[..., :-1]).abs()
+    mask = (aa[..., 0] > 0.5) & (bb[..., 0] > 0.5)
+    d_dep = (a[..., -1] - b[..., -1]).abs()[mask]
+    print(f"colour mean {d_col.mean():.2e} max {d_col.max():.2e}; alpha max {(aa - bb).abs().max():.2e}; "
+          f"depth median {d_dep.median():.2e} m p99 {d_dep.quantile(0.99):.2e} m")
+    assert float(d_col.mean()) < 2e-3 and float(d_col.max()) < 5e-2
+    assert float(d_dep.median()) < 0.01
+    both = ((ma["radii"] > 0).all(-1) & (mb["radii"] > 0).all(-1)).cpu().numpy()  # gsplat zeroes culled entries
+    assert both.mean() > 0.9
+    np.testing.assert_allclose(ma["means2d"].cpu().numpy()[both], mb["means2d"].detach().cpu().numpy()[both], atol=1e-2)
+
+
+if __name__ == "__main__":  # the GPU machine may lack pytest
+    test_gsplat_and_torch_rasterisers_agree()
+    print("gsplat agreement: passed")
