@@ -87,3 +87,19 @@ def test_bad_inputs(scenes):
     with pytest.raises(InputError, match="7 entries"):
         env.step_arm(np.zeros(6))
     env.close()
+
+
+def test_camera_rig_matches_mujoco(scenes):
+    from mobipi_pipeline.sim.camera_rig import base_cameras_c2w
+
+    spec = scenes("train-3")
+    env = KitchenTaskEnv(spec, "close_door", camera_names=[], has_offscreen_renderer=False)
+    env.reset_episode(0)
+    pose = np.array([2.1, 1.7, -0.8])
+    env.set_base_pose(pose)
+    for cam in ("agentview_left", "agentview_right"):
+        cid = env.sim.model.camera_name2id(cam)
+        M = base_cameras_c2w(pose[None], cam)[0]
+        np.testing.assert_allclose(M[:3, 3], env.sim.data.cam_xpos[cid], atol=1e-6)
+        np.testing.assert_allclose(M[:3, :3], env.sim.data.cam_xmat[cid].reshape(3, 3), atol=1e-6)
+    env.close()

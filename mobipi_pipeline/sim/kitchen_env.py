@@ -47,10 +47,7 @@ SUPPORT_BODY = "mobilebase0_support"
 BASE_JOINTS = ("mobilebase0_joint_mobile_forward", "mobilebase0_joint_mobile_side", "mobilebase0_joint_mobile_yaw")
 YAW_PIVOT = np.array([-0.21, 0.0])  # the yaw joint's position in the base frame
 # Base cameras in the mobile-base support frame (reference: (-0.5, +-0.35, 1.05), fovy 60, looking forward-down).
-BASE_CAMERAS = {
-    "agentview_left": ((-0.5, 0.35, 1.05), (0.824, -0.178, -0.537)),
-    "agentview_right": ((-0.5, -0.35, 1.05), (0.824, 0.178, -0.537)),
-}
+from mobipi_pipeline.sim.camera_rig import BASE_CAMERA_RIG as BASE_CAMERAS  # noqa: E402
 from mobipi_pipeline.sim.cameras import CAMERAS, EYE_IN_HAND  # noqa: E402,F401
 ROBOT_PREFIXES = ("robot0_", "mobilebase0_", "gripper0_")
 LABEL_BACKGROUND, LABEL_ROBOT = 0, 1

@@ -1,0 +1,102 @@
+"""Assets ``scene_scans``, ``occupancy_maps`` and ``scene_splats`` (by scene)."""
+
+import json
+
+import dagster as dg
+
+from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
+from mobipi_pipeline.assets.metadata import md_images
+from mobipi_pipeline.assets.partitions import scene_partitions
+from mobipi_pipeline.assets.seeds import partition_seed
+from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.profiles import get_profile
+from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
+from mobipi_pipeline.sim.scene_spec import SceneSpec
+
+PROFILE = get_profile()
+
+
+def _scene_spec(lake, key: str) -> SceneSpec:
+    path = lake.path("kitchen_scenes", key) / "spec.json"
+    if not path.exists():
+        raise InputError(f"kitchen_scenes partition {key} is not materialised ({path} missing)")
+    return SceneSpec.load(path)
+
+
+def _scan_dir(lake, key: str):
+    path = lake.path("scene_scans", key)
+    if not (path / "transforms.json").exists():
+        raise InputError(f"scene_scans partition {key} is not materialised ({path} missing)")
+    return path
+
+
+@dg.asset(partitions_def=scene_partitions, deps=[kitchen_scenes], group_name="scene_models",
+          code_version=f"scan-v1-{PROFILE.name}",
+          description="Seeded RGB-D + label scan (reference pattern, robot invisible), nerfstudio format + point cloud.")
+def scene_scans(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
+    from mobipi_pipeline.scans.scan import capture_scan
+    from mobipi_pipeline.sim.scene_artifacts import png_bytes
+    from mobipi_pipeline.scans.nerfstudio_format import read_scan
+    import numpy as np
+
+    key = context.partition_key
+    profile = get_profile(data_lake.profile)
+    lake = data_lake.lake()
+    spec = _scene_spec(lake, key)
+    with lake.writing("scene_scans", key) as tmp:
+        manifest = capture_scan(spec, tmp, profile.scan_positions, profile.scan_image_size,
+                                seed=partition_seed("scene_scans", key), progress=True)
+        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    scan = read_scan(lake.path("scene_scans", key), check_images=False)
+    strip = png_bytes(np.concatenate([scan.rgb(i) for i in range(0, min(8, len(scan)))], 1))
+    return dg.MaterializeResult(metadata={"path": dg.MetadataValue.path(str(lake.path("scene_scans", key))),
+                                          "views": manifest["views"], "image_size": manifest["size"],
+                                          "points": manifest["points"], "views_strip": md_images({"first views": strip}, 640)})
+
+
+@dg.asset(partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
+          code_version="occupancy-v1", description="2-D occupancy grid (0.05-1.0 m obstacles + arm band) from the scan.")
+def occupancy_maps(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
+    from mobipi_pipeline.scans.nerfstudio_format import read_scan
+    from mobipi_pipeline.scans.occupancy import build_occupancy, write_occupancy
+
+    key = context.partition_key
+    lake = data_lake.lake()
+    grid = build_occupancy(read_scan(_scan_dir(lake, key), check_images=False))
+    with lake.writing("occupancy_maps", key) as tmp:
+        meta = write_occupancy(grid, tmp)
+    png = (lake.path("occupancy_maps", key) / "occupancy.png").read_bytes()
+    return dg.MaterializeResult(metadata={"path": dg.MetadataValue.path(str(lake.path("occupancy_maps", key))),
+                                          "resolution_m": meta["resolution"], "occupied_fraction": round(meta["occupied_fraction"], 4),
+                                          "occupancy_map": md_images({"occupancy (north up)": png}, 320)})
+
+
+@dg.asset(partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
+          code_version=f"splat-v1-{PROFILE.name}",
+          description="Labelled 3D Gaussian splat (gsplat on CUDA, the torch rasteriser elsewhere), held-out quality.")
+def scene_splats(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
+    import mlflow as mlf
+
+    from mobipi_pipeline.splats.pipeline import train_from_scan
+
+    key = context.partition_key
+    profile = get_profile(data_lake.profile)
+    lake = data_lake.lake()
+    scan_dir = _scan_dir(lake, key)
+    with mlflow.start_run("scene_splats", run_name=f"splat {key}", context=context,
+                          tags={"profile": profile.name, "scene": key}) as run:
+        mlf.log_params({"steps": profile.splat_steps, "init_points": profile.splat_init_points, "scene": key})
+        with lake.writing("scene_splats", key) as tmp:
+            meta = train_from_scan(scan_dir, tmp, profile.splat_steps, seed=partition_seed("scene_splats", key),
+                                   max_points=profile.splat_init_points, progress=True,
+                                   on_log=lambda r: mlf.log_metrics({"loss": r["loss"], "gaussians": r["gaussians"]}, step=r["step"]))
+        mlf.log_metrics({f"heldout_{k}": v for k, v in meta["heldout"].items() if isinstance(v, float)})
+        url = mlflow.run_url(run)
+    grid = (lake.path("scene_splats", key) / "heldout_grid.png").read_bytes()
+    h = meta["heldout"]
+    return dg.MaterializeResult(metadata={
+        "path": dg.MetadataValue.path(str(lake.path("scene_splats", key))), "backend": meta["backend"],
+        "gaussians": meta["gaussians"], "steps": meta["steps"], "train_seconds": meta["seconds"],
+        "heldout_psnr": round(h["psnr"], 2), "heldout_ssim": round(h["ssim"], 4), "heldout_depth_l1_m": round(h["depth_l1_m"], 4),
+        "init_psnr": round(meta["init_heldout"]["psnr"], 2), "mlflow_run": url,
+        "heldout_gt_vs_render": md_images({"held-out: scan (top) vs splat (bottom)": grid}, 640)})

@@ -1,0 +1,37 @@
+"""mobipi scan / splat train / splat render / occupancy, including bad input (exit 2, nothing written)."""
+
+import numpy as np
+from PIL import Image
+
+from mobipi_pipeline.cli import main
+
+
+def test_scan_splat_render_occupancy(tmp_path, capsys):
+    scan = tmp_path / "scan"
+    assert main(["scan", "--scene", "train-1", "--views", "16", "--size", "40", "--out", str(scan)]) == 0
+    assert (scan / "transforms.json").exists()
+    splat = tmp_path / "splat"
+    assert main(["splat", "train", "--scan", str(scan), "--steps", "40", "--out", str(splat), "--backend", "torch",
+                 "--max-points", "2000"]) == 0
+    assert "held-out PSNR" in capsys.readouterr().out
+    png = tmp_path / "view.png"
+    assert main(["splat", "render", "--splat", str(splat), "--pose", "2.0", "1.5", "1.57", "--camera", "agentview_left",
+                 "--size", "48", "--out", str(png)]) == 0
+    img = np.asarray(Image.open(png))
+    assert img.shape == (48, 48, 3) and img.std() > 1
+    occ = tmp_path / "occ"
+    assert main(["occupancy", "--scan", str(scan), "--out", str(occ)]) == 0
+    assert (occ / "occupancy.npz").exists() and (occ / "occupancy.png").exists()
+
+
+def test_bad_inputs_write_nothing(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["scan", "--scene", "train-1", "--views", "6", "--out", str(out)]) == 2
+    assert main(["scan", "--scene", "nope", "--views", "8", "--out", str(out)]) == 2
+    assert main(["splat", "train", "--scan", str(tmp_path / "missing"), "--steps", "5", "--out", str(out)]) == 2
+    assert main(["occupancy", "--scan", str(tmp_path / "missing"), "--out", str(out)]) == 2
+    assert main(["splat", "render", "--splat", str(tmp_path / "missing"), "--pose", "0", "0", "0", "--out", str(out) + ".png"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 5 and "multiple of 4" in err[0] and "unknown scene 'nope'" in err[1]
+    assert "transforms.json is missing" in err[2] and "no splat.pt" in err[4]
+    assert list(tmp_path.iterdir()) == []
