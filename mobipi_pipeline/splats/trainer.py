@@ -116,7 +116,7 @@ def train_splat(scan: Scan, points: dict, steps: int, seed: int = 0, backend: st
         if densify:
             strategy.step_post_backward(params, optim, state, step, meta, packed=False)
         if step % log_every == 0 or step == steps - 1:
-            rec = {"step": step, "loss": float(loss), "gaussians": int(len(params["means"]))}
+            rec = {"step": step, "loss": float(loss.detach()), "gaussians": int(len(params["means"]))}
             history.append(rec)
             if on_log:
                 on_log(rec)
