@@ -1,0 +1,92 @@
+"""Feature banks of the demos' first frames: centred, PCA-reduced, L2-normalised dense descriptors per base
+camera (the projection is stored with the bank), plus a CLS-vector bank for the ablation.
+
+DINOv2 descriptors share a large common component (mean cosine ~0.96), so they are centred on the bank's
+mean patch before PCA; candidate views are projected with the same mean and basis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+CAMERA_KEYS = ("agentview_left_image", "agentview_right_image")
+
+
+@dataclass
+class FeatureBank:
+    task: str
+    mean: torch.Tensor          # (D,)
+    basis: torch.Tensor         # (D, d) PCA components
+    dense: torch.Tensor         # (M, cams, P, d) normalised
+    cls_mean: torch.Tensor      # (D,)
+    cls: torch.Tensor           # (M, cams, D) centred, normalised
+    phrases: list[str] = field(default_factory=list)
+    demo_names: list[str] = field(default_factory=list)
+
+    def project(self, patches: torch.Tensor) -> torch.Tensor:
+        """(..., P, D) raw descriptors -> (..., P, d) centred, projected, normalised."""
+        z = (patches.to(self.mean.device) - self.mean) @ self.basis
+        return torch.nn.functional.normalize(z, dim=-1)
+
+    def project_cls(self, cls: torch.Tensor) -> torch.Tensor:
+        return torch.nn.functional.normalize(cls.to(self.cls_mean.device) - self.cls_mean, dim=-1)
+
+    def filtered(self, phrase: str) -> "FeatureBank":
+        keep = [i for i, p in enumerate(self.phrases) if p == phrase]
+        if not keep:
+            raise KeyError(f"bank of {self.task} has no entry with phrase {phrase!r}")
+        idx = torch.as_tensor(keep)
+        return FeatureBank(self.task, self.mean, self.basis, self.dense[idx], self.cls_mean, self.cls[idx],
+                           [self.phrases[i] for i in keep], [self.demo_names[i] for i in keep])
+
+    def save(self, path: Path) -> None:
+        torch.save({k: getattr(self, k) for k in ("task", "mean", "basis", "dense", "cls_mean", "cls", "phrases",
+                                                 "demo_names")}, path)
+
+    @classmethod
+    def load(cls, path: Path) -> "FeatureBank":
+        d = torch.load(path, map_location="cpu", weights_only=False)
+        return cls(**d)
+
+
+def build_bank(first_frames: dict[str, np.ndarray], dino, task: str, phrase: str, dim: int = 128,
+               max_pca_patches: int = 200_000, seed: int = 0, demo_names: list[str] | None = None) -> FeatureBank:
+    """``first_frames``: camera key -> (M, H, W, 3) uint8 (the same M demos for each camera)."""
+    cams = [first_frames[k] for k in CAMERA_KEYS]
+    M = len(cams[0])
+    raw = torch.stack([dino.tokens(c) for c in cams], 1)  # (M, cams, 1 + P, D)
+    patches, cls_tok = raw[:, :, 1:], raw[:, :, 0]
+    flat = patches.reshape(-1, patches.shape[-1])
+    g = torch.Generator().manual_seed(seed)
+    if len(flat) > max_pca_patches:
+        flat = flat[torch.randperm(len(flat), generator=g)[:max_pca_patches]]
+    mean = flat.mean(0)
+    dim = min(dim, flat.shape[1], len(flat))
+    _, _, V = torch.linalg.svd(flat - mean, full_matrices=False)
+    basis = V[:dim].T.contiguous()
+    bank = FeatureBank(task, mean, basis, torch.empty(0), cls_tok.reshape(-1, cls_tok.shape[-1]).mean(0), torch.empty(0),
+                       [phrase] * M, list(demo_names) if demo_names else [f"frame_{i}" for i in range(M)])
+    bank.dense = bank.project(patches)
+    bank.cls = bank.project_cls(cls_tok)
+    return bank
+
+
+def k_id(bank: FeatureBank, view_patches: torch.Tensor, top_k: int = 5) -> torch.Tensor:
+    """K_id for candidate views (B, cams, P, D) raw descriptors -> (B,): per bank image the mean over patch
+    positions of same-position cosine similarity, max over cameras, mean of the top-k bank images, clipped at 0."""
+    v = bank.project(view_patches)                       # (B, cams, P, d)
+    sim = torch.einsum("bcpd,mcpd->bcm", v, bank.dense.to(v.device)) / v.shape[2]  # (B, cams, M)
+    best = sim.max(1).values                             # (B, M)
+    k = min(top_k, best.shape[1])
+    return best.topk(k, dim=1).values.mean(1).clamp(min=0.0)
+
+
+def k_id_cls(bank: FeatureBank, view_cls: torch.Tensor, top_k: int = 5) -> torch.Tensor:
+    """The CLS-vector ablation of K_id: views (B, cams, D)."""
+    v = bank.project_cls(view_cls)
+    sim = torch.einsum("bcd,mcd->bcm", v, bank.cls.to(v.device)).max(1).values
+    return sim.topk(min(top_k, sim.shape[1]), dim=1).values.mean(1).clamp(min=0.0)
