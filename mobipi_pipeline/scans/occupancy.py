@@ -57,13 +57,15 @@ class OccupancyGrid:
         arm = self._box_samples(base_front, ARM_FRONT + margin, -ARM_HALF_WIDTH - margin, ARM_HALF_WIDTH + margin)
         free = np.ones(len(x), bool)
         fx0, fy0, fx1, fy1 = self.floor
-        for samples, grid in ((base, self.occupied), (arm, self.occupied_high)):
+        for samples, grid, check_floor in ((base, self.occupied, True), (arm, self.occupied_high, False)):
             c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
             wx = x[:, None] + c * samples[None, :, 0] - s * samples[None, :, 1]
             wy = y[:, None] + s * samples[None, :, 0] + c * samples[None, :, 1]
             i, j, inside = self.cells(np.stack([wx, wy], -1))
-            in_floor = (wx >= fx0 + floor_margin) & (wx <= fx1 - floor_margin) & (wy >= fy0 + floor_margin) & (wy <= fy1 - floor_margin)
-            free &= ~(grid[j, i] & inside).any(1) & in_floor.all(1)
+            free &= ~(grid[j, i] & inside).any(1)
+            if check_floor:  # the arm may reach over counters, where the scan sees no floor
+                in_floor = (wx >= fx0 + floor_margin) & (wx <= fx1 - floor_margin) & (wy >= fy0 + floor_margin) & (wy <= fy1 - floor_margin)
+                free &= in_floor.all(1)
         return free.reshape(shape)
 
     def _box_samples(self, x0, x1, y0, y1) -> np.ndarray:

@@ -1,0 +1,99 @@
+"""K(p) for batches of base poses.
+
+Order of checks (cheap first): view-cone prior (code -3), K_col collision / floor margin on the occupancy grid
+(code -2), then one batched render of the survivors: K_obj, the target's label covering at least
+``visible_fraction`` of either base camera's image (code -1), then one batched DINO pass for the visible ones:
+K_id (dense patch similarity to the feature bank). K = K_id where all checks pass, else 0; codes are kept for
+plots. Only scores, codes and poses are returned (no images), so memory stays flat over a search.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from mobipi_pipeline.features.bank import FeatureBank, k_id, k_id_cls
+from mobipi_pipeline.sim.geometry import wrap_angle
+
+CODE_CONE, CODE_COLLISION, CODE_NOT_VISIBLE = -3, -2, -1
+
+
+@dataclass
+class ScoreConfig:
+    cone_half_angle_deg: float = 37.5
+    floor_margin: float = 0.5          # the pose point at least this far inside the floor rectangle
+    # footprint tolerance on the occupancy grid: training poses leave only ~2 cm to the counter, less than a
+    # grid cell, so K_col shrinks the footprint by this much (the reference checks a 0.125 m radius only)
+    collision_margin: float = -0.05
+    visible_fraction: float = 0.005
+    top_k: int = 5
+    use_kid: bool = True               # ablations: without K_id the score is 1 for every valid pose
+    use_kobj: bool = True
+    use_kcol: bool = True
+    descriptor: str = "dense"          # "dense" | "cls"
+
+
+@dataclass
+class ScoreResult:
+    scores: np.ndarray   # (N,) K(p) (0 where rejected)
+    codes: np.ndarray    # (N,) -3 / -2 / -1 where rejected, else K_id
+    k_id: np.ndarray     # (N,) nan where not computed
+    visible: np.ndarray  # (N,) target pixel fraction (nan where not rendered)
+
+
+class PoseScorer:
+    def __init__(self, bank: FeatureBank, renderer, dino, occupancy, start_pose, target_label: str,
+                 config: ScoreConfig | None = None, floor_rect=None):
+        self.bank, self.renderer, self.dino, self.occ = bank, renderer, dino, occupancy
+        self.start = np.asarray(start_pose, dtype=float)
+        self.cfg = config or ScoreConfig()
+        self.target = renderer.label_names.index(target_label)
+        self.floor = np.asarray(floor_rect if floor_rect is not None else occupancy.floor, dtype=float)
+        self.evaluations = 0
+
+    def cheap_codes(self, poses: np.ndarray) -> np.ndarray:
+        """0 for poses that pass the cone and collision checks, else their code."""
+        codes = np.zeros(len(poses), dtype=np.int64)
+        bearing = np.arctan2(poses[:, 1] - self.start[1], poses[:, 0] - self.start[0])
+        off = np.abs(wrap_angle(bearing - self.start[2]))
+        codes[off > np.radians(self.cfg.cone_half_angle_deg)] = CODE_CONE
+        if self.cfg.use_kcol:
+            x0, y0, x1, y1 = self.floor
+            m = self.cfg.floor_margin
+            inside = (poses[:, 0] >= x0 + m) & (poses[:, 0] <= x1 - m) & (poses[:, 1] >= y0 + m) & (poses[:, 1] <= y1 - m)
+            free = self.occ.is_free(poses[:, 0], poses[:, 1], poses[:, 2], margin=self.cfg.collision_margin) & inside
+            codes[(codes == 0) & ~free] = CODE_COLLISION
+        return codes
+
+    def __call__(self, poses) -> ScoreResult:
+        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        n = len(poses)
+        self.evaluations += n
+        codes = self.cheap_codes(poses).astype(float)
+        kid = np.full(n, np.nan)
+        vis = np.full(n, np.nan)
+        todo = np.nonzero(codes == 0)[0]
+        if len(todo):
+            rgb, labels = self.renderer.render(poses[todo], labels=self.cfg.use_kobj)
+            if self.cfg.use_kobj:
+                frac = (labels == self.target).mean(axis=(2, 3)).max(1)
+                vis[todo] = frac
+                seen = frac >= self.cfg.visible_fraction
+                codes[todo[~seen]] = CODE_NOT_VISIBLE
+                todo, rgb = todo[seen], rgb[seen]
+            if len(todo):
+                if self.cfg.use_kid:
+                    B, C = rgb.shape[:2]
+                    tok = self.dino.tokens(rgb.reshape(B * C, *rgb.shape[2:])).reshape(B, C, -1, self.bank.mean.shape[0])
+                    if self.cfg.descriptor == "cls":
+                        s = k_id_cls(self.bank, tok[:, :, 0], self.cfg.top_k)
+                    else:
+                        s = k_id(self.bank, tok[:, :, 1:], self.cfg.top_k)
+                    kid[todo] = s.cpu().numpy()
+                else:
+                    kid[todo] = 1.0
+                codes[todo] = kid[todo]
+        scores = np.where(codes >= 0, codes, 0.0)
+        return ScoreResult(scores=scores, codes=codes, k_id=kid, visible=vis)

@@ -1,0 +1,108 @@
+"""Bayesian optimisation of the base pose: uniform initial poses, then iterations of batch qUCB (kappa = 1.96)
+on a float64 GP over inputs normalised to [0, 1]^d. Bounds: the floor rectangle in x, y and yaw = start
+heading +- pi/2 (optionally a 4th dimension, e.g. camera height). Returns the best observed pose and the full
+history (poses, scores, codes). Same seed -> same result.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+
+@dataclass
+class SearchResult:
+    best_pose: np.ndarray
+    best_score: float
+    poses: np.ndarray        # (E, d) every evaluated pose, in order
+    scores: np.ndarray       # (E,)
+    codes: np.ndarray        # (E,)
+    iteration: np.ndarray    # (E,) 0 = initial design, i = BO iteration
+    seconds: float
+    method: str
+    extra: dict = field(default_factory=dict)
+
+    def best_so_far(self) -> np.ndarray:
+        return np.maximum.accumulate(self.scores)
+
+
+def pose_bounds(floor_rect, start_yaw: float, extra_dims: list[tuple[float, float]] | None = None) -> np.ndarray:
+    x0, y0, x1, y1 = floor_rect
+    b = [(x0, x1), (y0, y1), (start_yaw - math.pi / 2, start_yaw + math.pi / 2)] + list(extra_dims or [])
+    return np.asarray(b, dtype=float)
+
+
+def _excluded(poses: np.ndarray, exclusions, radius: float) -> np.ndarray:
+    if not exclusions:
+        return np.zeros(len(poses), bool)
+    ex = np.asarray(exclusions, dtype=float).reshape(-1, 2)
+    d = np.linalg.norm(poses[:, None, :2] - ex[None], axis=-1)
+    return (d < radius).any(1)
+
+
+def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int, batch: int, seed: int,
+                     kappa: float = 1.96, exclusions=None, exclusion_radius: float = 0.5,
+                     progress=None) -> SearchResult:
+    """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from."""
+    from botorch.acquisition import qUpperConfidenceBound
+    from botorch.fit import fit_gpytorch_mll
+    from botorch.models import SingleTaskGP
+    from botorch.models.transforms import Standardize
+    from botorch.optim import optimize_acqf
+    from botorch.sampling import SobolQMCNormalSampler
+    from gpytorch.mlls import ExactMarginalLogLikelihood
+
+    t0 = time.perf_counter()
+    rng = np.random.default_rng([int(seed), 0xB0])
+    torch.manual_seed(int(seed))
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    d = len(bounds)
+    X = rng.uniform(0, 1, size=(n_init, d))
+    P = lo + X * (hi - lo)
+    res = score_fn(P)
+    scores = np.where(_excluded(P, exclusions, exclusion_radius), 0.0, res.scores)
+    xs, ys, cs, its = [X], [scores], [res.codes], [np.zeros(n_init, int)]
+    for it in range(1, iterations + 1):
+        Xt = torch.tensor(np.concatenate(xs), dtype=torch.float64)
+        Yt = torch.tensor(np.concatenate(ys), dtype=torch.float64)[:, None]
+        gp = SingleTaskGP(Xt, Yt, outcome_transform=Standardize(m=1))
+        fit_gpytorch_mll(ExactMarginalLogLikelihood(gp.likelihood, gp))
+        acq = qUpperConfidenceBound(gp, beta=kappa**2, sampler=SobolQMCNormalSampler(torch.Size([128]), seed=int(seed) + it))
+        cand, _ = optimize_acqf(acq, bounds=torch.tensor([[0.0] * d, [1.0] * d], dtype=torch.float64), q=batch,
+                                num_restarts=4, raw_samples=256, options={"seed": int(seed) + it})
+        Xn = cand.detach().numpy().clip(0, 1)
+        Pn = lo + Xn * (hi - lo)
+        r = score_fn(Pn)
+        sc = np.where(_excluded(Pn, exclusions, exclusion_radius), 0.0, r.scores)
+        xs.append(Xn)
+        ys.append(sc)
+        cs.append(r.codes)
+        its.append(np.full(len(Xn), it))
+        if progress:
+            progress(it, float(np.concatenate(ys).max()))
+    X_all = np.concatenate(xs)
+    P_all = lo + X_all * (hi - lo)
+    S = np.concatenate(ys)
+    best = int(np.argmax(S))
+    return SearchResult(best_pose=P_all[best], best_score=float(S[best]), poses=P_all, scores=S, codes=np.concatenate(cs),
+                        iteration=np.concatenate(its), seconds=time.perf_counter() - t0, method="bo_qucb")
+
+
+def random_search(score_fn, bounds: np.ndarray, evaluations: int, seed: int, batch: int = 256) -> SearchResult:
+    t0 = time.perf_counter()
+    rng = np.random.default_rng([int(seed), 0x5A])
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    P = lo + rng.uniform(0, 1, size=(evaluations, len(bounds))) * (hi - lo)
+    S, C = [], []
+    for i in range(0, evaluations, batch):
+        r = score_fn(P[i:i + batch])
+        S.append(r.scores)
+        C.append(r.codes)
+    S = np.concatenate(S)
+    best = int(np.argmax(S))
+    return SearchResult(best_pose=P[best], best_score=float(S[best]), poses=P, scores=S, codes=np.concatenate(C),
+                        iteration=np.zeros(len(P), int), seconds=time.perf_counter() - t0, method="random")
