@@ -11,7 +11,7 @@ from mobipi_pipeline.scans.occupancy import build_occupancy
 from mobipi_pipeline.scans.scan import capture_scan
 from mobipi_pipeline.score.kscore import CODE_COLLISION, CODE_CONE, CODE_NOT_VISIBLE, PoseScorer, ScoreConfig
 from mobipi_pipeline.score.renderers import SimRenderer
-from mobipi_pipeline.search.bayes_opt import bayes_opt_search, pose_bounds, random_search
+from mobipi_pipeline.search.bayes_opt import bayes_opt_search, cma_search, pose_bounds, random_search
 from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
 from mobipi_pipeline.sim.start_poses import sample_start_pose
 from mobipi_pipeline.sim.tasks import training_base_pose
@@ -90,3 +90,13 @@ def test_search_is_seeded_and_at_least_matches_random(setup):
     # the training-relative pose itself scores highest of the poses tried here (K_id's peak)
     goal = training_base_pose(spec, TASK)
     assert float(scorer(goal[None]).scores[0]) >= a.best_score
+
+
+def test_cma_es_comparison_is_seeded(setup):
+    spec, scorer, start, floor = setup
+    bounds = pose_bounds(floor, start[2])
+    a = cma_search(scorer, bounds, 40, seed=2)
+    b = cma_search(scorer, bounds, 40, seed=2)
+    np.testing.assert_allclose(a.poses, b.poses)
+    assert len(a.poses) == 40 and a.method == "cma_es"
+    assert (a.poses[:, 2] >= bounds[2, 0] - 1e-9).all() and (a.poses[:, 2] <= bounds[2, 1] + 1e-9).all()

@@ -106,3 +106,35 @@ def random_search(score_fn, bounds: np.ndarray, evaluations: int, seed: int, bat
     best = int(np.argmax(S))
     return SearchResult(best_pose=P[best], best_score=float(S[best]), poses=P, scores=S, codes=np.concatenate(C),
                         iteration=np.zeros(len(P), int), seconds=time.perf_counter() - t0, method="random")
+
+
+def cma_search(score_fn, bounds: np.ndarray, evaluations: int, seed: int, popsize: int = 16,
+               sigma0: float = 0.3) -> SearchResult:
+    """CMA-ES (the ``cma`` package) on the normalised box, maximising K; same budget accounting as the others."""
+    import cma
+
+    t0 = time.perf_counter()
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    d = len(bounds)
+    rng = np.random.default_rng([int(seed), 0xC3A])
+    es = cma.CMAEvolutionStrategy(rng.uniform(0.25, 0.75, d).tolist(), sigma0,
+                                  {"bounds": [0.0, 1.0], "popsize": popsize, "seed": int(seed) + 1, "verbose": -9})
+    P_all, S_all, C_all, it_all = [], [], [], []
+    it = 0
+    while len(S_all) < evaluations:
+        X = np.asarray(es.ask())
+        X = X[: evaluations - len(S_all)]
+        P = lo + np.clip(X, 0, 1) * (hi - lo)
+        r = score_fn(P)
+        if len(X) == popsize:
+            es.tell(list(X), list(-r.scores))
+        P_all.extend(P)
+        S_all.extend(r.scores)
+        C_all.extend(r.codes)
+        it_all.extend([it] * len(X))
+        it += 1
+    S = np.asarray(S_all)
+    best = int(np.argmax(S))
+    P_all = np.asarray(P_all)
+    return SearchResult(best_pose=P_all[best], best_score=float(S[best]), poses=P_all, scores=S, codes=np.asarray(C_all),
+                        iteration=np.asarray(it_all), seconds=time.perf_counter() - t0, method="cma_es")
