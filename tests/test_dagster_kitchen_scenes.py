@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_definitions_graph():
     repo = defs.get_repository_def()
     keys = {k.to_user_string() for k in repo.asset_graph.get_all_asset_keys()}
-    assert {"kitchen_scenes", "mimicgen_demos", "scene_scans", "occupancy_maps", "scene_splats"} <= keys
+    assert {"kitchen_scenes", "mimicgen_demos", "scene_scans", "occupancy_maps", "scene_splats", "dino_feature_banks"} <= keys
     checks = {c.name for c in repo.asset_graph.asset_check_keys}
     assert {"kitchen_scene_training_poses", "mimicgen_demos_replay"} <= checks
     parts = defs.resolve_assets_def("kitchen_scenes").partitions_def.get_partition_keys()
