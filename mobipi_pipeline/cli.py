@@ -200,28 +200,20 @@ def _cmd_scene(args) -> int:
             raise unknown_choice("task", args.task, TASKS)
         if args.camera not in CAMERAS:
             raise unknown_choice("camera", args.camera, CAMERAS)
+        if not (16 <= args.size <= 2048):
+            raise InputError(f"--size must be between 16 and 2048 pixels, got {args.size}")
+        if Path(args.out).suffix.lower() != ".png":
+            raise InputError(f"--out {args.out!r} must be a .png file")
     spec = scene_registry.load_scene(args.scene)
     if args.action == "write":
         from mobipi_pipeline.io.data_lake import atomic_output_dir
         from mobipi_pipeline.sim.scene_artifacts import write_scene
-        import json
 
         with atomic_output_dir(args.out) as tmp:
-            manifest = write_scene(spec, tmp)
-            (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+            write_scene(spec, tmp)
         print(f"wrote scene {spec.key} to {Path(args.out).resolve()}")
         return 0
-    from mobipi_pipeline.sim.cameras import CAMERAS
-
-    if args.task not in TASKS:
-        raise unknown_choice("task", args.task, TASKS)
-    if args.camera not in CAMERAS:
-        raise unknown_choice("camera", args.camera, CAMERAS)
-    if not (16 <= args.size <= 2048):
-        raise InputError(f"--size must be between 16 and 2048 pixels, got {args.size}")
     out = Path(args.out)
-    if out.suffix.lower() != ".png":
-        raise InputError(f"--out {args.out!r} must be a .png file")
     from mobipi_pipeline.io.data_lake import atomic_write_bytes
     from mobipi_pipeline.sim.scene_artifacts import png_bytes, render_task_view
 
@@ -291,20 +283,12 @@ def main(argv: list[str] | None = None) -> int:
             from mobipi_pipeline.profiles import get_profile
 
             os.environ["MOBIPI_PROFILE"] = get_profile(args.profile).name
-        if args.command == "scenes":
-            return _cmd_scenes(args)
-        if args.command == "scene":
-            return _cmd_scene(args)
-        if args.command == "demos":
-            return _cmd_demos(args)
-        if args.command == "scan":
-            return _cmd_scan(args)
-        if args.command == "splat":
-            return _cmd_splat(args)
-        if args.command == "occupancy":
-            return _cmd_occupancy(args)
-        ap.print_help()
-        return 2
+        commands = {"scenes": _cmd_scenes, "scene": _cmd_scene, "demos": _cmd_demos, "scan": _cmd_scan,
+                    "splat": _cmd_splat, "occupancy": _cmd_occupancy}
+        if args.command not in commands:
+            ap.print_help()
+            return 2
+        return commands[args.command](args)
     except InputError as e:
         print(f"mobipi: error: {e}", file=sys.stderr)
         return 2

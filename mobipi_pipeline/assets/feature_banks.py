@@ -5,7 +5,6 @@ import dagster as dg
 from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos
 from mobipi_pipeline.assets.partitions import task_partitions
 from mobipi_pipeline.assets.seeds import partition_seed
-from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource
 
@@ -26,9 +25,7 @@ def dino_feature_banks(context: dg.AssetExecutionContext, data_lake: DataLakeRes
 
     task = context.partition_key
     lake = data_lake.lake()
-    path = lake.path("mimicgen_demos", task) / "demos.hdf5"
-    if not path.exists():
-        raise InputError(f"mimicgen_demos partition {task} is not materialised ({path} missing)")
+    path = lake.require("mimicgen_demos", task, "demos.hdf5")
     with DemoDataset(path) as ds:
         frames = {k: np.stack(list(ds.first_frames(k).values())) for k in CAMERA_KEYS}
         names = list(ds.demo_names)

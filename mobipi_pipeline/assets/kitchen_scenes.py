@@ -22,7 +22,6 @@ def kitchen_scenes(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
     lake = data_lake.lake()
     with lake.writing(ASSET, key) as tmp:
         manifest = write_scene(spec, tmp)
-        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     out = lake.path(ASSET, key)
     images = {"topdown": (out / "topdown.png").read_bytes()}
     images.update({f"{t} ({CHECK_CAMERA})": (out / "views" / f"{t}.png").read_bytes() for t in manifest["checks"]})

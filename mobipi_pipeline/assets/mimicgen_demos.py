@@ -11,7 +11,6 @@ from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
 from mobipi_pipeline.assets.metadata import md_images
 from mobipi_pipeline.assets.partitions import task_partitions
 from mobipi_pipeline.assets.seeds import partition_seed
-from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.profiles import ALL_TASKS, get_profile
 from mobipi_pipeline.resources.data_lake import DataLakeResource
 from mobipi_pipeline.sim.layout import TRAIN_SCENES
@@ -23,13 +22,7 @@ TRAIN_SCENE_MAPPING = dg.StaticPartitionMapping({s: list(ALL_TASKS) for s in TRA
 
 
 def load_training_specs(lake, scenes) -> list[SceneSpec]:
-    specs = []
-    for s in scenes:
-        path = lake.path("kitchen_scenes", s) / "spec.json"
-        if not path.exists():
-            raise InputError(f"kitchen_scenes partition {s} is not materialised ({path} missing)")
-        specs.append(SceneSpec.load(path))
-    return specs
+    return [SceneSpec.load(lake.require("kitchen_scenes", s, "spec.json")) for s in scenes]
 
 
 def first_frame_strip(frames: list[np.ndarray], max_frames: int = 10) -> bytes:

@@ -8,7 +8,6 @@ from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
 from mobipi_pipeline.assets.metadata import md_images
 from mobipi_pipeline.assets.partitions import scene_partitions
 from mobipi_pipeline.assets.seeds import partition_seed
-from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 from mobipi_pipeline.sim.scene_spec import SceneSpec
@@ -16,18 +15,8 @@ from mobipi_pipeline.sim.scene_spec import SceneSpec
 PROFILE = get_profile()
 
 
-def _scene_spec(lake, key: str) -> SceneSpec:
-    path = lake.path("kitchen_scenes", key) / "spec.json"
-    if not path.exists():
-        raise InputError(f"kitchen_scenes partition {key} is not materialised ({path} missing)")
-    return SceneSpec.load(path)
-
-
 def _scan_dir(lake, key: str):
-    path = lake.path("scene_scans", key)
-    if not (path / "transforms.json").exists():
-        raise InputError(f"scene_scans partition {key} is not materialised ({path} missing)")
-    return path
+    return lake.require("scene_scans", key, "transforms.json").parent
 
 
 @dg.asset(partitions_def=scene_partitions, deps=[kitchen_scenes], group_name="scene_models",
@@ -42,7 +31,7 @@ def scene_scans(context: dg.AssetExecutionContext, data_lake: DataLakeResource) 
     key = context.partition_key
     profile = get_profile(data_lake.profile)
     lake = data_lake.lake()
-    spec = _scene_spec(lake, key)
+    spec = SceneSpec.load(lake.require("kitchen_scenes", key, "spec.json"))
     with lake.writing("scene_scans", key) as tmp:
         manifest = capture_scan(spec, tmp, profile.scan_positions, profile.scan_image_size,
                                 seed=partition_seed("scene_scans", key), progress=True)

@@ -138,18 +138,13 @@ def _pose_action(env, target: np.ndarray, grip: float, R_ref_base: np.ndarray | 
 
 
 def _interpolate(a: np.ndarray, b: np.ndarray, n: int) -> list[np.ndarray]:
-    """Poses from a to b (exclusive of a, inclusive of b): linear in position, yaw-slerp on the rotation."""
+    """Poses from a to b (exclusive of a, inclusive of b): linear in position, slerp on the rotation."""
     out = []
-    R_rel = a[:3, :3].T @ b[:3, :3]
-    aa = _axis_angle(R_rel)
-    ang = float(np.linalg.norm(aa))
-    axis = aa / ang if ang > 1e-9 else np.array([0.0, 0.0, 1.0])
+    aa = _axis_angle(a[:3, :3].T @ b[:3, :3])
     for k in range(1, n + 1):
         t = k / n
-        K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-        R = a[:3, :3] @ (np.eye(3) + math.sin(t * ang) * K + (1 - math.cos(t * ang)) * K @ K)
         T = np.eye(4)
-        T[:3, :3] = R
+        T[:3, :3] = a[:3, :3] @ _rotvec_matrix(t * aa)
         T[:3, 3] = (1 - t) * a[:3, 3] + t * b[:3, 3]
         out.append(T)
     return out

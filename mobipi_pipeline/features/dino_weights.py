@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from mobipi_pipeline.errors import InputError
-from mobipi_pipeline.io.data_lake import PROJECT_ROOT
+from mobipi_pipeline.io.data_lake import cache_root
 
 BACKBONE_OUTPUT = "/backbone/layernorm/Add_1_output_0"
 ONNX_INPUT_SIZE = 224
@@ -93,8 +93,7 @@ def _to_model_keys(sd: dict, model_keys: set[str]) -> dict:
 
 
 def cache_dir() -> Path:
-    env = os.environ.get("MOBIPI_CACHE")
-    return (Path(env).expanduser() if env else PROJECT_ROOT / ".cache") / "dinov2"
+    return cache_root() / "dinov2"
 
 
 def load_dinov2(local_path: str | Path | None = None, device: str = "cpu"):

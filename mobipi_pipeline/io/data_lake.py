@@ -28,6 +28,12 @@ def default_root() -> Path:
     return Path(env).expanduser().resolve() if env else PROJECT_ROOT / "data_lake"
 
 
+def cache_root() -> Path:
+    """Derived, re-creatable files (decimated meshes, converted weights): ``$MOBIPI_CACHE`` or ``<project>/.cache``."""
+    env = os.environ.get("MOBIPI_CACHE")
+    return Path(env).expanduser() if env else PROJECT_ROOT / ".cache"
+
+
 def _segments(asset: str | Sequence[str]) -> list[str]:
     segs = [asset] if isinstance(asset, str) else list(asset)
     for s in segs:
@@ -55,6 +61,13 @@ class DataLake:
 
     def exists(self, asset, partition=None) -> bool:
         return self.path(asset, partition).exists()
+
+    def require(self, asset: str, partition: str | None, name: str) -> Path:
+        """Path of ``name`` inside an upstream partition, or a clear error if it was never materialised."""
+        path = self.path(asset, partition) / name
+        if not path.exists():
+            raise InputError(f"{asset} partition {partition} is not materialised ({path} missing)")
+        return path
 
     def _tmp(self) -> Path:
         tmp = self.root / ".tmp" / uuid.uuid4().hex

@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from mobipi_pipeline.features.bank import FeatureBank, k_id, k_id_cls
 from mobipi_pipeline.sim.geometry import wrap_angle

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mobipi_pipeline.sim.geometry import camera_look_quat
+from mobipi_pipeline.sim.geometry import camera_look_quat, quat_to_mat
 
 # mobilebase0_support sits 0.70 m above the base point plus the torso lift (0.20 m at reset)
 SUPPORT_HEIGHT = 0.70 + 0.20
@@ -16,17 +16,10 @@ BASE_CAMERA_RIG = {
 FOVY_DEG = 60.0
 
 
-def _quat_mat(q) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
 def camera_in_base(camera: str) -> np.ndarray:
     pos, forward = BASE_CAMERA_RIG[camera]
     T = np.eye(4)
-    T[:3, :3] = _quat_mat(camera_look_quat(forward))
+    T[:3, :3] = quat_to_mat(camera_look_quat(forward))
     T[:3, 3] = (pos[0], pos[1], pos[2] + SUPPORT_HEIGHT)
     return T
 

@@ -61,8 +61,9 @@ def obstacle_rects(spec: SceneSpec, fixture_state: dict[str, float] | None = Non
             # robot's arm mount passes: treat it as a floor obstacle too
             q = fixture_state.get(f.joint("door").name)
             if q is not None and abs(f.joint("door").normalised(q)) >= 0.02:
-                dw = f.width - float(f.params.get("panel", 0.14))
-                rects.append(_door_rect(o, f.yaw, -f.width / 2, dw, q, left=True))
+                from mobipi_pipeline.sim.mjcf import microwave_door_width
+
+                rects.append(_door_rect(o, f.yaw, -f.width / 2, microwave_door_width(f), q, left=True))
             continue
         if f.kind not in BASE_KINDS:
             continue

@@ -61,6 +61,14 @@ def mat_to_quat(m: np.ndarray) -> tuple[float, float, float, float]:
     return tuple(float(v) for v in q)
 
 
+def quat_to_mat(q) -> np.ndarray:
+    """3x3 rotation matrix of a unit (w, x, y, z) quaternion."""
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
 def camera_look_quat(forward, up=(0.0, 0.0, 1.0)) -> tuple[float, float, float, float]:
     """Quaternion of a MuJoCo camera frame that looks along ``forward`` with image-up close to ``up``.
 

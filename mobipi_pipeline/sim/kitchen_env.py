@@ -31,7 +31,7 @@ from robosuite.models.tasks import ManipulationTask  # noqa: E402
 from robosuite.utils.log_utils import ROBOSUITE_DEFAULT_LOGGER  # noqa: E402
 
 from mobipi_pipeline.errors import InputError, unknown_choice  # noqa: E402
-from mobipi_pipeline.sim.geometry import camera_look_quat, fmt, rot2, wrap_angle  # noqa: E402
+from mobipi_pipeline.sim.geometry import camera_look_quat, fmt, rot2  # noqa: E402
 from mobipi_pipeline.sim.mjcf import scene_to_mjcf  # noqa: E402
 from mobipi_pipeline.sim.scene_spec import SceneSpec  # noqa: E402
 from mobipi_pipeline.sim.tasks import (  # noqa: E402
@@ -368,6 +368,3 @@ class KitchenTaskEnv(ManipulationEnv):
         f = size / (2 * math.tan(math.radians(fovy) / 2))
         return np.array([[f, 0, size / 2], [0, f, size / 2], [0, 0, 1.0]])
 
-
-def wrap(a):  # re-export for callers that only import the env
-    return wrap_angle(a)

@@ -12,24 +12,16 @@ import hashlib
 import os
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
-from mobipi_pipeline.io.data_lake import PROJECT_ROOT, atomic_write_bytes
+from mobipi_pipeline.io.data_lake import atomic_write_bytes, cache_root
 
 MIN_FACES = 1500
 KEEP_FRACTION = 0.2
 
 
 def cache_dir() -> Path:
-    env = os.environ.get("MOBIPI_CACHE")
-    return Path(env).expanduser() if env else PROJECT_ROOT / ".cache" / "meshes"
-
-
-def _quat_mat(q) -> np.ndarray:
-    m = np.zeros(9)
-    mujoco.mju_quat2Mat(m, np.asarray(q, dtype=np.float64))
-    return m.reshape(3, 3)
+    return cache_root() / "meshes"
 
 
 def _obj_bytes(v: np.ndarray, f: np.ndarray) -> bytes:

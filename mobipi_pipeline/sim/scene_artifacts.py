@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,7 +61,7 @@ def check_task(spec: SceneSpec, task: str, env=None) -> TaskCheck:
 
 
 def write_scene(spec: SceneSpec, out_dir: str | Path, view_size: int = 128, topdown_size: int = 256) -> dict:
-    """Write spec.json, scene.xml, topdown.png and views/<task>.png into ``out_dir``; return a manifest."""
+    """Write spec.json, scene.xml, topdown.png, views/<task>.png and manifest.json into ``out_dir``."""
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
 
     out = Path(out_dir)
@@ -84,4 +85,5 @@ def write_scene(spec: SceneSpec, out_dir: str | Path, view_size: int = 128, topd
             env.close()
         manifest["checks"][task] = {"ok": check.ok, "collision_free": check.collision_free, "contacts": check.contacts,
                                     "target_pixels": check.target_pixels, "training_pose": check.training_pose}
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return manifest

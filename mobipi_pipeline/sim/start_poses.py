@@ -67,13 +67,15 @@ def _candidates_cached(spec_json: str, task: str, c: StartPoseConstraints) -> np
 def sample_start_pose(spec: SceneSpec, task: str, seed: int, episode: int,
                       c: StartPoseConstraints = DEFAULT_CONSTRAINTS) -> np.ndarray:
     """The start pose of episode ``episode`` under ``seed`` (same inputs -> same pose)."""
+    return sample_start_poses(spec, task, seed, [episode], c)[0]
+
+
+def sample_start_poses(spec: SceneSpec, task: str, seed: int, episodes,
+                       c: StartPoseConstraints = DEFAULT_CONSTRAINTS) -> np.ndarray:
+    """Start poses (N, 3) of episodes ``range(episodes)`` (an int) or of the given episode indices."""
     cands = candidate_start_poses(spec, task, c)
     if len(cands) == 0:
         raise RuntimeError(f"scene {spec.key}, task {task}: no start pose satisfies the constraints")
-    rng = np.random.default_rng([int(seed), int(episode), 0x57A27])
-    return np.array(cands[int(rng.integers(len(cands)))])
-
-
-def sample_start_poses(spec: SceneSpec, task: str, seed: int, episodes: int,
-                       c: StartPoseConstraints = DEFAULT_CONSTRAINTS) -> np.ndarray:
-    return np.stack([sample_start_pose(spec, task, seed, e, c) for e in range(episodes)])
+    indices = range(episodes) if isinstance(episodes, int) else episodes
+    picks = [int(np.random.default_rng([int(seed), int(e), 0x57A27]).integers(len(cands))) for e in indices]
+    return np.array(cands[picks])

@@ -8,7 +8,6 @@ step budget. Every 8th view is held out for PSNR / SSIM / depth error.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
