@@ -88,6 +88,10 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--size", type=int, default=224)
     rd.add_argument("--out", required=True)
 
+    from mobipi_pipeline.cli_policy import add_policy_parser
+
+    add_policy_parser(sub, _Parser)
+
     oc = sub.add_parser("occupancy", help="2-D occupancy grid from a scan folder")
     oc.add_argument("--scan", required=True)
     oc.add_argument("--out", required=True)
@@ -275,6 +279,12 @@ def _cmd_demos(args) -> int:
     raise InputError("demos needs an action: generate, validate or export-lerobot")
 
 
+def _cmd_policy(args) -> int:
+    from mobipi_pipeline.cli_policy import cmd_policy
+
+    return cmd_policy(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
@@ -284,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
 
             os.environ["MOBIPI_PROFILE"] = get_profile(args.profile).name
         commands = {"scenes": _cmd_scenes, "scene": _cmd_scene, "demos": _cmd_demos, "scan": _cmd_scan,
-                    "splat": _cmd_splat, "occupancy": _cmd_occupancy}
+                    "splat": _cmd_splat, "occupancy": _cmd_occupancy, "policy": _cmd_policy}
         if args.command not in commands:
             ap.print_help()
             return 2

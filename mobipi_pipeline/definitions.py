@@ -13,11 +13,13 @@ os.environ.setdefault("DAGSTER_HOME", str(PROJECT_ROOT / ".dagster_home"))
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scene_training_poses, kitchen_scenes  # noqa: E402
 from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos, mimicgen_demos_replay  # noqa: E402
 from mobipi_pipeline.assets.feature_banks import dino_feature_banks  # noqa: E402
+from mobipi_pipeline.assets.policies import bet_policy, diffusion_policy, manipulation_performance  # noqa: E402
 from mobipi_pipeline.assets.scene_models import occupancy_maps, scene_scans, scene_splats  # noqa: E402
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking  # noqa: E402
 
 defs = dg.Definitions(
-    assets=[kitchen_scenes, mimicgen_demos, scene_scans, occupancy_maps, scene_splats, dino_feature_banks],
+    assets=[kitchen_scenes, mimicgen_demos, scene_scans, occupancy_maps, scene_splats, dino_feature_banks,
+            bet_policy, diffusion_policy, manipulation_performance],
     asset_checks=[kitchen_scene_training_poses, mimicgen_demos_replay],
     resources={"data_lake": DataLakeResource(), "mlflow": MlflowTracking()},
 )

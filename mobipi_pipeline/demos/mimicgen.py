@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mobipi_pipeline.demos.frames import eef_in_base, eef_pose_world, object_frame, base_frame
+from mobipi_pipeline.demos.frames import eef_pose_world, object_frame, base_frame
 from mobipi_pipeline.demos.scripted_expert import POS_SCALE, ROT_SCALE, _axis_angle, run_expert
 from mobipi_pipeline.sim.scene_spec import SceneSpec
 from mobipi_pipeline.sim.style import DEMO_STYLE_RANGE, make_style
@@ -238,25 +238,15 @@ def generate_attempt(task: str, base_spec_json: str, attempt: int, seed: int, so
 
 
 def render_observations(env, states: np.ndarray, camera_size: int = 128) -> dict[str, np.ndarray]:
-    """Observations at each recorded state: base + eye-in-hand RGB, end-effector pose in the base frame, gripper."""
-    imgs = {c: [] for c in OBS_CAMERAS}
-    eef_pos, eef_quat, grip = [], [], []
-    g_idx = env.robots[0]._ref_gripper_joint_pos_indexes["right"]
+    """Observations at each recorded state (``sim.observations.robot_observation``) stacked over time."""
+    from mobipi_pipeline.sim.observations import robot_observation
+
+    frames = []
     for s in states:
         env.sim.set_state_from_flattened(s)
         env.sim.forward()
-        views = env.render_views(OBS_CAMERAS, size=camera_size, depth=False, segmentation=False)
-        for c in OBS_CAMERAS:
-            imgs[c].append(views[c].rgb)
-        p = eef_in_base(env)
-        eef_pos.append(p[:3])
-        eef_quat.append(p[3:])
-        grip.append(np.asarray(env.sim.data.qpos[g_idx]))
-    obs = {f"{c}_image": np.asarray(v, np.uint8) for c, v in imgs.items()}
-    obs["robot0_eef_pos_base"] = np.asarray(eef_pos, np.float32)
-    obs["robot0_eef_quat_base"] = np.asarray(eef_quat, np.float32)
-    obs["robot0_gripper_qpos"] = np.asarray(grip, np.float32)
-    return obs
+        frames.append(robot_observation(env, OBS_CAMERAS, camera_size))
+    return {k: np.stack([f[k] for f in frames]) for k in frames[0]}
 
 
 # --------------------------------------------------------------------------------------------------------

@@ -85,3 +85,28 @@ class MlflowTracking(dg.ConfigurableResource):
         if uri.startswith("http"):
             return f"{uri.rstrip('/')}/#/experiments/{run.info.experiment_id}/runs/{run.info.run_id}"
         return f"mlflow run {run.info.run_id} (experiment {run.info.experiment_id}) in {uri}"
+
+
+class StepMetricLogger:
+    """Per-step metrics for an active MLflow run, sent in batches (one sqlite transaction per ``every`` steps)."""
+
+    def __init__(self, run, every: int = 200, prefix: str = ""):
+        from mlflow.tracking import MlflowClient
+
+        self.client = MlflowClient()
+        self.run_id = run.info.run_id
+        self.every, self.prefix = every, prefix
+        self.buffer: list = []
+
+    def __call__(self, step: int, metrics: dict) -> None:
+        from mlflow.entities import Metric
+
+        ts = int(time.time() * 1000)
+        self.buffer.extend(Metric(self.prefix + k, float(v), ts, int(step)) for k, v in metrics.items())
+        if len(self.buffer) >= self.every * max(1, len(metrics)):
+            self.flush()
+
+    def flush(self) -> None:
+        while self.buffer:  # MLflow caps a batch at 1,000 metrics
+            chunk, self.buffer = self.buffer[:1000], self.buffer[1000:]
+            self.client.log_batch(self.run_id, metrics=chunk)

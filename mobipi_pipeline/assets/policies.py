@@ -1,0 +1,146 @@
+"""Assets ``bet_policy`` and ``diffusion_policy`` (by task) and ``manipulation_performance`` (by task)."""
+
+import json
+import os
+
+import dagster as dg
+
+from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
+from mobipi_pipeline.assets.metadata import md_images
+from mobipi_pipeline.assets.mimicgen_demos import load_training_specs as load_scene_specs
+from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos
+from mobipi_pipeline.assets.partitions import task_partitions
+from mobipi_pipeline.assets.seeds import partition_seed
+from mobipi_pipeline.profiles import ALL_TASKS, get_profile
+from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
+from mobipi_pipeline.sim.layout import TEST_SCENES, TRAIN_SCENES
+
+PROFILE = get_profile()
+ALL_SCENE_MAPPING = dg.StaticPartitionMapping({s: list(ALL_TASKS) for s in (*TRAIN_SCENES, *TEST_SCENES)})
+
+
+def _workers() -> int:
+    return max(1, min(os.cpu_count() or 1, 16))
+
+
+def loss_curve_png(losses: list[float], title: str) -> bytes:
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3), dpi=100)
+    ax.plot(losses, lw=0.8)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("training loss")
+    ax.set_title(title)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _policy_asset(algo: str):
+    name = f"{algo}_policy"
+
+    @dg.asset(name=name, partitions_def=task_partitions, deps=[mimicgen_demos], group_name="policies",
+              code_version=f"{algo}-v1-{PROFILE.name}",
+              description=f"{'Behavior Transformer' if algo == 'bet' else 'Diffusion Policy'} trained on the task's "
+                          "demos from the fixed training pose (self-describing checkpoint folder).")
+    def _asset(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
+        import dataclasses
+
+        import mlflow as mlf
+
+        from mobipi_pipeline.policies.config import preset, with_steps
+        from mobipi_pipeline.policies.data import load_training_data
+        from mobipi_pipeline.policies.pipeline import train_and_save
+        from mobipi_pipeline.resources.mlflow_tracking import StepMetricLogger
+
+        task = context.partition_key
+        profile = get_profile(data_lake.profile)
+        lake = data_lake.lake()
+        demos = lake.require("mimicgen_demos", task, "demos.hdf5")
+        cfg = with_steps(preset(algo, profile.policy_size), profile.policy_train_steps)
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, seed=partition_seed(name, task)))
+        data = load_training_data(demos, cfg.encoder.cameras)
+        context.log.info(f"{task}: {algo} ({profile.policy_size}) on {len(data.demo_names)} demos, "
+                         f"{data.num_frames} frames, {cfg.train.steps} steps")
+        with mlflow.start_run("policies", run_name=f"{algo} {task}", context=context,
+                              tags={"profile": profile.name, "task": task, "algo": algo}) as run:
+            mlf.log_params({"algo": algo, "task": task, "size": profile.policy_size, "steps": cfg.train.steps,
+                            "batch_size": cfg.train.batch_size, "demos": len(data.demo_names)})
+            logger = StepMetricLogger(run)
+            with lake.writing(name, task) as tmp:
+                summary = train_and_save(cfg, data, tmp / "checkpoint", on_step=logger, progress=True)
+            logger.flush()
+            mlf.log_metrics({k: v for k, v in summary.items() if isinstance(v, (int, float))})
+            url = mlflow.run_url(run)
+        ckpt = lake.path(name, task) / "checkpoint"
+        losses = json.loads((ckpt / "policy.json").read_text())["losses_every_10"]
+        return dg.MaterializeResult(metadata={
+            "path": dg.MetadataValue.path(str(ckpt)), "steps": summary["steps"], "device": summary["device"],
+            "train_seconds": summary["seconds"], "steps_per_second": summary["steps_per_second"],
+            "loss_first": round(summary["loss_first"], 5), "loss_last": round(summary["loss_last"], 5),
+            "demos": summary["demos"], "frames": summary["frames"], "mlflow_run": url,
+            "loss_curve": md_images({"training loss (every 10th step)": loss_curve_png(losses, f"{algo} {task}")}, 420)})
+
+    return _asset
+
+
+bet_policy = _policy_asset("bet")
+diffusion_policy = _policy_asset("diffusion")
+POLICY_ASSETS = {"bet": bet_policy, "diffusion": diffusion_policy}
+
+
+@dg.asset(partitions_def=task_partitions, group_name="policies", code_version=f"performance-v1-{PROFILE.name}",
+          deps=[POLICY_ASSETS[PROFILE.policy_algo], dg.AssetDep(kitchen_scenes, partition_mapping=ALL_SCENE_MAPPING)],
+          description="The profile's policy at its training pose, under N(0, sigma^2) base-pose noise (phi fit) "
+                      "and at the training-relative pose of the test scenes; per-episode records as parquet.")
+def manipulation_performance(context: dg.AssetExecutionContext, data_lake: DataLakeResource,
+                             mlflow: MlflowTracking) -> dg.MaterializeResult:
+    import mlflow as mlf
+
+    from mobipi_pipeline.evaluation.performance import measure_performance
+    from mobipi_pipeline.evaluation.rollout import write_records
+
+    task = context.partition_key
+    profile = get_profile(data_lake.profile)
+    lake = data_lake.lake()
+    algo = profile.policy_algo
+    ckpt = lake.require(f"{algo}_policy", task, "checkpoint/policy.json").parent
+    train_specs = load_scene_specs(lake, profile.train_scenes)
+    test_specs = load_scene_specs(lake, profile.test_scenes)
+    with mlflow.start_run("manipulation_performance", run_name=f"{algo} {task}", context=context,
+                          tags={"profile": profile.name, "task": task, "algo": algo}) as run:
+        records, summary, png = measure_performance(
+            ckpt, task, train_specs, test_specs, profile.feasibility_sigmas, profile.feasibility_episodes,
+            profile.eval_episodes * profile.eval_seeds, seed=partition_seed("manipulation_performance", task),
+            workers=_workers())
+        with lake.writing("manipulation_performance", task) as tmp:
+            write_records(records, tmp / "records.parquet")
+            (tmp / "feasibility.png").write_bytes(png)
+            (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        for row in summary["sweep"]:
+            mlf.log_metric("success", row["successes"] / row["episodes"], step=int(round(row["sigma"] * 100)))
+        mlf.log_metrics({k: v for k, v in {"phi": summary["fit"]["phi"], "gamma": summary["fit"]["gamma"],
+                                           "success_training_pose": summary["success_training_pose"],
+                                           "success_test_scenes": summary["success_test_scenes"]}.items()
+                         if v is not None})
+        mlf.log_artifact(str(lake.path("manipulation_performance", task) / "feasibility.png"))
+        url = mlflow.run_url(run)
+    table = "| sigma | success | episodes |\n|---|---|---|\n" + "\n".join(
+        f"| {r['sigma']:.2f} | {r['successes'] / r['episodes']:.2f} | {r['episodes']} |" for r in summary["sweep"])
+    fit = summary["fit"]
+    numbers = {"success_training_pose": summary["success_training_pose"],
+               "success_test_scenes": summary["success_test_scenes"], "phi": fit["phi"], "gamma": fit["gamma"],
+               "c0": fit["c0"]}
+    return dg.MaterializeResult(metadata={
+        "path": dg.MetadataValue.path(str(lake.path("manipulation_performance", task))), "algo": algo,
+        **{k: float(v) for k, v in numbers.items() if v is not None}, "phi_defined": fit["phi"] is not None,
+        "episodes": len(records), "sweep": dg.MetadataValue.md(table), "mlflow_run": url,
+        "feasibility_plot": md_images({"S(sigma) and fit": png}, 420)})

@@ -1,0 +1,177 @@
+"""Rollout evaluator: ``evaluate(checkpoint, task, scene, base_poses, seeds) -> per-episode records``.
+
+Episodes run in ``spawn`` worker processes (MuJoCo/EGL break under fork), one torch thread each; every worker
+loads the checkpoint and builds each scene's env once. A record: task, scene, episode index, seed, base pose,
+whether the start pose collides, success, steps, final fixture state (JSON), seconds, and a video path when
+videos are asked for. The policy is sampled with a generator seeded by the episode seed, so a record depends
+only on (checkpoint, scene, pose, seed).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mobipi_pipeline.errors import InputError
+
+_CACHE: dict = {}
+
+
+@dataclass(frozen=True)
+class Episode:
+    index: int
+    scene_json: str
+    scene: str
+    pose: tuple[float, float, float]
+    seed: int
+    extra: tuple = ()
+
+
+def _worker_init():
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _policy(path: str, task: str, device: str):
+    key = ("policy", path, device)
+    if key not in _CACHE:
+        from mobipi_pipeline.policies.checkpoint import load_policy
+
+        _CACHE[key] = load_policy(path, task=task, device=device)
+    return _CACHE[key]
+
+
+def _env(scene_json: str, task: str, size: int):
+    key = ("env", hash(scene_json), task, size)
+    if key not in _CACHE:
+        from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+        from mobipi_pipeline.sim.scene_spec import SceneSpec
+
+        for k in [k for k in _CACHE if k[0] == "env"]:
+            _CACHE.pop(k).close()  # one env at a time per worker
+        _CACHE[key] = KitchenTaskEnv(SceneSpec.from_json(scene_json), task, camera_names=(), use_camera_obs=False,
+                                     camera_size=size)
+    return _CACHE[key]
+
+
+def run_episode(checkpoint: str, task: str, ep: Episode, max_steps: int | None, video_dir: str | None,
+                device: str = "cpu") -> dict:
+    from mobipi_pipeline.policies.runner import PolicyRunner
+    from mobipi_pipeline.sim.observations import robot_observation
+
+    t0 = time.perf_counter()
+    policy = _policy(checkpoint, task, device)
+    size = int(policy.meta.get("camera_size", policy.cfg.encoder.image_size))
+    env = _env(ep.scene_json, task, size)
+    env.reset_episode(ep.seed, base_pose=np.asarray(ep.pose))
+    collides = bool(env.base_pose_collides(np.asarray(ep.pose)))
+    runner = PolicyRunner(policy, device)
+    runner.reset(ep.seed, env.episode_info)
+    horizon = int(max_steps or env.task.horizon)
+    frames = []
+    success, steps = False, 0
+    for steps in range(1, horizon + 1):
+        obs = robot_observation(env, policy.cameras, size)
+        if video_dir:
+            frames.append(np.concatenate([obs[f"{c}_image"] for c in policy.cameras], axis=1))
+        env.step_arm(runner.act(obs))
+        if env._check_success():
+            success = True
+            break
+    video = None
+    if video_dir:
+        video = str(write_video(frames, Path(video_dir) / f"{task}_{ep.scene}_ep{ep.index:04d}_seed{ep.seed}.mp4"))
+    rec = {"task": task, "scene": ep.scene, "episode": ep.index, "seed": ep.seed,
+           "base_x": float(ep.pose[0]), "base_y": float(ep.pose[1]), "base_yaw": float(ep.pose[2]),
+           "start_collision": collides, "success": bool(success), "steps": int(steps),
+           "final_state": json.dumps({k: round(v, 5) for k, v in env.fixture_state().items()}, sort_keys=True),
+           "episode_info": json.dumps(env.episode_info, sort_keys=True), "seconds": time.perf_counter() - t0,
+           "video": video}
+    rec.update(dict(ep.extra))
+    return rec
+
+
+def write_video(frames, path: Path, fps: int = 20) -> Path:
+    import cv2
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    h, w = frames[0].shape[:2]
+    vw = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    for f in frames:
+        vw.write(np.ascontiguousarray(f[..., ::-1]))
+    vw.release()
+    tmp.replace(path)
+    return path
+
+
+def _run(args):
+    return run_episode(*args)
+
+
+def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, max_steps: int | None = None,
+             video_dir=None, extra=None, progress: bool = True, device: str = "cpu") -> list[dict]:
+    """One record per (pose, seed) pair, in input order. ``scene``: a key or a ``SceneSpec`` (or a list of
+    either, one per episode); ``extra``: optional per-episode dicts merged into the records; ``device``: where
+    each worker runs the policy (``cpu`` or ``cuda``)."""
+    from tqdm import tqdm
+
+    from mobipi_pipeline.policies.checkpoint import read_policy_meta
+    from mobipi_pipeline.scene_registry import load_scene
+
+    checkpoint = str(Path(checkpoint).expanduser().resolve())
+    meta = read_policy_meta(checkpoint)
+    if meta["task"] != task:
+        raise InputError(f"checkpoint {checkpoint} is a {meta['task']!r} policy, not {task!r}")
+    poses = np.asarray(base_poses, dtype=float).reshape(-1, 3)
+    seeds = np.broadcast_to(np.asarray(seeds, dtype=np.int64), (len(poses),))
+    scenes = scene if isinstance(scene, (list, tuple)) else [scene] * len(poses)
+    if len(scenes) != len(poses):
+        raise InputError(f"{len(scenes)} scenes for {len(poses)} base poses")
+    specs = {}
+    eps = []
+    for i, (p, s, sc) in enumerate(zip(poses, seeds, scenes)):
+        if isinstance(sc, str):
+            specs.setdefault(sc, load_scene(sc))
+            spec = specs[sc]
+        else:
+            spec = sc
+        eps.append(Episode(i, spec.to_json(), spec.key, tuple(map(float, p)), int(s),
+                           tuple(sorted((extra[i] if extra else {}).items()))))
+    jobs = [(checkpoint, task, e, max_steps, None if video_dir is None else str(video_dir), device) for e in eps]
+    bar = tqdm(total=len(jobs), desc=f"eval {task}", unit="ep", disable=not progress)
+    records = []
+    if workers > 1:
+        # group by scene so each worker rebuilds its env rarely
+        order = sorted(range(len(jobs)), key=lambda i: (eps[i].scene, i))
+        with mp.get_context("spawn").Pool(workers, initializer=_worker_init) as pool:
+            for rec in pool.imap_unordered(_run, [jobs[i] for i in order], chunksize=1):
+                records.append(rec)
+                bar.update(1)
+                bar.set_postfix(success=f"{np.mean([r['success'] for r in records]):.0%}")
+    else:
+        for j in jobs:
+            records.append(_run(j))
+            bar.update(1)
+    bar.close()
+    return sorted(records, key=lambda r: r["episode"])
+
+
+def write_records(records: list[dict], path) -> Path:
+    """Records as a parquet table, written atomically."""
+    import pandas as pd
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    pd.DataFrame.from_records(records).to_parquet(tmp, index=False)
+    tmp.replace(path)
+    return path

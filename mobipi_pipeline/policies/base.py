@@ -1,0 +1,60 @@
+"""What every policy shares: the observation encoder, the normalisers, and the encode/predict interface.
+
+Shapes: ``encode`` takes images ``{camera: (N, H, W, 3) uint8}`` and raw low-dim ``(N, 15)`` and returns
+features ``(N, D)``; ``predict`` takes features ``(B, obs_horizon, D)`` and returns actions
+``(B, action_horizon, 7)`` in the env's units (OSC deltas and gripper, each in [-1, 1]).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from mobipi_pipeline.policies.config import ACTION_DIM, PolicyConfig
+from mobipi_pipeline.policies.encoder import ObservationEncoder
+from mobipi_pipeline.policies.normalizer import Normalizer
+
+
+class Policy(nn.Module):
+    algo: str = ""
+
+    def __init__(self, cfg: PolicyConfig, task: str, action_norm: Normalizer, lowdim_norm: Normalizer):
+        super().__init__()
+        self.cfg = cfg
+        self.task = task
+        self.action_norm = action_norm
+        self.lowdim_norm = lowdim_norm
+        self.encoder = ObservationEncoder(cfg.encoder)
+        self.action_dim = ACTION_DIM
+
+    @property
+    def obs_horizon(self) -> int:
+        return self.cfg.obs_horizon
+
+    @property
+    def action_horizon(self) -> int:
+        return self.cfg.action_horizon
+
+    @property
+    def n_action_steps(self) -> int:
+        return getattr(self.cfg, "n_action_steps", self.cfg.action_horizon)
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        return self.cfg.encoder.cameras
+
+    def encode(self, images: dict[str, torch.Tensor], lowdim: torch.Tensor, generator=None) -> torch.Tensor:
+        return self.encoder(images, self.lowdim_norm.normalize(lowdim), generator)
+
+    def loss(self, feats: torch.Tensor, actions: torch.Tensor, valid: torch.Tensor,
+             generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+        """feats (B, To, D); actions (B, Ta, 7) raw; valid (B, Ta) bool -> loss, metrics."""
+        raise NotImplementedError
+
+    @torch.no_grad()
+    def predict(self, feats: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        raise NotImplementedError
+
+    # which window of actions a training sample covers, relative to the current frame
+    action_offset: int = 0
+    train_action_horizon: int = 1

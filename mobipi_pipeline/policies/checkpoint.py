@@ -1,0 +1,88 @@
+"""Self-describing policy checkpoints: a folder with ``policy.json`` (format, algorithm, task, config, the
+normalisation statistics, the training data and summary) and ``weights.pt`` (the state dict; the EMA weights
+for Diffusion Policy). Written to a temp folder and renamed, so a crash never leaves half a checkpoint."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import uuid
+from pathlib import Path
+
+import torch
+
+from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.policies.config import config_from_dict, config_to_dict
+from mobipi_pipeline.policies.normalizer import Normalizer
+
+FORMAT = "mobipi-policy/1"
+
+
+class CheckpointError(InputError):
+    """A checkpoint folder is missing, malformed, or for another task."""
+
+
+def build_policy(cfg, task: str, action_norm: Normalizer, lowdim_norm: Normalizer):
+    if cfg.algo == "bet":
+        from mobipi_pipeline.policies.bet import BeTPolicy
+
+        return BeTPolicy(cfg, task, action_norm, lowdim_norm)
+    from mobipi_pipeline.policies.diffusion import DiffusionPolicy
+
+    return DiffusionPolicy(cfg, task, action_norm, lowdim_norm)
+
+
+def save_policy(policy, out_dir: str | Path, extra: dict | None = None) -> Path:
+    out = Path(out_dir).expanduser().resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp-{uuid.uuid4().hex[:8]}")
+    tmp.mkdir()
+    try:
+        meta = {"format": FORMAT, "algo": policy.algo, "task": policy.task, "config": config_to_dict(policy.cfg),
+                "action_norm": policy.action_norm.to_dict(), "lowdim_norm": policy.lowdim_norm.to_dict(),
+                **(extra or {})}
+        (tmp / "policy.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
+        torch.save(state, tmp / "weights.pt")
+        if out.exists():
+            shutil.rmtree(out)
+        tmp.rename(out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return out
+
+
+def read_policy_meta(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_dir():
+        raise CheckpointError(f"checkpoint {path} is not a folder (expected policy.json and weights.pt inside)")
+    for name in ("policy.json", "weights.pt"):
+        if not (path / name).is_file():
+            raise CheckpointError(f"checkpoint {path} has no {name}")
+    try:
+        meta = json.loads((path / "policy.json").read_text())
+    except json.JSONDecodeError as e:
+        raise CheckpointError(f"checkpoint {path}/policy.json is not valid JSON: {e}") from e
+    if meta.get("format") != FORMAT:
+        raise CheckpointError(f"checkpoint {path}: format {meta.get('format')!r}, expected {FORMAT!r}")
+    return meta
+
+
+def load_policy(path: str | Path, task: str | None = None, device: str | torch.device = "cpu"):
+    """Load a checkpoint folder; ``task`` (when given) must be the task the policy was trained for."""
+    path = Path(path).expanduser()
+    meta = read_policy_meta(path)
+    if task is not None and meta["task"] != task:
+        raise CheckpointError(f"checkpoint {path} is a {meta['task']!r} policy, not {task!r}")
+    try:
+        cfg = config_from_dict(meta["config"])
+        policy = build_policy(cfg, meta["task"], Normalizer.from_dict(meta["action_norm"]),
+                              Normalizer.from_dict(meta["lowdim_norm"]))
+        state = torch.load(path / "weights.pt", map_location="cpu", weights_only=True)
+        policy.load_state_dict(state)
+    except Exception as e:  # a truncated, foreign or mismatched weights file: say which checkpoint, and why
+        why = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise CheckpointError(f"checkpoint {path} cannot be loaded: {why}") from e
+    policy.meta = meta
+    return policy.to(device).eval()

@@ -1,0 +1,124 @@
+"""Issue 4's end-to-end policy experiment without Dagster (for a GPU machine that has no Dagster/MLflow):
+MimicGen demos -> policy training -> manipulation performance, with the same library calls, seeds and
+data-lake layout as the assets ``mimicgen_demos``, ``<algo>_policy`` and ``manipulation_performance``.
+
+    python scripts/policy_experiment.py --profile small --tasks close_drawer turn_on_stove --stage demos
+    python scripts/policy_experiment.py --profile small --tasks close_drawer turn_on_stove --stage train
+    python scripts/policy_experiment.py --profile small --tasks close_drawer turn_on_stove --stage eval --out DIR
+
+Each stage skips what already exists in the data lake; a summary JSON per stage goes to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mobipi_pipeline.assets.seeds import partition_seed  # noqa: E402  (plain module: no Dagster import)
+from mobipi_pipeline.io.data_lake import DataLake  # noqa: E402
+from mobipi_pipeline.profiles import get_profile  # noqa: E402
+from mobipi_pipeline.sim.layout import scene_for_key  # noqa: E402
+
+
+def demos(lake, profile, task, workers):
+    from mobipi_pipeline.demos.dataset import write_dataset
+    from mobipi_pipeline.demos.mimicgen import generate_demos
+
+    path = lake.path("mimicgen_demos", task) / "demos.hdf5"
+    if path.exists():
+        return {"task": task, "skipped": True}
+    specs = [scene_for_key(k) for k in profile.train_scenes]
+    seed = partition_seed("mimicgen_demos", task)
+    rep = generate_demos(task, specs, profile.demos_per_task, seed=seed, workers=workers,
+                         camera_size=profile.camera_size, progress=True)
+    with lake.writing("mimicgen_demos", task) as tmp:
+        write_dataset(tmp / "demos.hdf5", task, rep.episodes, camera_size=profile.camera_size,
+                      extra_attrs={"generator": "mobipi mimicgen", "seed": seed})
+    return {"task": task, "demos": rep.successes, "attempts": rep.attempts, "seconds": round(rep.seconds, 1),
+            "workers": workers}
+
+
+def train(lake, profile, task, algo, device, steps=None):
+    from mobipi_pipeline.policies.config import preset, with_steps
+    from mobipi_pipeline.policies.data import load_training_data
+    from mobipi_pipeline.policies.pipeline import train_and_save
+
+    name = f"{algo}_policy"
+    if (lake.path(name, task) / "checkpoint" / "policy.json").exists():
+        return {"task": task, "skipped": True}
+    cfg = with_steps(preset(algo, profile.policy_size), steps or profile.policy_train_steps)
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, seed=partition_seed(name, task)))
+    t = time.perf_counter()
+    data = load_training_data(lake.require("mimicgen_demos", task, "demos.hdf5"), cfg.encoder.cameras)
+    load_s = time.perf_counter() - t
+    with lake.writing(name, task) as tmp:
+        summary = train_and_save(cfg, data, tmp / "checkpoint", device=device, progress=True)
+    return {"task": task, "algo": algo, "load_seconds": round(load_s, 1), **summary}
+
+
+def evaluate_task(lake, profile, task, algo, workers, device, out: Path):
+    from mobipi_pipeline.evaluation.performance import measure_performance
+    from mobipi_pipeline.evaluation.rollout import write_records
+
+    ckpt = lake.require(f"{algo}_policy", task, "checkpoint/policy.json").parent
+    t = time.perf_counter()
+    records, summary, png = measure_performance(
+        ckpt, task, [scene_for_key(k) for k in profile.train_scenes], [scene_for_key(k) for k in profile.test_scenes],
+        profile.feasibility_sigmas, profile.feasibility_episodes, profile.eval_episodes * profile.eval_seeds,
+        seed=partition_seed("manipulation_performance", task), workers=workers, device=device)
+    summary["seconds"] = round(time.perf_counter() - t, 1)
+    summary["env_steps"] = int(sum(r["steps"] for r in records))
+    out.mkdir(parents=True, exist_ok=True)
+    write_records(records, out / f"records_{task}.parquet")
+    (out / f"feasibility_{task}.png").write_bytes(png)
+    return summary
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--profile", default="small")
+    ap.add_argument("--tasks", nargs="+", required=True)
+    ap.add_argument("--algo", default=None)
+    ap.add_argument("--stage", choices=["demos", "train", "train-one", "eval"], required=True)
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--eval-device", default="cpu")
+    ap.add_argument("--steps", type=int, default=None)
+    ap.add_argument("--out", default="policy_experiment_out")
+    a = ap.parse_args()
+    profile = get_profile(a.profile)
+    algo = a.algo or profile.policy_algo
+    lake = DataLake(None)
+    lake = DataLake(lake.root / profile.name)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    res = []
+    if a.stage == "demos":
+        res = [demos(lake, profile, t, a.workers) for t in a.tasks]
+    elif a.stage == "train-one":
+        res = [train(lake, profile, a.tasks[0], algo, a.device, a.steps)]
+    elif a.stage == "train":  # every task at once on the one device, one process each
+        procs = [subprocess.Popen([sys.executable, __file__, "--profile", a.profile, "--tasks", t, "--algo", algo,
+                                   "--stage", "train-one", "--device", a.device, "--out", str(out / f"train_{t}")]
+                                  + (["--steps", str(a.steps)] if a.steps else [])) for t in a.tasks]
+        codes = [p.wait() for p in procs]
+        res = [json.loads((out / f"train_{t}" / "train-one.json").read_text())[0] for t, c in zip(a.tasks, codes) if c == 0]
+        if any(codes):
+            print(f"training exit codes {codes}", file=sys.stderr)
+    else:
+        res = [evaluate_task(lake, profile, t, algo, a.workers, a.eval_device, out) for t in a.tasks]
+    (out / f"{a.stage}.json").write_text(json.dumps(res, indent=2) + "\n")
+    print(json.dumps(res, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,182 @@
+"""BeT and Diffusion Policy on tiny real demos: overfitting, checkpoints, the rollout evaluator, feasibility."""
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from mobipi_pipeline.cli import main
+from mobipi_pipeline.demos.dataset import write_dataset
+from mobipi_pipeline.demos.mimicgen import generate_demos
+from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.evaluation.feasibility import fit_feasibility, perturbed_poses
+from mobipi_pipeline.evaluation.rollout import evaluate, write_records
+from mobipi_pipeline.policies.checkpoint import CheckpointError, load_policy, save_policy
+from mobipi_pipeline.policies.config import preset, with_steps
+from mobipi_pipeline.policies.data import load_training_data
+from mobipi_pipeline.policies.runner import PolicyRunner
+from mobipi_pipeline.policies.train import train_policy
+from mobipi_pipeline.sim.tasks import training_base_pose
+
+SIZE = 48
+
+
+@pytest.fixture(scope="module")
+def demo_file(scenes, tmp_path_factory):
+    rep = generate_demos("close_drawer", [scenes("train-0")], num=2, seed=3, camera_size=SIZE, progress=False,
+                         num_sources=1)
+    return write_dataset(tmp_path_factory.mktemp("pol") / "drawer.hdf5", "close_drawer", rep.episodes, camera_size=SIZE)
+
+
+@pytest.fixture(scope="module")
+def trained(demo_file, tmp_path_factory):
+    out = {}
+    root = tmp_path_factory.mktemp("ckpt")
+    for algo in ("bet", "diffusion"):
+        cfg = with_steps(preset(algo, "tiny"), 300)
+        data = load_training_data(demo_file, cfg.encoder.cameras, mask=None)
+        res = train_policy(cfg, data, device="cpu", progress=False)
+        path = save_policy(res.policy, root / algo, extra={"camera_size": SIZE})
+        out[algo] = (res, path, data)
+    return out
+
+
+@pytest.mark.parametrize("algo", ["bet", "diffusion"])
+def test_policy_overfits_saves_and_reloads_bit_identically(trained, algo):
+    res, path, data = trained[algo]
+    losses = np.asarray(res.losses)
+    assert len(losses) == 300
+    assert losses[-30:].mean() < 0.5 * losses[:30].mean(), (losses[:30].mean(), losses[-30:].mean())
+    again = load_policy(path, task="close_drawer")
+    for k, v in res.policy.state_dict().items():
+        assert torch.equal(v.cpu(), again.state_dict()[k]), k
+    meta = json.loads((path / "policy.json").read_text())
+    assert meta["algo"] == algo and meta["task"] == "close_drawer" and len(meta["action_norm"]["low"]) == 7
+    B = 3
+    feats = torch.randn(B, again.obs_horizon, again.encoder.out_dim)
+    a1 = res.policy.predict(feats, torch.Generator().manual_seed(5))
+    a2 = again.predict(feats, torch.Generator().manual_seed(5))
+    assert a1.shape == (B, again.action_horizon, 7) and torch.equal(a1, a2)
+    assert a1.abs().max() <= 1.0 + 1e-6
+    # the runner: one 7-D action per call from a real observation, same actions for the same seed
+    obs = {f"{c}_image": data.images[c][0] for c in again.cameras}
+    obs.update({"robot0_eef_pos_base": data.lowdim[0, :3], "robot0_eef_quat_base": data.lowdim[0, 3:7],
+                "robot0_gripper_qpos": data.lowdim[0, 7:9]})
+    runs = []
+    for _ in range(2):
+        r = PolicyRunner(again)
+        r.reset(7)
+        runs.append(np.stack([r.act(obs) for _ in range(5)]))
+    assert runs[0].shape == (5, 7) and np.array_equal(runs[0], runs[1])
+
+
+def test_policy_reproduces_training_actions_better_than_their_mean(trained):
+    """In-distribution: predicted first actions track the demo's actions (not just their average)."""
+    _, path, data = trained["bet"]
+    pol = load_policy(path)
+    idx = np.arange(0, data.num_frames, 5)
+    errs, base = [], []
+    g = torch.Generator().manual_seed(0)
+    mean = data.actions.mean(0)
+    for i in idx:
+        s = data.starts[data.starts <= i].max()
+        o = np.clip(np.arange(i - pol.obs_horizon + 1, i + 1), s, None)
+        f = pol.encode({c: torch.as_tensor(data.images[c][o]) for c in pol.cameras}, torch.as_tensor(data.lowdim[o]))
+        a = pol.predict(f[None], g)[0, 0].numpy()
+        errs.append(np.abs(a - data.actions[i]).mean())
+        base.append(np.abs(mean - data.actions[i]).mean())
+    assert np.mean(errs) < 0.6 * np.mean(base)
+
+
+def test_evaluator_one_record_per_pose_and_deterministic(trained, scenes, tmp_path):
+    _, path, _ = trained["diffusion"]
+    spec = scenes("train-0")
+    pose = training_base_pose(spec, "close_drawer")
+    poses = [pose, pose + [0.05, -0.03, 0.1], pose + [-0.04, 0.02, -0.05]]
+    a = evaluate(path, "close_drawer", spec, poses, [4, 5, 6], workers=2, max_steps=12, progress=False)
+    b = evaluate(path, "close_drawer", spec, poses, [4, 5, 6], workers=1, max_steps=12, progress=False,
+                 video_dir=tmp_path / "videos")
+    assert [r["episode"] for r in a] == [0, 1, 2] and [r["seed"] for r in a] == [4, 5, 6]
+    for ra, rb in zip(a, b):
+        for k in ("success", "steps", "final_state", "base_x", "base_y", "base_yaw", "start_collision"):
+            assert ra[k] == rb[k], k
+        assert ra["steps"] == 12 and not ra["success"]
+    assert a[1]["base_x"] == pytest.approx(poses[1][0])
+    assert all((tmp_path / "videos").glob("*.mp4")) and len(list((tmp_path / "videos").glob("*.mp4"))) == 3
+    df = pd.read_parquet(write_records(a, tmp_path / "r.parquet"))
+    assert len(df) == 3 and set(["success", "steps", "final_state", "base_x"]) <= set(df.columns)
+
+
+def test_feasibility_fit_recovers_gamma():
+    sig = np.arange(0, 0.31, 0.05)
+    n = np.full(len(sig), 1000.0)
+    fit = fit_feasibility(sig, 0.8 * np.exp(-10 * sig) * n, n)
+    assert fit.gamma == pytest.approx(10.0, rel=0.05) and fit.c0 == pytest.approx(0.8, rel=0.05)
+    assert fit.phi == pytest.approx(math.log(2) / 10, rel=0.05)
+    # sampled counts with zero-success tails: the likelihood fit still lands near the truth
+    rng = np.random.default_rng(0)
+    n = np.full(len(sig), 40.0)
+    k = rng.binomial(40, 0.8 * np.exp(-20 * sig)).astype(float)
+    assert (k == 0).any()
+    assert fit_feasibility(sig, k, n).gamma == pytest.approx(20.0, rel=0.35)
+    assert fit_feasibility(sig, np.zeros(len(sig)), n).gamma == math.inf
+    with pytest.raises(InputError):
+        fit_feasibility(sig, n + 1, n)
+
+
+def test_perturbed_poses_are_seeded_and_scaled():
+    p = np.array([1.0, 2.0, 0.5])
+    a, b = perturbed_poses(p, 0.1, 400, 3), perturbed_poses(p, 0.1, 400, 3)
+    assert np.array_equal(a, b) and np.std(a - p, axis=0) == pytest.approx([0.1] * 3, rel=0.15)
+    assert np.array_equal(perturbed_poses(p, 0.0, 3, 3), np.tile(p, (3, 1)))
+
+
+def test_bad_checkpoints_get_clear_errors(trained, tmp_path, capsys):
+    _, path, _ = trained["bet"]
+    with pytest.raises(CheckpointError, match="not a folder"):
+        load_policy(tmp_path / "nope")
+    with pytest.raises(CheckpointError, match="'close_drawer' policy, not 'turn_on_stove'"):
+        load_policy(path, task="turn_on_stove")
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "policy.json").write_text("{not json")
+    (broken / "weights.pt").write_bytes(b"")
+    with pytest.raises(CheckpointError, match="not valid JSON"):
+        load_policy(broken)
+    (broken / "policy.json").write_text((path / "policy.json").read_text())
+    with pytest.raises(CheckpointError, match="cannot be loaded"):
+        load_policy(broken)
+    assert main(["policy", "eval", "--checkpoint", str(path), "--task", "turn_on_stove", "--scene", "train-0",
+                 "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "turn_on_stove" in err
+    assert main(["policy", "eval", "--checkpoint", str(tmp_path / "nope"), "--task", "close_drawer", "--scene",
+                 "train-0", "--episodes", "1"]) == 2
+    assert main(["policy", "train", "--algo", "gpt", "--demos", "x.hdf5", "--out", str(tmp_path / "o")]) == 2
+    assert main(["policy", "train", "--algo", "bet", "--demos", str(tmp_path / "missing.hdf5"),
+                 "--out", str(tmp_path / "o")]) == 2
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_train_logs_to_mlflow_and_eval_writes_records(demo_file, tmp_path, tmp_lake, capsys):
+    out = tmp_path / "ckpt"
+    assert main(["policy", "train", "--algo", "diffusion", "--demos", str(demo_file), "--out", str(out),
+                 "--steps", "6", "--size", "tiny", "--device", "cpu"]) == 0
+    text = capsys.readouterr().out
+    assert "trained diffusion for close_drawer: 6 steps" in text and "MLflow: mlflow run" in text
+    import mlflow
+    from mlflow.tracking import MlflowClient
+
+    mlflow.set_tracking_uri(f"sqlite:///{tmp_lake / 'mlflow' / 'mlflow.db'}")
+    run_id = text.split("MLflow: mlflow run ")[1].split()[0]
+    hist = MlflowClient().get_metric_history(run_id, "loss")
+    assert sorted(m.step for m in hist) == list(range(6))
+    records = tmp_path / "rec.parquet"
+    assert main(["policy", "eval", "--checkpoint", str(out), "--task", "close_drawer", "--scene", "train-0",
+                 "--episodes", "2", "--perturb", "0.05", "--max-steps", "4", "--out", str(records)]) == 0
+    assert "success 0/2" in capsys.readouterr().out
+    df = pd.read_parquet(records)
+    assert len(df) == 2 and (df["sigma"] == 0.05).all() and (df["steps"] == 4).all()
