@@ -91,6 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     from mobipi_pipeline.cli_policy import add_policy_parser
 
     add_policy_parser(sub, _Parser)
+    from mobipi_pipeline.cli_search import add_search_parsers
+
+    add_search_parsers(sub, _Parser)
 
     oc = sub.add_parser("occupancy", help="2-D occupancy grid from a scan folder")
     oc.add_argument("--scan", required=True)
@@ -285,6 +288,18 @@ def _cmd_policy(args) -> int:
     return cmd_policy(args)
 
 
+def _cmd_bank(args) -> int:
+    from mobipi_pipeline.cli_search import cmd_bank
+
+    return cmd_bank(args)
+
+
+def _cmd_search(args) -> int:
+    from mobipi_pipeline.cli_search import cmd_search
+
+    return cmd_search(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
@@ -294,7 +309,8 @@ def main(argv: list[str] | None = None) -> int:
 
             os.environ["MOBIPI_PROFILE"] = get_profile(args.profile).name
         commands = {"scenes": _cmd_scenes, "scene": _cmd_scene, "demos": _cmd_demos, "scan": _cmd_scan,
-                    "splat": _cmd_splat, "occupancy": _cmd_occupancy, "policy": _cmd_policy}
+                    "splat": _cmd_splat, "occupancy": _cmd_occupancy, "policy": _cmd_policy,
+                    "bank": _cmd_bank, "search": _cmd_search}
         if args.command not in commands:
             ap.print_help()
             return 2

@@ -14,12 +14,13 @@ from mobipi_pipeline.assets.kitchen_scenes import kitchen_scene_training_poses, 
 from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos, mimicgen_demos_replay  # noqa: E402
 from mobipi_pipeline.assets.feature_banks import dino_feature_banks  # noqa: E402
 from mobipi_pipeline.assets.policies import bet_policy, diffusion_policy, manipulation_performance  # noqa: E402
+from mobipi_pipeline.assets.pose_search import pose_optimisation_runs  # noqa: E402
 from mobipi_pipeline.assets.scene_models import occupancy_maps, scene_scans, scene_splats  # noqa: E402
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking  # noqa: E402
 
 defs = dg.Definitions(
     assets=[kitchen_scenes, mimicgen_demos, scene_scans, occupancy_maps, scene_splats, dino_feature_banks,
-            bet_policy, diffusion_policy, manipulation_performance],
+            bet_policy, diffusion_policy, manipulation_performance, pose_optimisation_runs],
     asset_checks=[kitchen_scene_training_poses, mimicgen_demos_replay],
     resources={"data_lake": DataLakeResource(), "mlflow": MlflowTracking()},
 )

@@ -100,3 +100,21 @@ def test_cma_es_comparison_is_seeded(setup):
     np.testing.assert_allclose(a.poses, b.poses)
     assert len(a.poses) == 40 and a.method == "cma_es"
     assert (a.poses[:, 2] >= bounds[2, 0] - 1e-9).all() and (a.poses[:, 2] <= bounds[2, 1] + 1e-9).all()
+
+
+def test_search_run_summary_and_plots(setup, tmp_path):
+    """The run wrapper: summary, history and the three plots (PNG). The acceptance item "closer to the
+    training-relative pose than the median random valid pose" is not met yet on this tiny setup (see NOTES)."""
+    from mobipi_pipeline.search.pipeline import random_valid_distances, run_search
+
+    spec, scorer, start, floor = setup
+    run = run_search(scorer, spec, TASK, seed=3, n_init=24, iterations=2, batch=3)
+    for name in ("topdown", "best_so_far", "renders"):
+        assert run.plots[name][:8] == b"\x89PNG\r\n\x1a\n", name
+        (tmp_path / f"{name}.png").write_bytes(run.plots[name])
+    s = run.summary()
+    assert s["evaluations"] == 30 and s["best_score"] == run.result.best_score > 0 and len(s["chosen_pose"]) == 3
+    assert sum(s["codes"].values()) == int((run.result.codes < 0).sum())
+    assert abs(s["distance_cm"] - 100 * np.linalg.norm(run.result.best_pose[:2] - run.training_pose[:2])) < 0.06
+    rand = random_valid_distances(scorer, spec, TASK, n=10, seed=0)
+    assert len(rand) == 10 and (rand > 0).all()

@@ -44,8 +44,12 @@ class FeatureBank:
                            [self.phrases[i] for i in keep], [self.demo_names[i] for i in keep])
 
     def save(self, path: Path) -> None:
+        """Write atomically (temp file, then rename)."""
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.tmp")
         torch.save({k: getattr(self, k) for k in ("task", "mean", "basis", "dense", "cls_mean", "cls", "phrases",
-                                                 "demo_names")}, path)
+                                                 "demo_names")}, tmp)
+        tmp.replace(path)
 
     @classmethod
     def load(cls, path: Path) -> "FeatureBank":

@@ -1,0 +1,97 @@
+"""Asset ``pose_optimisation_runs`` (by task x scene): the seeded Mobi-pi pose searches of one task in one
+scene (seeds inside, from the profile), with their histories, plots and one MLflow run per search."""
+
+import json
+
+import dagster as dg
+
+from mobipi_pipeline.assets.feature_banks import dino_feature_banks
+from mobipi_pipeline.assets.metadata import md_images
+from mobipi_pipeline.assets.partitions import scene_partitions, task_partitions
+from mobipi_pipeline.assets.scene_models import occupancy_maps, scene_splats
+from mobipi_pipeline.assets.seeds import partition_seed
+from mobipi_pipeline.profiles import get_profile
+from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
+
+PROFILE = get_profile()
+task_scene_partitions = dg.MultiPartitionsDefinition({"scene": scene_partitions, "task": task_partitions})
+BY_TASK = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="task")
+BY_SCENE = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="scene")
+
+
+def search_seeds(task: str, scene: str, n: int) -> list[int]:
+    return [partition_seed("pose_optimisation_runs", task, scene, str(i)) % 100_000 for i in range(n)]
+
+
+@dg.asset(partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v1-{PROFILE.name}",
+          deps=[dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
+                dg.AssetDep(scene_splats, partition_mapping=BY_SCENE),
+                dg.AssetDep(occupancy_maps, partition_mapping=BY_SCENE)],
+          description="Seeded BoTorch pose searches (K(p) on splat renders) from seeded start poses; histories, "
+                      "top-down maps, best-so-far curves and render strips.")
+def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResource,
+                           mlflow: MlflowTracking) -> dg.MaterializeResult:
+    import mlflow as mlf
+    import numpy as np
+
+    from mobipi_pipeline.features.bank import FeatureBank
+    from mobipi_pipeline.features.dense import DenseDino
+    from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.scans.occupancy import OccupancyGrid
+    from mobipi_pipeline.scene_registry import load_scene
+    from mobipi_pipeline.search.pipeline import make_scorer, run_search
+    from mobipi_pipeline.sim.scene_spec import SceneSpec
+    from mobipi_pipeline.sim.start_poses import sample_start_pose
+
+    keys = context.partition_key.keys_by_dimension
+    task, scene = keys["task"], keys["scene"]
+    profile = get_profile(data_lake.profile)
+    lake = data_lake.lake()
+    bank = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
+    splat_dir = lake.require("scene_splats", scene, "splat.json").parent
+    occ = OccupancyGrid.from_npz(lake.require("occupancy_maps", scene, "occupancy.npz"))
+    spec_path = lake.path("kitchen_scenes", scene) / "spec.json"
+    spec = SceneSpec.load(spec_path) if spec_path.exists() else load_scene(scene)
+    dino = DenseDino(load_dinov2())
+    runs = []
+    with mlflow.start_run("pose_optimisation_runs", run_name=f"{task} {scene}", context=context,
+                          tags={"profile": profile.name, "task": task, "scene": scene}) as parent:
+        with lake.writing("pose_optimisation_runs", context.partition_key) as tmp:
+            for seed in search_seeds(task, scene, profile.eval_seeds):
+                start = sample_start_pose(spec, task, seed=seed, episode=0)
+                scorer = make_scorer(spec, task, splat_dir, occ, bank, start, dino=dino)
+                run = run_search(scorer, spec, task, seed, "bo", profile.search_init, profile.search_iterations,
+                                 profile.search_batch)
+                s = run.summary()
+                context.log.info(f"{task} {scene} seed {seed}: score {s['best_score']:.3f}, {s['distance_cm']} cm, "
+                                 f"{s['yaw_error_deg']} deg, {s['evaluations']} evaluations, {s['seconds']} s")
+                r = run.result
+                np.savez_compressed(tmp / f"history_seed{seed}.npz", poses=r.poses, scores=r.scores, codes=r.codes,
+                                    iteration=r.iteration, start=run.start_pose, training=run.training_pose)
+                for name, png in run.plots.items():
+                    (tmp / f"{name}_seed{seed}.png").write_bytes(png)
+                with mlflow.start_run("pose_optimisation_runs", run_name=f"{task} {scene} seed {seed}",
+                                      context=context, nested=True, tags={"seed": str(seed)}):
+                    mlf.log_params({"seed": seed, "init": profile.search_init, "iterations": profile.search_iterations,
+                                    "batch": profile.search_batch, "method": r.method})
+                    mlf.log_metrics({"best_score": s["best_score"], "distance_cm": s["distance_cm"],
+                                     "yaw_error_deg": s["yaw_error_deg"], "evaluations": s["evaluations"],
+                                     "seconds": s["seconds"]})
+                    for name in run.plots:
+                        mlf.log_artifact(str(tmp / f"{name}_seed{seed}.png"))
+                runs.append(s)
+            (tmp / "runs.json").write_text(json.dumps(runs, indent=2) + "\n")
+        url = mlflow.run_url(parent)
+    out = lake.path("pose_optimisation_runs", context.partition_key)
+    first = runs[0]["seed"]
+    return dg.MaterializeResult(metadata={
+        "path": dg.MetadataValue.path(str(out)), "searches": len(runs),
+        "chosen_poses": dg.MetadataValue.json({str(r["seed"]): r["chosen_pose"] for r in runs}),
+        "median_distance_cm": float(np.median([r["distance_cm"] for r in runs])),
+        "median_yaw_error_deg": float(np.median([r["yaw_error_deg"] for r in runs])),
+        "best_score": float(max(r["best_score"] for r in runs)),
+        "evaluations": int(sum(r["evaluations"] for r in runs)),
+        "wall_seconds": float(round(sum(r["seconds"] for r in runs), 2)), "mlflow_run": url,
+        "plots": md_images({f"top-down map (seed {first})": (out / f"topdown_seed{first}.png").read_bytes(),
+                            "best so far": (out / f"best_so_far_seed{first}.png").read_bytes(),
+                            "best (top) and worst renders": (out / f"renders_seed{first}.png").read_bytes()}, 480)})

@@ -1,0 +1,109 @@
+"""One pose search end to end: a scene's splat, occupancy grid and a task's feature bank -> the seeded start
+pose, the scorer, the search (BO, random or CMA-ES), the chosen pose's distance to the training-relative pose
+(known in simulation) and the plots. Used by the ``pose_optimisation_runs`` asset and ``mobipi search``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mobipi_pipeline.errors import InputError, unknown_choice
+from mobipi_pipeline.score.kscore import PoseScorer, ScoreConfig
+from mobipi_pipeline.search.bayes_opt import SearchResult, bayes_opt_search, cma_search, pose_bounds, random_search
+from mobipi_pipeline.search.plots import best_so_far_plot, pose_distance, render_strip, topdown_map
+
+METHODS = ("bo", "random", "cma")
+
+
+@dataclass
+class SearchRun:
+    task: str
+    scene: str
+    seed: int
+    start_pose: np.ndarray
+    training_pose: np.ndarray
+    result: SearchResult
+    plots: dict[str, bytes] = field(default_factory=dict)
+
+    @property
+    def distance(self) -> tuple[float, float]:
+        pos, yaw = pose_distance(self.result.best_pose[:3], self.training_pose)
+        return float(pos), float(yaw)
+
+    def summary(self) -> dict:
+        pos, yaw = self.distance
+        r = self.result
+        return {"task": self.task, "scene": self.scene, "seed": self.seed, "method": r.method,
+                "chosen_pose": [round(float(v), 4) for v in r.best_pose], "best_score": r.best_score,
+                "distance_cm": round(100 * pos, 1), "yaw_error_deg": round(float(np.degrees(yaw)), 1),
+                "evaluations": int(len(r.scores)), "seconds": round(r.seconds, 2),
+                "start_pose": [round(float(v), 4) for v in self.start_pose],
+                "training_pose": [round(float(v), 4) for v in self.training_pose],
+                "codes": {str(c): int((r.codes == c).sum()) for c in (-3, -2, -1)}}
+
+
+def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=None, render_size: int = 224,
+                backend: str = "auto", config: ScoreConfig | None = None) -> PoseScorer:
+    from mobipi_pipeline.features.dense import DenseDino
+    from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.score.renderers import SplatRenderer
+    from mobipi_pipeline.splats.model import load_splat
+
+    if bank.task != task:
+        raise InputError(f"feature bank is for task {bank.task!r}, not {task!r}")
+    params, meta = load_splat(Path(splat_dir))
+    renderer = SplatRenderer(params, meta["labels"], size=render_size, backend=backend)
+    target = spec.targets[task]
+    if target not in renderer.label_names:
+        raise InputError(f"splat {splat_dir} has no label {target!r} (the target of {task} in {spec.key})")
+    dino = dino or DenseDino(load_dinov2(), device=renderer.device)
+    return PoseScorer(bank, renderer, dino, occupancy, start_pose, target, config=config, floor_rect=occupancy.floor)
+
+
+def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo", n_init: int = 64,
+               iterations: int = 4, batch: int = 5, start_pose=None, plots: bool = True, progress=None) -> SearchRun:
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    if method not in METHODS:
+        raise unknown_choice("search method", method, METHODS)
+    start = np.asarray(scorer.start if start_pose is None else start_pose, float)
+    bounds = pose_bounds(scorer.floor, float(start[2]))
+    budget = n_init + iterations * batch
+    if method == "bo":
+        res = bayes_opt_search(scorer, bounds, n_init, iterations, batch, seed, progress=progress)
+    elif method == "random":
+        res = random_search(scorer, bounds, budget, seed)
+    else:
+        res = cma_search(scorer, bounds, budget, seed)
+    run = SearchRun(task, spec.key, int(seed), start, training_base_pose(spec, task), res)
+    if plots:
+        run.plots = {
+            "topdown": topdown_map(scorer.occ, res.poses, res.codes, run.training_pose, start, res.best_pose,
+                                   title=f"{task} in {spec.key}, seed {seed}: {len(res.scores)} evaluations"),
+            "best_so_far": best_so_far_plot(res.scores, res.poses, run.training_pose, title=f"{task} in {spec.key}"),
+            "renders": render_strip(scorer.renderer, res.poses, res.scores),
+        }
+    return run
+
+
+def random_valid_distances(scorer: PoseScorer, spec, task: str, n: int, seed: int) -> np.ndarray:
+    """Distances (m) to the training-relative pose of ``n`` random poses that pass the cone and collision
+    checks and see the target: the baseline the search must beat."""
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    rng = np.random.default_rng([int(seed), 0x7A1])
+    bounds = pose_bounds(scorer.floor, float(scorer.start[2]))
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    goal = training_base_pose(spec, task)
+    out = []
+    for _ in range(50):
+        P = lo + rng.uniform(0, 1, (256, len(bounds))) * (hi - lo)
+        P = P[scorer.cheap_codes(P) == 0]
+        if len(P):
+            r = scorer(P)
+            out.extend(pose_distance(P[r.codes >= 0], goal)[0])
+        if len(out) >= n:
+            break
+    return np.asarray(out[:n])
