@@ -94,8 +94,22 @@ def main():
     ap.add_argument("--eval-device", default="cpu")
     ap.add_argument("--steps", type=int, default=None)
     ap.add_argument("--out", default="policy_experiment_out")
+    ap.add_argument("--demos", type=int, default=None, help="override: demos per task")
+    ap.add_argument("--size", default=None, help="override: policy size preset")
+    ap.add_argument("--episodes-per-sigma", type=int, default=None, help="override: feasibility episodes per sigma")
+    ap.add_argument("--sigmas", type=float, nargs="+", default=None, help="override: feasibility sigmas")
+    ap.add_argument("--test-episodes", type=int, default=None, help="override: episodes per test scene")
+    ap.add_argument("--name", default=None, help="data-lake profile folder for a run with overrides")
     a = ap.parse_args()
     profile = get_profile(a.profile)
+    over = {k: v for k, v in {"demos_per_task": a.demos, "policy_size": a.size,
+                              "feasibility_episodes": a.episodes_per_sigma,
+                              "feasibility_sigmas": tuple(a.sigmas) if a.sigmas else None}.items() if v is not None}
+    if a.test_episodes is not None:
+        over.update(eval_episodes=a.test_episodes, eval_seeds=1)
+    if over:
+        profile = dataclasses.replace(profile, name=a.name or f"{profile.name}-custom", **over)
+        print(f"profile {profile.name}: {a.profile} with {over}")
     algo = a.algo or profile.policy_algo
     lake = DataLake(None)
     lake = DataLake(lake.root / profile.name)
@@ -107,9 +121,12 @@ def main():
     elif a.stage == "train-one":
         res = [train(lake, profile, a.tasks[0], algo, a.device, a.steps)]
     elif a.stage == "train":  # every task at once on the one device, one process each
-        procs = [subprocess.Popen([sys.executable, __file__, "--profile", a.profile, "--tasks", t, "--algo", algo,
-                                   "--stage", "train-one", "--device", a.device, "--out", str(out / f"train_{t}")]
-                                  + (["--steps", str(a.steps)] if a.steps else [])) for t in a.tasks]
+        fwd = ["--profile", a.profile, "--device", a.device]
+        for flag, v in (("--steps", a.steps), ("--demos", a.demos), ("--size", a.size), ("--name", a.name)):
+            if v is not None:
+                fwd += [flag, str(v)]
+        procs = [subprocess.Popen([sys.executable, __file__, *fwd, "--tasks", t, "--algo", algo, "--stage", "train-one",
+                                   "--out", str(out / f"train_{t}")]) for t in a.tasks]
         codes = [p.wait() for p in procs]
         res = [json.loads((out / f"train_{t}" / "train-one.json").read_text())[0] for t, c in zip(a.tasks, codes) if c == 0]
         if any(codes):

@@ -45,8 +45,9 @@ class OccupancyGrid:
         inside = (ij[..., 0] >= 0) & (ij[..., 0] < self.occupied.shape[1]) & (ij[..., 1] >= 0) & (ij[..., 1] < self.occupied.shape[0])
         return ij[..., 0].clip(0, self.occupied.shape[1] - 1), ij[..., 1].clip(0, self.occupied.shape[0] - 1), inside
 
-    def is_free(self, x, y, yaw, margin: float = 0.0, floor_margin: float = 0.0) -> np.ndarray:
-        """Vectorised footprint check: arrays x, y, yaw (broadcast) -> bool array."""
+    def is_free(self, x, y, yaw, margin: float = 0.0, floor_margin: float = 0.0, arm: bool = True) -> np.ndarray:
+        """Vectorised footprint check: arrays x, y, yaw (broadcast) -> bool array. ``arm=False`` checks the
+        base box only (not the tucked arm's box in the 1.0-1.6 m band)."""
         x, y, yaw = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float), np.asarray(yaw, float))
         shape = x.shape
         x, y, yaw = x.reshape(-1), y.reshape(-1), yaw.reshape(-1)
@@ -54,10 +55,12 @@ class OccupancyGrid:
         base_front = FOOTPRINT_OFFSET[0] + FOOTPRINT_HALF[0] + margin
         half_y = FOOTPRINT_HALF[1] + margin
         base = self._box_samples(back, base_front, -half_y, half_y)
+        arm_check = arm
         arm = self._box_samples(base_front, ARM_FRONT + margin, -ARM_HALF_WIDTH - margin, ARM_HALF_WIDTH + margin)
         free = np.ones(len(x), bool)
         fx0, fy0, fx1, fy1 = self.floor
-        for samples, grid, check_floor in ((base, self.occupied, True), (arm, self.occupied_high, False)):
+        bands = ((base, self.occupied, True), (arm, self.occupied_high, False))
+        for samples, grid, check_floor in (bands if arm_check else bands[:1]):
             c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
             wx = x[:, None] + c * samples[None, :, 0] - s * samples[None, :, 1]
             wy = y[:, None] + s * samples[None, :, 0] + c * samples[None, :, 1]

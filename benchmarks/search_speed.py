@@ -1,0 +1,113 @@
+"""Pose-search speed: K(p) evaluations per second at batch sizes 1, 64 and 512 (splat render + DINO + K_id for
+the poses that pass the cheap checks), and the wall time of whole searches (the profile's budget, and with
+--paper the paper's 2,500 + 100 x 5).
+
+    .venv/bin/python benchmarks/search_speed.py [--scene test-1] [--task turn_on_stove] [--paper]
+
+Speed depends on the number of Gaussians, the render size and the bank size, not on how well the splat was
+trained, so the splat here is initialised from a fresh scan's point cloud (no training) and the bank holds
+``--bank`` copies of the scene's training-pose views (the paper's bank: 300 demos). Runs on the GPU
+(gsplat, bf16 DINO) when CUDA is present, else on the CPU (torch rasteriser, fp32 DINO).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scene", default="test-1")
+    ap.add_argument("--task", default="turn_on_stove")
+    ap.add_argument("--scan-positions", type=int, default=60)
+    ap.add_argument("--scan-size", type=int, default=128)
+    ap.add_argument("--bank", type=int, default=300)
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 512])
+    ap.add_argument("--profile", default="smoke", help="profile whose search budget is timed")
+    ap.add_argument("--paper", action="store_true", help="also time one paper-budget search (2,500 + 100 x 5)")
+    a = ap.parse_args()
+    import numpy as np
+    import torch
+
+    from mobipi_pipeline.features.bank import build_bank
+    from mobipi_pipeline.features.dense import DenseDino
+    from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.profiles import get_profile
+    from mobipi_pipeline.scans.nerfstudio_format import read_scan
+    from mobipi_pipeline.scans.occupancy import build_occupancy
+    from mobipi_pipeline.scans.scan import capture_scan
+    from mobipi_pipeline.scene_registry import load_scene
+    from mobipi_pipeline.score.kscore import PoseScorer
+    from mobipi_pipeline.score.renderers import SplatRenderer
+    from mobipi_pipeline.search.pipeline import run_search
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+    from mobipi_pipeline.sim.start_poses import sample_start_pose
+    from mobipi_pipeline.sim.tasks import training_base_pose
+    from mobipi_pipeline.splats.model import init_params
+
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, GPU: {gpu or 'none'}")
+    spec = load_scene(a.scene)
+    t = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        capture_scan(spec, Path(tmp), a.scan_positions, a.scan_size, seed=0)
+        scan = read_scan(Path(tmp))
+        pts = dict(np.load(Path(tmp) / "points.npz"))
+    occ = build_occupancy(scan)
+    params = {k: v.detach() for k, v in init_params(pts["xyz"], pts["rgb"], pts["labels"], len(scan.label_names)).items()}
+    print(f"scan {a.scan_positions * 4} views at {a.scan_size}^2 -> {len(pts['xyz'])} Gaussians "
+          f"({time.perf_counter() - t:.0f} s)")
+    env = KitchenTaskEnv(spec, a.task, camera_names=[])
+    env.reset_episode(0)
+    v = env.render_views(["agentview_left", "agentview_right"], 128, depth=False, segmentation=False)
+    env.close()
+    dino = DenseDino(load_dinov2())
+    frames = {f"{c}_image": np.repeat(v[c].rgb[None], a.bank, 0) for c in ("agentview_left", "agentview_right")}
+    bank = build_bank(frames, dino, a.task, "bench", dim=128)
+    renderer = SplatRenderer(params, scan.label_names, size=224)
+    start = sample_start_pose(spec, a.task, seed=0, episode=0)
+    scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], floor_rect=occ.floor)
+    goal = training_base_pose(spec, a.task)
+    rng = np.random.default_rng(0)
+
+    def sync():
+        if gpu:
+            torch.cuda.synchronize()
+
+    print(f"\nK(p) evaluations/s (render 224^2 x 2 cameras, bank {a.bank} x 2 cameras, backend {renderer.device}):")
+    for b in a.batches:
+        near = goal + rng.normal(0, [0.3, 0.3, 0.3], size=(b, 3))  # poses that mostly pass the cheap checks
+        scorer(near[: min(b, 4)])
+        sync()
+        reps = max(1, min(20, 2048 // b)) if gpu else max(1, min(3, 64 // b))
+        t = time.perf_counter()
+        passed = 0
+        for _ in range(reps):
+            r = scorer(near)
+            passed += int((r.codes != -3).sum() - (r.codes == -2).sum())
+        sync()
+        dt = time.perf_counter() - t
+        print(f"  batch {b:4d}: {reps * b / dt:10.1f} evaluations/s ({passed / (reps * b):.0%} rendered)")
+    prof = get_profile(a.profile)
+    budgets = [(f"{prof.name} profile", prof.search_init, prof.search_iterations, prof.search_batch)]
+    if a.paper:
+        budgets.append(("paper budget", 2500, 100, 5))
+    print("\nwhole searches (BoTorch qUCB, seed 0):")
+    for label, n_init, iters, batch in budgets:
+        t = time.perf_counter()
+        run = run_search(scorer, spec, a.task, seed=0, method="bo", n_init=n_init, iterations=iters, batch=batch,
+                         plots=False)
+        sync()
+        print(f"  {label}: {n_init} + {iters} x {batch} = {len(run.result.scores)} evaluations in "
+              f"{time.perf_counter() - t:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
