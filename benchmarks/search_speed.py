@@ -61,7 +61,7 @@ def main() -> None:
         scan = read_scan(Path(tmp))
         pts = dict(np.load(Path(tmp) / "points.npz"))
     occ = build_occupancy(scan)
-    params = {k: v.detach() for k, v in init_params(pts["xyz"], pts["rgb"], pts["labels"], len(scan.label_names)).items()}
+    params = {k: v.detach() for k, v in init_params(pts["xyz"], pts["rgb"], pts["label"], len(scan.label_names)).items()}
     print(f"scan {a.scan_positions * 4} views at {a.scan_size}^2 -> {len(pts['xyz'])} Gaussians "
           f"({time.perf_counter() - t:.0f} s)")
     env = KitchenTaskEnv(spec, a.task, camera_names=[])

@@ -31,6 +31,8 @@ class Episode:
     pose: tuple[float, float, float]
     seed: int
     extra: tuple = ()
+    start: tuple | None = None          # mobile episode: drive from here to ``pose`` first
+    occupancy: str | None = None        # occupancy.npz to plan on (mobile episodes)
 
 
 def _worker_init():
@@ -71,8 +73,16 @@ def run_episode(checkpoint: str, task: str, ep: Episode, max_steps: int | None, 
     policy = _policy(checkpoint, task, device)
     size = int(policy.meta.get("camera_size", policy.cfg.encoder.image_size))
     env = _env(ep.scene_json, task, size)
-    env.reset_episode(ep.seed, base_pose=np.asarray(ep.pose))
-    collides = bool(env.base_pose_collides(np.asarray(ep.pose)))
+    nav = {}
+    if ep.start is None:
+        env.reset_episode(ep.seed, base_pose=np.asarray(ep.pose))
+        collides = bool(env.base_pose_collides(np.asarray(ep.pose)))
+    else:
+        env.reset_episode(ep.seed, base_pose=np.asarray(ep.start))
+        nav = navigate(env, ep)
+        collides = nav["nav_collision"]
+        if nav["nav_unreachable"]:  # an unreachable choice is a failed episode, not a skipped one
+            return _record(task, ep, env, collides, False, 0, None, t0, nav)
     runner = PolicyRunner(policy, device)
     runner.reset(ep.seed, env.episode_info)
     horizon = int(max_steps or env.task.horizon)
@@ -89,12 +99,40 @@ def run_episode(checkpoint: str, task: str, ep: Episode, max_steps: int | None, 
     video = None
     if video_dir:
         video = str(write_video(frames, Path(video_dir) / f"{task}_{ep.scene}_ep{ep.index:04d}_seed{ep.seed}.mp4"))
+    return _record(task, ep, env, collides, success, steps, video, t0, nav)
+
+
+def navigate(env, ep: Episode) -> dict:
+    """Plan on the occupancy grid from the start pose to the chosen pose and drive there."""
+    from mobipi_pipeline.nav.drive import drive
+    from mobipi_pipeline.nav.planner import Unreachable, plan_path
+
+    key = ("occ", ep.occupancy)
+    if key not in _CACHE:
+        from mobipi_pipeline.scans.occupancy import OccupancyGrid
+
+        _CACHE[key] = OccupancyGrid.from_npz(Path(ep.occupancy))
+    out = {"start_x": ep.start[0], "start_y": ep.start[1], "start_yaw": ep.start[2], "nav_unreachable": False,
+           "nav_collision": False, "nav_steps": 0, "nav_length": 0.0}
+    try:
+        plan = plan_path(_CACHE[key], np.asarray(ep.start), np.asarray(ep.pose))
+    except Unreachable as e:
+        p = env.base_pose()
+        out.update(nav_unreachable=True, nav_error=str(e), reached_x=p[0], reached_y=p[1], reached_yaw=p[2])
+        return out
+    r = drive(env, plan.waypoints)
+    out.update(nav_collision=r.collided, nav_steps=r.steps, nav_length=plan.length, reached_x=float(r.reached[0]),
+               reached_y=float(r.reached[1]), reached_yaw=float(r.reached[2]), nav_position_error=r.position_error)
+    return out
+
+
+def _record(task, ep, env, collides, success, steps, video, t0, nav) -> dict:
     rec = {"task": task, "scene": ep.scene, "episode": ep.index, "seed": ep.seed,
            "base_x": float(ep.pose[0]), "base_y": float(ep.pose[1]), "base_yaw": float(ep.pose[2]),
            "start_collision": collides, "success": bool(success), "steps": int(steps),
            "final_state": json.dumps({k: round(v, 5) for k, v in env.fixture_state().items()}, sort_keys=True),
            "episode_info": json.dumps(env.episode_info, sort_keys=True), "seconds": time.perf_counter() - t0,
-           "video": video}
+           "video": video, **nav}
     rec.update(dict(ep.extra))
     return rec
 
@@ -118,10 +156,13 @@ def _run(args):
 
 
 def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, max_steps: int | None = None,
-             video_dir=None, extra=None, progress: bool = True, device: str = "cpu") -> list[dict]:
+             video_dir=None, extra=None, progress: bool = True, device: str = "cpu", start_poses=None,
+             occupancy=None) -> list[dict]:
     """One record per (pose, seed) pair, in input order. ``scene``: a key or a ``SceneSpec`` (or a list of
     either, one per episode); ``extra``: optional per-episode dicts merged into the records; ``device``: where
-    each worker runs the policy (``cpu`` or ``cuda``)."""
+    each worker runs the policy (``cpu`` or ``cuda``). With ``start_poses`` (one per episode) and ``occupancy``
+    (an occupancy.npz, or a list of them, one per episode) the robot first navigates from the start pose to the
+    base pose on the grid, and the policy starts wherever the drive ended."""
     from tqdm import tqdm
 
     from mobipi_pipeline.policies.checkpoint import read_policy_meta
@@ -144,8 +185,10 @@ def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, 
             spec = specs[sc]
         else:
             spec = sc
+        st = None if start_poses is None else tuple(map(float, np.asarray(start_poses[i], float)[:3]))
+        occ = occupancy[i] if isinstance(occupancy, (list, tuple)) else occupancy
         eps.append(Episode(i, spec.to_json(), spec.key, tuple(map(float, p)), int(s),
-                           tuple(sorted((extra[i] if extra else {}).items()))))
+                           tuple(sorted((extra[i] if extra else {}).items())), st, None if occ is None else str(occ)))
     jobs = [(checkpoint, task, e, max_steps, None if video_dir is None else str(video_dir), device) for e in eps]
     bar = tqdm(total=len(jobs), desc=f"eval {task}", unit="ep", disable=not progress)
     records = []

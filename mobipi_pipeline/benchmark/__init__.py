@@ -1,0 +1,1 @@
+"""The mobilization benchmark: placement methods, mobile episodes, reports."""

@@ -1,0 +1,200 @@
+"""Registered placement methods: each picks a base pose for a task in a scene from a start pose.
+
+``mobipi`` (the pose search on the splat), its ablations (without K_id / K_obj / K_col, CLS vectors instead of
+dense descriptors, the policy's own encoder instead of DINO), and the baselines ``policy_default`` and
+``policy_perturb_5cm`` (the training-relative pose, known in simulation: the upper references),
+``nav_to_object`` (a fixed stand-off in front of the target located from the splat's label channel, facing
+it; not policy-aware) and ``random_valid`` (a random collision-free pose with the target in view).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from mobipi_pipeline.errors import unknown_choice
+from mobipi_pipeline.score.kscore import ScoreConfig
+
+NAV_STANDOFF = (0.55, 0.65, 0.75, 0.9, 1.1)   # metres from the target's centre, tried in order
+
+
+@dataclass
+class MethodContext:
+    task: str
+    spec: object
+    start_pose: np.ndarray
+    seed: int
+    occupancy: object
+    splat_dir: Path
+    bank: object = None                 # FeatureBank (dense + CLS) of the task's demos
+    bank_frames: dict | None = None     # the demos' first frames (for banks of other extractors)
+    dino: object = None
+    policy_checkpoint: Path | None = None
+    search_budget: tuple[int, int, int] = (64, 4, 5)
+    render_size: int = 224
+    cache: dict = field(default_factory=dict)
+
+
+@dataclass
+class Placement:
+    pose: np.ndarray
+    info: dict = field(default_factory=dict)
+
+
+METHODS: dict[str, Callable[[MethodContext], Placement]] = {}
+ABLATIONS = ("mobipi_no_kid", "mobipi_no_kobj", "mobipi_no_kcol", "mobipi_cls", "mobipi_policy_encoder")
+
+
+def register(name: str):
+    def deco(fn):
+        METHODS[name] = fn
+        return fn
+    return deco
+
+
+def choose(name: str, ctx: MethodContext) -> Placement:
+    if name not in METHODS:
+        raise unknown_choice("placement method", name, METHODS)
+    return METHODS[name](ctx)
+
+
+def _renderer(ctx: MethodContext):
+    if "renderer" not in ctx.cache:
+        from mobipi_pipeline.score.renderers import SplatRenderer
+        from mobipi_pipeline.splats.model import load_splat
+
+        params, meta = load_splat(Path(ctx.splat_dir))
+        ctx.cache["renderer"] = SplatRenderer(params, meta["labels"], size=ctx.render_size)
+        ctx.cache["splat_params"] = params
+    return ctx.cache["renderer"]
+
+
+def _search(ctx: MethodContext, config: ScoreConfig, dino=None, bank=None) -> Placement:
+    from mobipi_pipeline.score.kscore import PoseScorer
+    from mobipi_pipeline.search.pipeline import run_search
+
+    renderer = _renderer(ctx)
+    scorer = PoseScorer(bank or ctx.bank, renderer, dino or ctx.dino, ctx.occupancy, ctx.start_pose,
+                        ctx.spec.targets[ctx.task], config=config, floor_rect=ctx.occupancy.floor)
+    n_init, iters, batch = ctx.search_budget
+    run = run_search(scorer, ctx.spec, ctx.task, ctx.seed, "bo", n_init, iters, batch, plots=False)
+    return Placement(np.asarray(run.result.best_pose[:3]), {"score": run.result.best_score,
+                                                            "evaluations": int(len(run.result.scores)),
+                                                            "search_seconds": run.result.seconds})
+
+
+@register("mobipi")
+def mobipi(ctx):
+    return _search(ctx, ScoreConfig())
+
+
+@register("mobipi_no_kid")
+def mobipi_no_kid(ctx):
+    return _search(ctx, ScoreConfig(use_kid=False))
+
+
+@register("mobipi_no_kobj")
+def mobipi_no_kobj(ctx):
+    return _search(ctx, ScoreConfig(use_kobj=False))
+
+
+@register("mobipi_no_kcol")
+def mobipi_no_kcol(ctx):
+    return _search(ctx, ScoreConfig(use_kcol=False))
+
+
+@register("mobipi_cls")
+def mobipi_cls(ctx):
+    return _search(ctx, ScoreConfig(descriptor="cls"))
+
+
+@register("mobipi_policy_encoder")
+def mobipi_policy_encoder(ctx):
+    from mobipi_pipeline.benchmark.policy_features import PolicyEncoderFeatures
+    from mobipi_pipeline.features.bank import build_bank
+    from mobipi_pipeline.policies.checkpoint import load_policy
+
+    if "policy_features" not in ctx.cache:
+        feats = PolicyEncoderFeatures(load_policy(ctx.policy_checkpoint, task=ctx.task))
+        dim = min(128, feats.trunk.pool.proj.in_channels)
+        ctx.cache["policy_features"] = feats
+        ctx.cache["policy_bank"] = build_bank(ctx.bank_frames, feats, ctx.task, ctx.bank.phrases[0], dim=dim,
+                                              demo_names=ctx.bank.demo_names)
+    return _search(ctx, ScoreConfig(), dino=ctx.cache["policy_features"], bank=ctx.cache["policy_bank"])
+
+
+@register("policy_default")
+def policy_default(ctx):
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    return Placement(training_base_pose(ctx.spec, ctx.task), {"oracle": True})
+
+
+@register("policy_perturb_5cm")
+def policy_perturb_5cm(ctx):
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    rng = np.random.default_rng([int(ctx.seed), 0x5C])
+    p = training_base_pose(ctx.spec, ctx.task).copy()
+    p[:2] += rng.normal(0.0, 0.05, 2)
+    return Placement(p, {"oracle": True})
+
+
+def target_centre(ctx) -> np.ndarray:
+    """xy centre of the Gaussians whose label is the task's target fixture (the splat's label channel)."""
+    renderer = _renderer(ctx)
+    params = ctx.cache["splat_params"]
+    lab = params["labels"].detach().argmax(-1).cpu().numpy()
+    idx = renderer.label_names.index(ctx.spec.targets[ctx.task])
+    xyz = params["means"].detach().cpu().numpy()[lab == idx]
+    if len(xyz) == 0:
+        raise ValueError(f"splat {ctx.splat_dir} has no Gaussian labelled {ctx.spec.targets[ctx.task]!r}")
+    return np.median(xyz[:, :2], axis=0)
+
+
+@register("nav_to_object")
+def nav_to_object(ctx):
+    c = target_centre(ctx)
+    angles = np.radians(np.arange(0, 360, 5))
+    occ = ctx.occupancy
+    for r in NAV_STANDOFF:
+        x, y = c[0] + r * np.cos(angles), c[1] + r * np.sin(angles)
+        yaw = np.arctan2(c[1] - y, c[0] - x)
+        free = occ.is_free(x, y, yaw, margin=-0.05)
+        if free.any():
+            # among free poses at this stand-off, the one nearest the start (the robot comes from there)
+            d = np.hypot(x - ctx.start_pose[0], y - ctx.start_pose[1])
+            i = int(np.argmin(np.where(free, d, np.inf)))
+            return Placement(np.array([x[i], y[i], yaw[i]]), {"standoff": r, "target_xy": c.tolist()})
+    return Placement(np.array([c[0], c[1], 0.0]), {"standoff": None, "target_xy": c.tolist(), "no_free_pose": True})
+
+
+@register("random_valid")
+def random_valid(ctx):
+    from mobipi_pipeline.score.kscore import PoseScorer
+    from mobipi_pipeline.search.bayes_opt import pose_bounds
+
+    scorer = PoseScorer(ctx.bank, _renderer(ctx), ctx.dino, ctx.occupancy, ctx.start_pose, ctx.spec.targets[ctx.task],
+                        config=ScoreConfig(use_kid=False), floor_rect=ctx.occupancy.floor)
+    bounds = pose_bounds(ctx.occupancy.floor, float(ctx.start_pose[2]))
+    rng = np.random.default_rng([int(ctx.seed), 0x4A])
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    for attempt in range(40):
+        P = lo + rng.uniform(0, 1, (128, 3)) * (hi - lo)
+        P = P[scorer.cheap_codes(P) == 0]
+        if len(P):
+            ok = np.nonzero(scorer(P).codes >= 0)[0]
+            if len(ok):
+                return Placement(P[ok[0]], {"draws": (attempt + 1) * 128})
+    return Placement(P[0] if len(P) else lo + (hi - lo) / 2, {"no_valid_pose": True})
+
+
+def method_names(ablations: bool = True) -> list[str]:
+    base = ["mobipi", "policy_default", "policy_perturb_5cm", "nav_to_object", "random_valid"]
+    return base + (list(ABLATIONS) if ablations else [])
+
+
+__all__ = ["METHODS", "ABLATIONS", "MethodContext", "Placement", "choose", "method_names", "register"]

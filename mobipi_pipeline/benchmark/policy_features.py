@@ -1,0 +1,32 @@
+"""The policy's own image encoder as a dense feature extractor (the "policy encoder instead of DINO" ablation):
+the last ResNet stage's feature map as patch tokens, their mean as the global token, same ``tokens`` interface
+as ``features.dense.DenseDino``."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from mobipi_pipeline.policies.encoder import crop_images, resize_uint8
+
+
+class PolicyEncoderFeatures:
+    def __init__(self, policy, camera: str | None = None, batch_size: int = 64):
+        self.policy = policy.eval()
+        self.camera = camera or policy.cameras[0]
+        self.trunk = policy.encoder.cams[self.camera]
+        self.cfg = policy.cfg.encoder
+        self.device = next(policy.parameters()).device
+        self.batch_size = batch_size
+
+    @torch.no_grad()
+    def tokens(self, images) -> torch.Tensor:
+        out = []
+        for i in range(0, len(images), self.batch_size):
+            x = torch.as_tensor(np.asarray(images[i:i + self.batch_size])).to(self.device)
+            if x.shape[1] != self.cfg.image_size:
+                x = resize_uint8(x, self.cfg.image_size)
+            f = self.trunk.layers(self.trunk.stem(crop_images(x, self.cfg.crop_size, train=False)))  # (B, C, h, w)
+            tok = f.flatten(2).transpose(1, 2)                                                   # (B, h*w, C)
+            out.append(torch.cat([tok.mean(1, keepdim=True), tok], 1).float().cpu())
+        return torch.cat(out)
