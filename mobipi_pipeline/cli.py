@@ -88,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--size", type=int, default=224)
     rd.add_argument("--out", required=True)
 
+    rn = sub.add_parser("run", help="the main job: materialise every asset of a profile through Dagster")
+    rn.add_argument("--profile", dest="run_profile", default=None, help="smoke (default), small or paper")
     from mobipi_pipeline.cli_policy import add_policy_parser
 
     add_policy_parser(sub, _Parser)
@@ -300,6 +302,28 @@ def _cmd_search(args) -> int:
     return cmd_search(args)
 
 
+def _cmd_run(args) -> int:
+    from mobipi_pipeline.io.data_lake import PROJECT_ROOT
+    from mobipi_pipeline.profiles import get_profile
+
+    profile = get_profile(args.run_profile or args.profile)
+    os.environ.setdefault("DAGSTER_HOME", str(PROJECT_ROOT / ".dagster_home"))
+    Path(os.environ["DAGSTER_HOME"]).mkdir(parents=True, exist_ok=True)
+    from mobipi_pipeline.main_job import run_profile
+
+    print(f"mobipi run: profile {profile.name} ({profile.description}); Dagster instance {os.environ['DAGSTER_HOME']}")
+    out = run_profile(profile.name)
+    from mobipi_pipeline.resources import MlflowTracking
+
+    print(f"done in {out['seconds']:.0f} s: {out['materialised']} materialised, {out['up_to_date']} up to date")
+    print(f"report: {out['report']}")
+    print(f"Dagster UI:  DAGSTER_HOME={os.environ['DAGSTER_HOME']} dagster dev -h 127.0.0.1 -p 3000  "
+          "(then http://127.0.0.1:3000)")
+    print(f"MLflow UI:   mlflow ui --backend-store-uri {MlflowTracking().resolved_uri()} -h 127.0.0.1 -p 5000  "
+          "(then http://127.0.0.1:5000)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
@@ -310,7 +334,8 @@ def main(argv: list[str] | None = None) -> int:
             os.environ["MOBIPI_PROFILE"] = get_profile(args.profile).name
         commands = {"scenes": _cmd_scenes, "scene": _cmd_scene, "demos": _cmd_demos, "scan": _cmd_scan,
                     "splat": _cmd_splat, "occupancy": _cmd_occupancy, "policy": _cmd_policy,
-                    "bank": _cmd_bank, "search": _cmd_search}
+                    "bank": _cmd_bank, "search": _cmd_search,
+                    "run": _cmd_run}
         if args.command not in commands:
             ap.print_help()
             return 2

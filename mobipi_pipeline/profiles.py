@@ -28,12 +28,13 @@ class Profile:
     # policies
     policy_train_steps: int = 200
     policy_size: str = "tiny"        # size preset of policies.config (tiny, small, paper)
-    policy_algo: str = "diffusion"   # the policy the benchmark evaluates (bet or diffusion)
+    policy_algo: str = "bet"         # the policy the benchmark evaluates (bet or diffusion)
     # scans / splats
     scan_positions: int = 8          # random base positions; x 4 cameras each
     scan_image_size: int = 64
     splat_steps: int = 300
     splat_init_points: int | None = 12_000  # random subsample of the scan cloud (None = all points)
+    splat_densify: bool = True       # gsplat DefaultStrategy densification (off for tiny CPU splats: it explodes)
     # pose search
     search_init: int = 64
     search_iterations: int = 4
@@ -54,7 +55,8 @@ _TEST = tuple(f"test-{i}" for i in range(5))
 PROFILES: dict[str, Profile] = {
     "smoke": Profile(
         name="smoke", description="2-core CPU in minutes: one task, two training and two test scenes, tiny sizes",
-        tasks=("close_drawer",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2],
+        tasks=("close_drawer",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2], policy_train_steps=1_000,
+        splat_densify=False,
     ),
     "small": Profile(
         name="small", description="one GPU in under an hour: two tasks, all scenes, reduced sizes",
@@ -68,7 +70,7 @@ PROFILES: dict[str, Profile] = {
         name="paper", description="the paper's scale: 5 tasks, 300 demos, 1,000-view scans, 30k splat steps",
         tasks=ALL_TASKS, train_scenes=_TRAIN, test_scenes=_TEST,
         demos_per_task=300, policy_train_steps=100_000, policy_size="paper",
-        policy_algo="bet", scan_positions=250, scan_image_size=512, splat_steps=30_000,
+        scan_positions=250, scan_image_size=512, splat_steps=30_000,
         splat_init_points=None,
         search_init=2_500, search_iterations=100, search_batch=5, eval_episodes=10, eval_seeds=3,
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=50,

@@ -1,4 +1,4 @@
-"""Policy assets through a real Dagster instance: demos -> diffusion_policy -> manipulation_performance."""
+"""Policy assets through a real Dagster instance: demos -> bet_policy + diffusion_policy -> manipulation_performance."""
 
 import dataclasses
 import json
@@ -47,7 +47,7 @@ def test_policy_and_performance_assets(tmp_path, tiny_profile):
         perf = dg.materialize([manipulation_performance], partition_key=task, resources=res, instance=instance)
         assert perf.success
         md = perf.asset_materializations_for_node("manipulation_performance")[0].metadata
-        assert md["episodes"].value == 3 and md["algo"].value == "diffusion"
+        assert md["episodes"].value == 3 and md["algo"].value == "bet"
         assert 0.0 <= md["success_training_pose"].value <= 1.0 and "| 0.10 |" in md["sweep"].value
         assert "data:image/png;base64" in md["feasibility_plot"].value
     root = tmp_path / "tiny" / "manipulation_performance" / task

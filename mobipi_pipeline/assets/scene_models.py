@@ -77,7 +77,7 @@ def scene_splats(context: dg.AssetExecutionContext, data_lake: DataLakeResource,
         mlf.log_params({"steps": profile.splat_steps, "init_points": profile.splat_init_points, "scene": key})
         with lake.writing("scene_splats", key) as tmp:
             meta = train_from_scan(scan_dir, tmp, profile.splat_steps, seed=partition_seed("scene_splats", key),
-                                   max_points=profile.splat_init_points, progress=True,
+                                   max_points=profile.splat_init_points, progress=True, densify=profile.splat_densify,
                                    on_log=lambda r: mlf.log_metrics({"loss": r["loss"], "gaussians": r["gaussians"]}, step=r["step"]))
         mlf.log_metrics({f"heldout_{k}": v for k, v in meta["heldout"].items() if isinstance(v, float)})
         url = mlflow.run_url(run)

@@ -41,16 +41,17 @@ def heldout_grid(params, scan, backend: str, n: int = 4) -> np.ndarray:
 
 
 def train_from_scan(scan_dir: Path, out_dir: Path, steps: int, seed: int, backend: str = "auto",
-                    max_points: int | None = None, progress: bool = False, on_log=None) -> dict:
+                    max_points: int | None = None, progress: bool = False, on_log=None, densify: bool = True) -> dict:
     from mobipi_pipeline.sim.scene_artifacts import png_bytes
 
     scan = read_scan(scan_dir)
     pts = load_points(scan_dir, max_points, seed)
-    res = train_splat(scan, pts, steps=steps, seed=seed, backend=backend, progress=progress, on_log=on_log)
+    res = train_splat(scan, pts, steps=steps, seed=seed, backend=backend, progress=progress, on_log=on_log,
+                      densify=densify)
     meta = {"scan": str(Path(scan_dir).resolve()), "steps": steps, "seed": seed, "backend": res.backend,
             "seconds": round(res.seconds, 2), "gaussians": res.n_gaussians, "init_points": int(len(pts["xyz"])),
             "heldout": res.heldout, "init_heldout": res.init_heldout, "history": res.history,
-            "width": scan.size[0], "height": scan.size[1]}
+            "width": scan.size[0], "height": scan.size[1], "densify": densify}
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     save_splat(res.params, out_dir, scan.label_names, meta)

@@ -1,0 +1,101 @@
+"""The report builds from a small set of stored records; the main job skips what is up to date."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from mobipi_pipeline import profiles
+from mobipi_pipeline.benchmark.report import drift_flags, success_table
+from mobipi_pipeline.benchmark.report_build import build_report
+from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.io.data_lake import DataLake
+
+
+def _records(task, scene, rates, seeds=(1, 2), episodes=5, rng=None):
+    rows = []
+    rng = rng or np.random.default_rng(0)
+    for m, p in rates.items():
+        for s in seeds:
+            for e in range(episodes):
+                ok = bool(rng.random() < p)
+                rows.append({"task": task, "scene": scene, "method": m, "eval_seed": s, "eval_episode": e,
+                             "success": ok, "base_x": 1.0 + e * 0.1, "base_y": 1.0, "base_yaw": 0.3,
+                             "reached_x": 1.0 + e * 0.1, "reached_y": 1.02, "reached_yaw": 0.31, "start_x": 2.0,
+                             "start_y": 2.0, "start_yaw": 0.0})
+    return pd.DataFrame(rows)
+
+
+def test_report_builds_from_stored_records(tmp_path, scenes):
+    from mobipi_pipeline.scans.occupancy import OccupancyGrid
+
+    prof = dataclasses.replace(profiles.PROFILES["smoke"], name="rep", tasks=("close_drawer",), test_scenes=("test-0",))
+    lake = DataLake(tmp_path / "rep")
+    rates = {"mobipi": 0.6, "policy_default": 0.9, "nav_to_object": 0.2, "mobipi_no_kid": 0.0}
+    with lake.writing("evaluation_runs", "test-0|close_drawer") as tmp:
+        _records("close_drawer", "test-0", rates).to_parquet(tmp / "records.parquet")
+        (tmp / "summary.json").write_text(json.dumps({"visual_feasibility": 0.12}))
+    with lake.writing("manipulation_performance", "close_drawer") as tmp:
+        (tmp / "summary.json").write_text(json.dumps({"fit": {"phi": 0.15, "gamma": 4.6, "c0": 0.9}}))
+    occ = OccupancyGrid(np.zeros((80, 100), bool), np.zeros(2), 0.05, np.array([0, 0, 5.0, 4.0]), np.zeros((80, 100), bool))
+    with lake.writing("occupancy_maps", "test-0") as tmp:
+        occ.to_npz(tmp / "occupancy.npz")
+    seen = []
+    out = build_report(lake, prof, on_partition=lambda t, s, m: seen.append((t, s, m)))
+    md = out["markdown"]
+    assert "| close_drawer |" in md and "0.29 / 0.92" in md and "| mobipi_no_kid |" in md
+    assert "0.150" in md and "0.206" in md and "0.120" in md  # phi ours / paper, S_v
+    root = lake.path("benchmark_report")
+    for name in ("report.md", "success_table.csv", "bar_chart.png", "reached_close_drawer_test-0.png", "records.parquet"):
+        assert (root / name).is_file(), name
+    table = pd.read_csv(root / "success_table.csv")
+    row = table[(table.method == "policy_default")].iloc[0]
+    assert row["episodes"] == 10 and row["seeds"] == 2 and 0.0 <= row["mean"] <= 1.0
+    assert seen and seen[0][0] == "close_drawer" and set(seen[0][2]) == set(rates)
+    assert out["flags"] == []
+    # a rerun with very different results is flagged against the previous report
+    with lake.writing("evaluation_runs", "test-0|close_drawer") as tmp:
+        flipped = {"mobipi": 0.0, "policy_default": 0.9, "nav_to_object": 0.2, "mobipi_no_kid": 0.0}
+        _records("close_drawer", "test-0", flipped, episodes=20).to_parquet(tmp / "records.parquet")
+        (tmp / "summary.json").write_text(json.dumps({"visual_feasibility": 0.12}))
+    out2 = build_report(lake, prof)
+    assert [f["method"] for f in out2["flags"]] == ["mobipi"]
+    with pytest.raises(InputError, match="no evaluation_runs partition"):
+        build_report(DataLake(tmp_path / "empty"), prof)
+
+
+def test_drift_flags_ignore_noise():
+    a = success_table(_records("t", "s", {"m": 0.5}, episodes=20, rng=np.random.default_rng(1)))
+    b = success_table(_records("t", "s", {"m": 0.5}, episodes=20, rng=np.random.default_rng(2)))
+    assert drift_flags(a, b) == []
+
+
+def test_main_job_second_run_materialises_nothing(tmp_path, monkeypatch):
+    import dagster as dg
+
+    from mobipi_pipeline import main_job
+
+    tiny = dataclasses.replace(profiles.PROFILES["smoke"], name="jobtest", train_scenes=("train-0",),
+                               test_scenes=("test-0",), demos_per_task=1, camera_size=32)
+    monkeypatch.setitem(profiles.PROFILES, "jobtest", tiny)
+    monkeypatch.setenv("MOBIPI_DATA_LAKE", str(tmp_path / "lake"))
+    monkeypatch.setenv("MOBIPI_PROFILE", "jobtest")
+    full = main_job.plan(tiny)
+    assert [s.asset for s in full][-1] == "benchmark_report" and len(full) == 13
+    monkeypatch.setattr(main_job, "plan", lambda p: full[:3])  # scenes + demos: the real steps, not the slow tail
+    with dg.instance_for_test() as instance:
+        monkeypatch.setattr(dg.DagsterInstance, "get", staticmethod(lambda: instance))
+        first = main_job.run_profile("jobtest", printer=lambda *_: None)
+        assert first["materialised"] == 3 and first["up_to_date"] == 0
+        second = main_job.run_profile("jobtest", printer=lambda *_: None)
+        assert second["materialised"] == 0 and second["up_to_date"] == 3
+        runs = instance.get_runs()
+        assert len(runs) == 3
+        # a removed artifact is rebuilt, and so is everything downstream of it
+        import shutil
+
+        shutil.rmtree(tmp_path / "lake" / "jobtest" / "kitchen_scenes" / "train-0")
+        third = main_job.run_profile("jobtest", printer=lambda *_: None)
+        assert third["materialised"] == 2 and third["up_to_date"] == 1
