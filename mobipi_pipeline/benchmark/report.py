@@ -121,7 +121,7 @@ def reached_pose_map(records: pd.DataFrame, occupancy, title: str) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 5), dpi=110)
+    fig, ax = plt.subplots(figsize=(8.2, 5), dpi=110)
     occ = occupancy.occupied | occupancy.occupied_high
     h, w = occ.shape
     x0, y0 = occupancy.origin
@@ -146,6 +146,6 @@ def reached_pose_map(records: pd.DataFrame, occupancy, title: str) -> bytes:
     ax.set_ylim(fy0 - 0.2, fy1 + 0.2)
     ax.set_aspect("equal")
     ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=6, loc="upper right")
+    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     return _png(fig)
