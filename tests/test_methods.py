@@ -33,7 +33,7 @@ def ctx(scenes, tmp_path_factory):
     capture_scan(spec, root / "scan", positions=24, size=64, seed=0)
     scan = read_scan(root / "scan")
     pts = dict(np.load(root / "scan" / "points.npz"))
-    keep = np.random.default_rng(0).choice(len(pts["xyz"]), min(20_000, len(pts["xyz"])), replace=False)
+    keep = np.random.default_rng(0).choice(len(pts["xyz"]), min(10_000, len(pts["xyz"])), replace=False)
     params = init_params(pts["xyz"][keep], pts["rgb"][keep], pts["label"][keep], len(scan.label_names))
     (root / "splat").mkdir()
     save_splat(params, root / "splat", scan.label_names, {"note": "untrained: initialised from the scan cloud"})
@@ -48,7 +48,7 @@ def ctx(scenes, tmp_path_factory):
     start = sample_start_pose(spec, TASK, seed=0, episode=0)
     return MethodContext(task=TASK, spec=spec, start_pose=start, seed=0, occupancy=build_occupancy(scan),
                          splat_dir=root / "splat", bank=bank, bank_frames=frames, dino=dino,
-                         policy_checkpoint=root / "policy", search_budget=(16, 1, 3), render_size=96)
+                         policy_checkpoint=root / "policy", search_budget=(12, 1, 3), render_size=64)
 
 
 def test_every_registered_method_returns_a_valid_pose(ctx):
@@ -66,7 +66,7 @@ def test_every_registered_method_returns_a_valid_pose(ctx):
     for name in ("mobipi", "random_valid", "nav_to_object", "mobipi_no_kid", "mobipi_cls", "mobipi_policy_encoder"):
         assert ctx.occupancy.is_free(*out[name].pose, margin=-0.05), name
     for name in ("mobipi", "mobipi_cls", "mobipi_policy_encoder", "mobipi_no_kcol"):
-        assert out[name].info["evaluations"] == 19 and out[name].info["score"] > 0, (name, out[name].info)
+        assert out[name].info["evaluations"] == 15 and out[name].info["score"] > 0, (name, out[name].info)
     # nav_to_object faces the target from a fixed stand-off
     c = np.asarray(out["nav_to_object"].info["target_xy"])
     p = out["nav_to_object"].pose

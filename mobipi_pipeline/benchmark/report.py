@@ -121,13 +121,10 @@ def reached_pose_map(records: pd.DataFrame, occupancy, title: str) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from mobipi_pipeline.search.plots import draw_occupancy
+
     fig, ax = plt.subplots(figsize=(8.2, 5), dpi=110)
-    occ = occupancy.occupied | occupancy.occupied_high
-    h, w = occ.shape
-    x0, y0 = occupancy.origin
-    r = occupancy.resolution
-    ax.imshow(np.where(occ, 0.35, 1.0), cmap="gray", vmin=0, vmax=1, origin="lower",
-              extent=(x0, x0 + w * r, y0, y0 + h * r), interpolation="nearest")
+    draw_occupancy(ax, occupancy)
     colours = plt.get_cmap("tab10")
     for i, (m, g) in enumerate(records.groupby("method", sort=False)):
         rx = g.get("reached_x", g["base_x"]).fillna(g["base_x"]).to_numpy()

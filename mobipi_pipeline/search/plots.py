@@ -37,12 +37,8 @@ def _pose_marker(ax, pose, colour, label, size=0.35):
     ax.plot([x], [y], "o", color=colour, ms=7, mec="white", label=label)
 
 
-def topdown_map(occupancy, poses, codes, training_pose=None, start_pose=None, chosen_pose=None, reached_pose=None,
-                title: str = "") -> bytes:
-    """``occupancy``: an ``OccupancyGrid`` (background: occupied cells); ``codes``: the scorer's codes."""
-    plt = _plt()
-    poses, codes = np.asarray(poses, float), np.asarray(codes, float)
-    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=110)
+def draw_occupancy(ax, occupancy) -> None:
+    """The occupancy grid (either band occupied = dark) and the floor rectangle, in world metres."""
     occ = occupancy.occupied | occupancy.occupied_high
     h, w = occ.shape
     x0, y0 = occupancy.origin
@@ -51,6 +47,16 @@ def topdown_map(occupancy, poses, codes, training_pose=None, start_pose=None, ch
               extent=(x0, x0 + w * r, y0, y0 + h * r), interpolation="nearest")
     fx0, fy0, fx1, fy1 = occupancy.floor
     ax.plot([fx0, fx1, fx1, fx0, fx0], [fy0, fy0, fy1, fy1, fy0], "k-", lw=0.8)
+
+
+def topdown_map(occupancy, poses, codes, training_pose=None, start_pose=None, chosen_pose=None, reached_pose=None,
+                title: str = "") -> bytes:
+    """``occupancy``: an ``OccupancyGrid`` (background: occupied cells); ``codes``: the scorer's codes."""
+    plt = _plt()
+    poses, codes = np.asarray(poses, float), np.asarray(codes, float)
+    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=110)
+    draw_occupancy(ax, occupancy)
+    fx0, fy0, fx1, fy1 = occupancy.floor
     L = 0.12
     u, v = L * np.cos(poses[:, 2]), L * np.sin(poses[:, 2])
     for code, colour, label in ((CODE_CONE, "0.6", "outside cone"), (CODE_COLLISION, "red", "collision"),
