@@ -79,3 +79,28 @@ def test_every_registered_method_returns_a_valid_pose(ctx):
 def test_unknown_method_is_named():
     with pytest.raises(InputError, match="unknown placement method 'teleport'"):
         choose("teleport", None)
+
+
+def test_cli_bank_build_and_search(ctx, tmp_path, capsys):
+    from mobipi_pipeline.cli import main
+    from mobipi_pipeline.scans.occupancy import write_occupancy
+
+    demos = ctx.policy_checkpoint.parent / "demos.hdf5"
+    assert main(["bank", "build", "--demos", str(demos), "--out", str(tmp_path / "bank.pt"), "--dim", "16"]) == 0
+    assert "wrote bank of close_drawer: 2 demos x 2 cameras" in capsys.readouterr().out
+    write_occupancy(ctx.occupancy, tmp_path / "occ")
+    args = ["search", "--task", TASK, "--scene", "test-0", "--splat", str(ctx.splat_dir), "--occupancy",
+            str(tmp_path / "occ"), "--bank", str(tmp_path / "bank.pt"), "--seed", "0", "--init", "8", "--iters", "1",
+            "--batch", "2", "--size", "64", "--map", str(tmp_path / "map.png")]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "chosen pose x=" in out and "cm /" in out and "10 evaluations" in out
+    assert (tmp_path / "map.png").read_bytes()[:4] == b"\x89PNG"
+    # bad input: one line, exit 2, nothing written
+    bad = list(args)
+    bad[bad.index("--occupancy") + 1] = str(tmp_path / "nowhere")
+    bad[bad.index("--map") + 1] = str(tmp_path / "map2.png")
+    assert main(bad) == 2 and "has no occupancy.npz" in capsys.readouterr().err
+    assert not (tmp_path / "map2.png").exists()
+    assert main(["bank", "build", "--demos", str(tmp_path / "missing.hdf5"), "--out", str(tmp_path / "b.pt")]) == 2
+    assert main(["search", *args[1:3], "--method", "grid", *args[3:]]) == 2
