@@ -33,24 +33,17 @@ def add_search_parsers(sub, parser_class) -> None:
 def cmd_bank(args) -> int:
     if args.action != "build":
         raise InputError("bank needs an action: build")
-    import numpy as np
-
-    from mobipi_pipeline.demos.dataset import DemoDataset
-    from mobipi_pipeline.features.bank import CAMERA_KEYS, build_bank
+    from mobipi_pipeline.features.bank import CAMERA_KEYS, bank_from_demos
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
-    from mobipi_pipeline.sim.tasks import get_task
 
     if not (8 <= args.dim <= 1024):
         raise InputError(f"--dim must be between 8 and 1024, got {args.dim}")
     out = Path(args.out)
     if out.suffix != ".pt":
         raise InputError(f"--out {args.out!r} must end in .pt")
-    with DemoDataset(args.demos) as ds:
-        frames = {k: np.stack(list(ds.first_frames(k).values())) for k in CAMERA_KEYS}
-        names, task = list(ds.demo_names), ds.task
-    bank = build_bank(frames, DenseDino(load_dinov2(args.weights)), task, get_task(task).object_phrase, dim=args.dim,
-                      demo_names=names)
+    bank = bank_from_demos(args.demos, DenseDino(load_dinov2(args.weights)), dim=args.dim)
+    task, names = bank.task, bank.demo_names
     out.resolve().parent.mkdir(parents=True, exist_ok=True)
     bank.save(out.resolve())
     print(f"wrote bank of {task}: {len(names)} demos x {len(CAMERA_KEYS)} cameras, {bank.dense.shape[2]} patches, "

@@ -118,7 +118,6 @@ def run_profile(profile_name: str | None = None, printer=print) -> dict:
                              run_config={"loggers": {"console": {"config": {"log_level": "WARNING"}}}})
         if not res.success:
             raise RuntimeError(f"{label} failed (run {res.run_id}); see dagster dev")
-        inputs = expected_inputs(step, cv, ledger)
         stamp = hashlib.sha256(f"{inputs}|{res.run_id}".encode()).hexdigest()[:16]
         ledger.put(step.asset, step.partition, {"inputs": inputs, "stamp": stamp, "code_version": cv, "run_id": res.run_id,
                                                 "seconds": round(time.perf_counter() - t, 1)})

@@ -38,10 +38,9 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
 
     from mobipi_pipeline.benchmark.evaluation import run_mobile_evaluation
     from mobipi_pipeline.benchmark.methods import method_names
-    from mobipi_pipeline.demos.dataset import DemoDataset
     from mobipi_pipeline.evaluation.rollout import write_records
     from mobipi_pipeline.evaluation.visual_feasibility import visual_feasibility
-    from mobipi_pipeline.features.bank import CAMERA_KEYS, FeatureBank
+    from mobipi_pipeline.features.bank import FeatureBank, demo_first_frames
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
     from mobipi_pipeline.scans.occupancy import OccupancyGrid
@@ -53,8 +52,7 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
     lake = data_lake.lake()
     ckpt = lake.require(f"{profile.policy_algo}_policy", task, "checkpoint/policy.json").parent
     bank = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
-    with DemoDataset(lake.require("mimicgen_demos", task, "demos.hdf5")) as ds:
-        frames = {k: np.stack(list(ds.first_frames(k).values())) for k in CAMERA_KEYS}
+    _, frames, _ = demo_first_frames(lake.require("mimicgen_demos", task, "demos.hdf5"))
     occ_path = lake.require("occupancy_maps", scene, "occupancy.npz")
     splat_dir = lake.require("scene_splats", scene, "splat.json").parent
     spec = SceneSpec.load(lake.require("kitchen_scenes", scene, "spec.json"))

@@ -15,23 +15,15 @@ PCA_DIM = 128
 @dg.asset(partitions_def=task_partitions, deps=[mimicgen_demos], group_name="score", code_version="bank-v1",
           description="Centred, PCA-reduced dense DINOv2 descriptors (and CLS vectors) of every demo's first frame.")
 def dino_feature_banks(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
-    import numpy as np
-
-    from mobipi_pipeline.demos.dataset import DemoDataset
-    from mobipi_pipeline.features.bank import CAMERA_KEYS, build_bank
+    from mobipi_pipeline.features.bank import CAMERA_KEYS, bank_from_demos
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
-    from mobipi_pipeline.sim.tasks import get_task
 
     task = context.partition_key
     lake = data_lake.lake()
     path = lake.require("mimicgen_demos", task, "demos.hdf5")
-    with DemoDataset(path) as ds:
-        frames = {k: np.stack(list(ds.first_frames(k).values())) for k in CAMERA_KEYS}
-        names = list(ds.demo_names)
-    dino = DenseDino(load_dinov2())
-    bank = build_bank(frames, dino, task, get_task(task).object_phrase, dim=PCA_DIM, seed=partition_seed("bank", task),
-                      demo_names=names)
+    bank = bank_from_demos(path, DenseDino(load_dinov2()), dim=PCA_DIM, seed=partition_seed("bank", task))
+    names = bank.demo_names
     with lake.writing("dino_feature_banks", task) as tmp:
         bank.save(tmp / "bank.pt")
     return dg.MaterializeResult(metadata={

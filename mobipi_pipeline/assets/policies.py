@@ -24,24 +24,16 @@ def _workers() -> int:
 
 
 def loss_curve_png(losses: list[float], title: str) -> bytes:
-    import io
+    from mobipi_pipeline.plotting import figure_png, pyplot
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 3), dpi=100)
+    fig, ax = pyplot().subplots(figsize=(5, 3), dpi=100)
     ax.plot(losses, lw=0.8)
     ax.set_yscale("log")
     ax.set_xlabel("step")
     ax.set_ylabel("training loss")
     ax.set_title(title)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
+    return figure_png(fig)
 
 
 def _policy_asset(algo: str):

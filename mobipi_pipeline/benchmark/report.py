@@ -4,13 +4,13 @@ success), and a comparison with the previous report that flags changes beyond no
 
 from __future__ import annotations
 
-import io
 import math
 
 import numpy as np
 import pandas as pd
 
 from mobipi_pipeline.benchmark.methods import ABLATIONS
+from mobipi_pipeline.plotting import figure_png, pyplot
 
 # Published numbers (reference facts): success Ours / policy at its default pose, phi, ablation means.
 PAPER_SUCCESS = {"close_door": (0.62, 0.78), "turn_on_faucet": (0.50, 0.79), "turn_on_microwave": (0.37, 0.42),
@@ -82,20 +82,8 @@ def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profi
     return "\n".join(lines) + "\n"
 
 
-def _png(fig) -> bytes:
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
-
-
 def bar_chart(table: pd.DataFrame) -> bytes:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     tasks = sorted(table["task"].unique())
     methods = list(table["method"].unique())
@@ -111,15 +99,12 @@ def bar_chart(table: pd.DataFrame) -> bytes:
     ax.set_ylim(0, 1.05)
     ax.legend(fontsize=6, ncol=3)
     fig.tight_layout()
-    return _png(fig)
+    return figure_png(fig)
 
 
 def reached_pose_map(records: pd.DataFrame, occupancy, title: str) -> bytes:
     """Reached poses of every method on one scene's map: opaque = success, faint = failure; x = start poses."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from mobipi_pipeline.search.plots import draw_occupancy
 
@@ -145,4 +130,4 @@ def reached_pose_map(records: pd.DataFrame, occupancy, title: str) -> bytes:
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
-    return _png(fig)
+    return figure_png(fig)

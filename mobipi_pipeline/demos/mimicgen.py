@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
-import os
 import time
 from dataclasses import dataclass, field
 
@@ -28,6 +27,7 @@ import numpy as np
 
 from mobipi_pipeline.demos.frames import eef_pose_world, object_frame, base_frame
 from mobipi_pipeline.demos.scripted_expert import POS_SCALE, ROT_SCALE, _axis_angle, run_expert
+from mobipi_pipeline.parallel import worker_init
 from mobipi_pipeline.sim.scene_spec import SceneSpec
 from mobipi_pipeline.sim.style import DEMO_STYLE_RANGE, make_style
 
@@ -250,16 +250,6 @@ def render_observations(env, states: np.ndarray, camera_size: int = 128) -> dict
 
 
 # --------------------------------------------------------------------------------------------------------
-def _worker_init():
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover
-        pass
-
-
 def _run(args):
     return generate_attempt(*args)
 
@@ -292,7 +282,7 @@ def generate_demos(task: str, specs: list[SceneSpec], num: int, seed: int = 0, w
     attempts = 0
     bar = tqdm(total=num, desc=f"mimicgen {task}", unit="demo", disable=not progress)
     ctx = mp.get_context("spawn")
-    pool = ctx.Pool(workers, initializer=_worker_init) if workers > 1 else None
+    pool = ctx.Pool(workers, initializer=worker_init) if workers > 1 else None
     try:
         while len(kept) < num and attempts < max_attempts:
             batch = min(max(workers, num - len(kept)), max_attempts - attempts)

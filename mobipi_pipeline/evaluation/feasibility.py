@@ -80,12 +80,9 @@ def binomial_interval(k, n, z: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
 
 def feasibility_plot(sigmas, successes, trials, fit: FeasibilityFit, title: str = "") -> bytes:
     """PNG: success rate per sigma with binomial error bars, and the fitted curve."""
-    import io
+    from mobipi_pipeline.plotting import figure_png, pyplot
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     s, k, n = (np.asarray(v, float) for v in (sigmas, successes, trials))
     lo, hi = binomial_interval(k, n)
@@ -101,7 +98,4 @@ def feasibility_plot(sigmas, successes, trials, fit: FeasibilityFit, title: str 
     ax.set_title(title or "spatial feasibility")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
+    return figure_png(fig)

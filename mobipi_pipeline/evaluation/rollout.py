@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.parallel import worker_init
 
 _CACHE: dict = {}
 
@@ -33,13 +33,6 @@ class Episode:
     extra: tuple = ()
     start: tuple | None = None          # mobile episode: drive from here to ``pose`` first
     occupancy: str | None = None        # occupancy.npz to plan on (mobile episodes)
-
-
-def _worker_init():
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    import torch
-
-    torch.set_num_threads(1)
 
 
 def _policy(path: str, task: str, device: str):
@@ -195,7 +188,7 @@ def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, 
     if workers > 1:
         # group by scene so each worker rebuilds its env rarely
         order = sorted(range(len(jobs)), key=lambda i: (eps[i].scene, i))
-        with mp.get_context("spawn").Pool(workers, initializer=_worker_init) as pool:
+        with mp.get_context("spawn").Pool(workers, initializer=worker_init) as pool:
             for rec in pool.imap_unordered(_run, [jobs[i] for i in order], chunksize=1):
                 records.append(rec)
                 bar.update(1)

@@ -94,3 +94,20 @@ def k_id_cls(bank: FeatureBank, view_cls: torch.Tensor, top_k: int = 5) -> torch
     v = bank.project_cls(view_cls)
     sim = torch.einsum("bcd,mcd->bcm", v, bank.cls.to(v.device)).max(1).values
     return sim.topk(min(top_k, sim.shape[1]), dim=1).values.mean(1).clamp(min=0.0)
+
+
+def demo_first_frames(demos_path) -> tuple[str, dict[str, np.ndarray], list[str]]:
+    """(task, camera key -> (M, H, W, 3) first frames, demo names) of a validated demo dataset."""
+    from mobipi_pipeline.demos.dataset import DemoDataset
+
+    with DemoDataset(demos_path) as ds:
+        frames = {k: np.stack(list(ds.first_frames(k).values())) for k in CAMERA_KEYS}
+        return ds.task, frames, list(ds.demo_names)
+
+
+def bank_from_demos(demos_path, dino, dim: int = 128, seed: int = 0) -> FeatureBank:
+    """The task's bank of a demo dataset's first frames, tagged with the task's object phrase."""
+    from mobipi_pipeline.sim.tasks import get_task
+
+    task, frames, names = demo_first_frames(demos_path)
+    return build_bank(frames, dino, task, get_task(task).object_phrase, dim=dim, seed=seed, demo_names=names)

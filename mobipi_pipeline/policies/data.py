@@ -6,6 +6,7 @@ run off an episode repeat its first (observations) or last (actions) frame, as D
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,7 +78,7 @@ def load_training_data(path, cameras, mask: str | None = "train", max_demos: int
                 if key not in g["obs"]:
                     raise InputError(f"dataset {path}: {name} has no camera {c!r} (obs/{key})")
                 imgs[c].append(g["obs"][key][()])
-            info = ds.demo(name, images=False).episode_info
+            info = json.loads(g.attrs.get("episode_info", "{}"))  # attrs only: no second read of the arrays
             obs = {k: g["obs"][k][()] for k in LOWDIM_KEYS}
             low.append(lowdim_vector(obs, condition_vector(task, info)))
             a = g["actions"][()].astype(np.float32)

@@ -35,8 +35,6 @@ class DiffusionPolicy(Policy):
     def train_action_horizon(self) -> int:
         return self.cfg.action_horizon
 
-    action_offset = 0
-
     def loss(self, feats, actions, valid, generator=None):
         a = self.action_norm.normalize(actions)
         B = a.shape[0]

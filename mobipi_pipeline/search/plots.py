@@ -5,27 +5,10 @@ best and worst rendered views. All return PNG bytes."""
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 
+from mobipi_pipeline.plotting import figure_png, pyplot
 from mobipi_pipeline.score.kscore import CODE_COLLISION, CODE_CONE, CODE_NOT_VISIBLE
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    _plt().close(fig)
-    return buf.getvalue()
 
 
 def _pose_marker(ax, pose, colour, label, size=0.35):
@@ -52,7 +35,7 @@ def draw_occupancy(ax, occupancy) -> None:
 def topdown_map(occupancy, poses, codes, training_pose=None, start_pose=None, chosen_pose=None, reached_pose=None,
                 title: str = "") -> bytes:
     """``occupancy``: an ``OccupancyGrid`` (background: occupied cells); ``codes``: the scorer's codes."""
-    plt = _plt()
+    plt = pyplot()
     poses, codes = np.asarray(poses, float), np.asarray(codes, float)
     fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=110)
     draw_occupancy(ax, occupancy)
@@ -82,7 +65,7 @@ def topdown_map(occupancy, poses, codes, training_pose=None, start_pose=None, ch
     ax.set_title(title or f"pose search: {len(poses)} evaluations")
     ax.legend(fontsize=6, loc="upper right", framealpha=0.85)
     fig.tight_layout()
-    return _png(fig)
+    return figure_png(fig)
 
 
 def pose_distance(a, b) -> tuple[np.ndarray, np.ndarray]:
@@ -94,7 +77,7 @@ def pose_distance(a, b) -> tuple[np.ndarray, np.ndarray]:
 
 
 def best_so_far_plot(scores, poses, training_pose=None, title: str = "") -> bytes:
-    plt = _plt()
+    plt = pyplot()
     scores = np.asarray(scores, float)
     best_idx = np.array([int(np.argmax(scores[: i + 1])) for i in range(len(scores))])
     ncols = 2 if training_pose is not None else 1
@@ -112,7 +95,7 @@ def best_so_far_plot(scores, poses, training_pose=None, title: str = "") -> byte
         ax.legend(fontsize=7)
     fig.suptitle(title or "best so far", fontsize=9)
     fig.tight_layout()
-    return _png(fig)
+    return figure_png(fig)
 
 
 def render_strip(renderer, poses, scores, k: int = 3) -> bytes:
