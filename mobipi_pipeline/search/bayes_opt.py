@@ -46,8 +46,14 @@ def _excluded(poses: np.ndarray, exclusions, radius: float) -> np.ndarray:
 
 def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int, batch: int, seed: int,
                      kappa: float = 1.96, exclusions=None, exclusion_radius: float = 0.5,
-                     progress=None) -> SearchResult:
-    """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from."""
+                     progress=None, refit_every: int = 5) -> SearchResult:
+    """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from.
+
+    The GP's hyperparameters are fitted (marginal likelihood) at the first iteration and every ``refit_every``
+    iterations after it, each fit starting from the previous values; in between the GP is conditioned on all
+    observations with the last fitted hyperparameters. Fitting dominates the cost of an iteration (about 90 %
+    at 1,000 observations), and the hyperparameters move little between neighbouring iterations.
+    """
     from botorch.acquisition import qUpperConfidenceBound
     from botorch.fit import fit_gpytorch_mll
     from botorch.models import SingleTaskGP
@@ -65,12 +71,20 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     P = lo + X * (hi - lo)
     res = score_fn(P)
     scores = np.where(_excluded(P, exclusions, exclusion_radius), 0.0, res.scores)
+    if refit_every < 1:
+        raise ValueError(f"refit_every must be >= 1, got {refit_every}")
     xs, ys, cs, its = [X], [scores], [res.codes], [np.zeros(n_init, int)]
+    hyper = None  # the last fitted hyperparameters (state dict without the training data)
     for it in range(1, iterations + 1):
         Xt = torch.tensor(np.concatenate(xs), dtype=torch.float64)
         Yt = torch.tensor(np.concatenate(ys), dtype=torch.float64)[:, None]
         gp = SingleTaskGP(Xt, Yt, outcome_transform=Standardize(m=1))
-        fit_gpytorch_mll(ExactMarginalLogLikelihood(gp.likelihood, gp))
+        if hyper is not None:
+            gp.load_state_dict(hyper, strict=False)
+        if hyper is None or (it - 1) % refit_every == 0:
+            fit_gpytorch_mll(ExactMarginalLogLikelihood(gp.likelihood, gp))
+            hyper = {k: v.detach().clone() for k, v in gp.state_dict().items() if not k.startswith("outcome_transform")}
+        gp.eval()
         acq = qUpperConfidenceBound(gp, beta=kappa**2, sampler=SobolQMCNormalSampler(torch.Size([128]), seed=int(seed) + it))
         cand, _ = optimize_acqf(acq, bounds=torch.tensor([[0.0] * d, [1.0] * d], dtype=torch.float64), q=batch,
                                 num_restarts=4, raw_samples=256, options={"seed": int(seed) + it})

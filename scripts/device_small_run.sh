@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# The small-profile GPU run of issues 4, 6 and 7 as one background pipeline (setsid: it outlives each call
+# while the machine stays warm); every call after `start` waits on it and reports.
+#   bash scripts/device_small_run.sh start  [wait_s]   # launch the pipeline, then wait
+#   bash scripts/device_small_run.sh wait   [wait_s]   # wait, report progress, copy results to $OUT
+set -u
+cd "$(dirname "$0")/.."
+source scripts/device_env.sh
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+L=/tmp/logs; mkdir -p $L /tmp/res
+if [ "$1" = start ] && [ ! -f /tmp/pipeline.started ]; then
+  touch /tmp/pipeline.started
+  nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; nproc
+  setsid nohup bash scripts/device_small_pipeline.sh > $L/pipeline.log 2>&1 < /dev/null &
+fi
+end=$(( $(date +%s) + ${2:-540} ))
+while [ $(date +%s) -lt $end ] && [ ! -f /tmp/pipeline.done ]; do sleep 10; done
+clean() { tr '\r' '\n' | grep -v "WARN\|Warning\|warn(" ; }
+echo "== pipeline"; clean < $L/pipeline.log | tail -40
+for f in $L/*.log; do echo "== $(basename $f)"; clean < $f | grep -v "^\s*$" | tail -4; done
+nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv,noheader; uptime
+(cd /tmp/res && tar czf "$OUT/results.tgz" . 2>/dev/null); tar czf "$OUT/logs.tgz" -C $L . 2>/dev/null
+ls -la /tmp/res | head -40

@@ -1,0 +1,221 @@
+"""Issues 6 and 7 without Dagster (for a GPU machine that has no Dagster/MLflow): scans, occupancy and splats of
+scenes, DINO feature banks of the demos, the pose-search fidelity study, mobile evaluation of the placement
+methods and the benchmark report, with the same library calls, seeds and data-lake layout as the assets
+``scene_scans`` / ``occupancy_maps`` / ``scene_splats``, ``dino_feature_banks``, ``pose_optimisation_runs``,
+``evaluation_runs`` and ``benchmark_report``. Runs next to ``scripts/policy_experiment.py`` (same lake).
+
+    python scripts/scene_experiment.py --profile small --stage scene --scenes test-0 test-1
+    python scripts/scene_experiment.py --profile small --stage bank --tasks close_drawer
+    python scripts/scene_experiment.py --profile small --stage search --tasks close_drawer --scenes test-0 --out DIR
+    python scripts/scene_experiment.py --profile small --stage evaluate --tasks close_drawer --scenes test-0 \\
+        --methods mobipi policy_default --out DIR
+    python scripts/scene_experiment.py --profile small --stage report --out DIR
+
+Each stage skips what already exists in the lake; a JSON summary per stage goes to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mobipi_pipeline.assets.seeds import partition_seed  # noqa: E402  (plain module: no Dagster import)
+from mobipi_pipeline.io.data_lake import DataLake  # noqa: E402
+from mobipi_pipeline.profiles import get_profile  # noqa: E402
+from mobipi_pipeline.sim.layout import scene_for_key  # noqa: E402
+
+BANK_DIM = 128  # as the dino_feature_banks asset
+
+
+def scene(lake, profile, key):
+    from mobipi_pipeline.scans.nerfstudio_format import read_scan
+    from mobipi_pipeline.scans.occupancy import build_occupancy, write_occupancy
+    from mobipi_pipeline.scans.scan import capture_scan
+    from mobipi_pipeline.splats.pipeline import train_from_scan
+
+    out = {"scene": key}
+    spec = scene_for_key(key)
+    t = time.perf_counter()
+    if not (lake.path("scene_scans", key) / "transforms.json").exists():
+        with lake.writing("scene_scans", key) as tmp:
+            manifest = capture_scan(spec, tmp, profile.scan_positions, profile.scan_image_size,
+                                    seed=partition_seed("scene_scans", key), progress=True)
+            (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        out["scan_seconds"] = round(time.perf_counter() - t, 1)
+    scan_dir = lake.path("scene_scans", key)
+    if not (lake.path("occupancy_maps", key) / "occupancy.npz").exists():
+        with lake.writing("occupancy_maps", key) as tmp:
+            write_occupancy(build_occupancy(read_scan(scan_dir, check_images=False)), tmp)
+    if not (lake.path("scene_splats", key) / "splat.json").exists():
+        with lake.writing("scene_splats", key) as tmp:
+            meta = train_from_scan(scan_dir, tmp, profile.splat_steps, seed=partition_seed("scene_splats", key),
+                                   max_points=profile.splat_init_points, progress=True, densify=profile.splat_densify)
+        out.update(splat_backend=meta["backend"], splat_seconds=meta["seconds"], gaussians=meta["gaussians"],
+                   heldout_psnr=round(meta["heldout"]["psnr"], 2), heldout_depth_l1_m=round(meta["heldout"]["depth_l1_m"], 4))
+    return out
+
+
+def _dino():
+    from mobipi_pipeline.features.dense import DenseDino
+    from mobipi_pipeline.features.dino_weights import load_dinov2
+
+    return DenseDino(load_dinov2())
+
+
+def bank(lake, profile, task):
+    from mobipi_pipeline.features.bank import bank_from_demos
+
+    dest = lake.path("dino_feature_banks", task) / "bank.pt"
+    if dest.exists():
+        return {"task": task, "skipped": True}
+    t = time.perf_counter()
+    b = bank_from_demos(lake.require("mimicgen_demos", task, "demos.hdf5"), _dino(), dim=BANK_DIM,
+                        seed=partition_seed("bank", task))
+    with lake.writing("dino_feature_banks", task) as tmp:
+        b.save(tmp / "bank.pt")
+    return {"task": task, "entries": int(b.dense.shape[0]), "seconds": round(time.perf_counter() - t, 1)}
+
+
+def _scene_inputs(lake, key):
+    from mobipi_pipeline.scans.occupancy import OccupancyGrid
+
+    occ_path = lake.require("occupancy_maps", key, "occupancy.npz")
+    return OccupancyGrid.from_npz(occ_path), occ_path, lake.require("scene_splats", key, "splat.json").parent
+
+
+def search(lake, profile, task, key, seeds, dino, out: Path):
+    """The ``pose_optimisation_runs`` searches of (task, scene), plus random valid poses as the baseline."""
+    import numpy as np
+
+    from mobipi_pipeline.features.bank import FeatureBank
+    from mobipi_pipeline.search.pipeline import make_scorer, random_valid_distances, run_search
+    from mobipi_pipeline.sim.start_poses import sample_start_pose
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    spec = scene_for_key(key)
+    occ, _, splat_dir = _scene_inputs(lake, key)
+    b = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
+    runs = []
+    part = f"{key}|{task}"
+    with lake.writing("pose_optimisation_runs", part) as tmp:
+        for i in range(seeds):
+            seed = partition_seed("pose_optimisation_runs", task, key, str(i)) % 100_000
+            start = sample_start_pose(spec, task, seed=seed, episode=0)
+            scorer = make_scorer(spec, task, splat_dir, occ, b, start, dino=dino)
+            run = run_search(scorer, spec, task, seed, "bo", profile.search_init, profile.search_iterations,
+                             profile.search_batch)
+            s = run.summary()
+            rnd = random_valid_distances(scorer, spec, task, 200, seed)
+            # yaw error of random valid poses too: re-draw them with their yaw (same seed -> same poses)
+            s["random_valid_median_cm"] = round(100 * float(np.median(rnd)), 1) if len(rnd) else None
+            s["random_valid_n"] = int(len(rnd))
+            r = run.result
+            np.savez_compressed(tmp / f"history_seed{seed}.npz", poses=r.poses, scores=r.scores, codes=r.codes,
+                                iteration=r.iteration, start=run.start_pose, training=training_base_pose(spec, task))
+            for name, png in run.plots.items():
+                (tmp / f"{name}_seed{seed}.png").write_bytes(png)
+            print(f"{task} {key} seed {seed}: K {s['best_score']:.3f}, {s['distance_cm']} cm, {s['yaw_error_deg']} deg "
+                  f"(random valid median {s['random_valid_median_cm']} cm), {s['evaluations']} evals, {s['seconds']} s",
+                  flush=True)
+            runs.append(s)
+        (tmp / "runs.json").write_text(json.dumps(runs, indent=2) + "\n")
+    out.mkdir(parents=True, exist_ok=True)
+    first = runs[0]["seed"]
+    png = lake.path("pose_optimisation_runs", part) / f"topdown_seed{first}.png"
+    (out / f"topdown_{task}_{key}.png").write_bytes(png.read_bytes())
+    return runs
+
+
+def evaluate_part(lake, profile, task, key, methods, dino, workers):
+    import numpy as np
+
+    from mobipi_pipeline.benchmark.evaluation import run_mobile_evaluation
+    from mobipi_pipeline.evaluation.rollout import write_records
+    from mobipi_pipeline.evaluation.visual_feasibility import visual_feasibility
+    from mobipi_pipeline.features.bank import FeatureBank, demo_first_frames
+
+    part = f"{key}|{task}"
+    if (lake.path("evaluation_runs", part) / "summary.json").exists():
+        return json.loads((lake.path("evaluation_runs", part) / "summary.json").read_text())
+    spec = scene_for_key(key)
+    occ, occ_path, splat_dir = _scene_inputs(lake, key)
+    ckpt = lake.require(f"{profile.policy_algo}_policy", task, "checkpoint/policy.json").parent
+    b = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
+    _, frames, _ = demo_first_frames(lake.require("mimicgen_demos", task, "demos.hdf5"))
+    seeds = [partition_seed("evaluation_runs", task, key, str(i)) % 10_000 for i in range(profile.eval_seeds)]
+    t = time.perf_counter()
+    records = run_mobile_evaluation(task, spec, ckpt, occ, occ_path, splat_dir, b, frames, dino, methods, seeds,
+                                    profile.eval_episodes, (profile.search_init, profile.search_iterations,
+                                                            profile.search_batch), workers=workers)
+    s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, key))
+    by_method = {}
+    for r in records:
+        by_method.setdefault(r["method"], []).append(r["success"])
+    summary = {"task": task, "scene": key, "seeds": seeds, "episodes_per_seed": profile.eval_episodes,
+               "success": {m: float(np.mean(v)) for m, v in by_method.items()}, "visual_feasibility": s_v,
+               "unreachable": int(sum(r.get("nav_unreachable", False) for r in records)),
+               "nav_collisions": int(sum(bool(r.get("nav_collision", False)) for r in records)),
+               "seconds": round(time.perf_counter() - t, 1)}
+    with lake.writing("evaluation_runs", part) as tmp:
+        write_records(records, tmp / "records.parquet")
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(json.dumps(summary), flush=True)
+    return summary
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--profile", default="small")
+    ap.add_argument("--stage", choices=["scene", "bank", "search", "evaluate", "report"], required=True)
+    ap.add_argument("--tasks", nargs="+", default=None)
+    ap.add_argument("--scenes", nargs="+", default=None)
+    ap.add_argument("--methods", nargs="+", default=None, help="placement methods (default: every registered one)")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--search-seeds", type=int, default=None, help="searches per (task, scene); default eval_seeds")
+    ap.add_argument("--episodes", type=int, default=None, help="override: evaluation episodes per seed")
+    ap.add_argument("--seeds", type=int, default=None, help="override: evaluation seeds")
+    ap.add_argument("--name", default=None, help="data-lake profile folder (default: the profile's name)")
+    ap.add_argument("--out", default="scene_experiment_out")
+    a = ap.parse_args()
+    profile = get_profile(a.profile)
+    over = {k: v for k, v in {"eval_episodes": a.episodes, "eval_seeds": a.seeds}.items() if v is not None}
+    if over or a.name:
+        profile = dataclasses.replace(profile, name=a.name or profile.name, **over)
+    lake = DataLake(DataLake(None).root / profile.name)
+    tasks, scenes = a.tasks or list(profile.tasks), a.scenes or list(profile.test_scenes)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if a.stage == "scene":
+        res = [scene(lake, profile, k) for k in scenes]
+    elif a.stage == "bank":
+        res = [bank(lake, profile, t) for t in tasks]
+    elif a.stage == "search":
+        dino = _dino()
+        res = [r for t in tasks for k in scenes for r in search(lake, profile, t, k, a.search_seeds or profile.eval_seeds,
+                                                                dino, out)]
+    elif a.stage == "evaluate":
+        from mobipi_pipeline.benchmark.methods import method_names
+
+        dino = _dino()
+        res = [evaluate_part(lake, profile, t, k, a.methods or method_names(), dino, a.workers) for t in tasks for k in scenes]
+    else:
+        from mobipi_pipeline.benchmark.report_build import build_report
+
+        rep = build_report(lake, profile)
+        (out / "report.md").write_text(rep["markdown"])
+        (out / "bar_chart.png").write_bytes(rep["bar_chart"])
+        res = rep["table"]
+    (out / f"{a.stage}.json").write_text(json.dumps(res, indent=2, default=str) + "\n")
+    print(json.dumps(res, indent=2, default=str))
+
+
+if __name__ == "__main__":
+    main()
