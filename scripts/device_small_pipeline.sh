@@ -36,17 +36,17 @@ for k in 0 1 2 3 4; do
   Q="$Q $!"
 done
 wait $TR; stamp "training done"; cp $R/train/*.json $R/ 2>/dev/null
-$P --tasks close_drawer turn_on_stove --stage eval --workers 10 --eval-device cuda --out $R/eval > $L/eval.log 2>&1
-stamp "policy eval done"
-wait $Q; stamp "fidelity searches done"
+$P --tasks close_drawer turn_on_stove --stage eval --workers 8 --eval-device cuda --out $R/eval > $L/eval.log 2>&1 &
+PE=$!
 V=""
 for k in 0 1 2 3 4; do
-  OMP_NUM_THREADS=3 $S --stage evaluate --tasks close_drawer --scenes test-$k --seeds 2 --episodes 2 --workers 3 \
+  OMP_NUM_THREADS=3 $S --stage evaluate --tasks close_drawer --scenes test-$k --seeds 2 --episodes 2 --workers 2 \
      --methods mobipi policy_default policy_perturb_5cm nav_to_object random_valid --out $R/evaluate_test-$k > $L/evaluate_test-$k.log 2>&1 &
   V="$V $!"
 done
-wait $V
-stamp "mobile evaluation done"
+wait $V; stamp "mobile evaluation done"
+wait $PE; stamp "policy eval done"
+wait $Q; stamp "fidelity searches done"
 $S --stage report --out $R/report > $L/report.log 2>&1
 stamp "report done"
 python3 benchmarks/search_speed.py --paper > $R/search_speed_gpu.txt 2> $L/search_speed.log
