@@ -25,6 +25,8 @@ def add_search_parsers(sub, parser_class) -> None:
     s.add_argument("--init", type=int, default=None, help="initial uniform poses (default: the profile's)")
     s.add_argument("--iters", type=int, default=None, help="BO iterations (default: the profile's)")
     s.add_argument("--batch", type=int, default=None, help="poses per iteration (default: the profile's)")
+    s.add_argument("--refine", type=int, default=None,
+                   help="local refinement rounds after BO, --batch poses each (default: the profile's; 0 = the paper's search)")
     s.add_argument("--method", default="bo", help="bo (qUCB), random or cma")
     s.add_argument("--size", type=int, default=224, help="render size of the scored views")
     s.add_argument("--map", default=None, help="top-down map PNG (default: search_<task>_<scene>_seed<K>.png)")
@@ -68,8 +70,10 @@ def cmd_search(args) -> int:
     prof = get_profile()
     n_init, iters, batch = (args.init or prof.search_init, args.iters if args.iters is not None else prof.search_iterations,
                             args.batch or prof.search_batch)
-    if n_init < 2 or iters < 0 or batch < 1:
-        raise InputError(f"--init must be >= 2, --iters >= 0 and --batch >= 1 (got {n_init}, {iters}, {batch})")
+    refine = args.refine if args.refine is not None else prof.search_refine
+    if n_init < 2 or iters < 0 or batch < 1 or refine < 0:
+        raise InputError(f"--init must be >= 2, --iters >= 0, --batch >= 1 and --refine >= 0 "
+                         f"(got {n_init}, {iters}, {batch}, {refine})")
     for flag, path, name in (("--splat", args.splat, "splat.json"), ("--occupancy", args.occupancy, "occupancy.npz")):
         if not (Path(path) / name).is_file():
             raise InputError(f"{flag} {path!r} has no {name}")
@@ -83,7 +87,7 @@ def cmd_search(args) -> int:
     occ = OccupancyGrid.from_npz(Path(args.occupancy) / "occupancy.npz")
     start = sample_start_pose(spec, args.task, seed=args.seed, episode=0)
     scorer = make_scorer(spec, args.task, args.splat, occ, bank, start, render_size=args.size)
-    run = run_search(scorer, spec, args.task, args.seed, args.method, n_init, iters, batch)
+    run = run_search(scorer, spec, args.task, args.seed, args.method, n_init, iters, batch, refine=refine)
     atomic_write_bytes(map_path.resolve(), run.plots["topdown"])
     s = run.summary()
     x, y, yaw = s["chosen_pose"][:3]

@@ -39,6 +39,7 @@ class Profile:
     search_init: int = 64
     search_iterations: int = 4
     search_batch: int = 5
+    search_refine: int = 6           # local refinement rounds after BO (x search_batch poses; 0 = the paper's search)
     # evaluation
     eval_episodes: int = 1           # per test scene and seed
     eval_seeds: int = 1
@@ -63,7 +64,7 @@ PROFILES: dict[str, Profile] = {
         tasks=("close_drawer", "turn_on_stove"), train_scenes=_TRAIN, test_scenes=_TEST,
         demos_per_task=100, policy_train_steps=5_000, policy_size="small", scan_positions=100, scan_image_size=256, splat_steps=7_000,
         splat_init_points=None,
-        search_init=1_000, search_iterations=40, search_batch=5, eval_episodes=4, eval_seeds=2,
+        search_init=1_000, search_iterations=40, search_batch=5, search_refine=10, eval_episodes=4, eval_seeds=2,
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=10,
     ),
     "paper": Profile(
@@ -72,7 +73,7 @@ PROFILES: dict[str, Profile] = {
         demos_per_task=300, policy_train_steps=100_000, policy_size="paper",
         scan_positions=250, scan_image_size=512, splat_steps=30_000,
         splat_init_points=None,
-        search_init=2_500, search_iterations=100, search_batch=5, eval_episodes=10, eval_seeds=3,
+        search_init=2_500, search_iterations=100, search_batch=5, search_refine=0, eval_episodes=10, eval_seeds=3,
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=50,
     ),
 }

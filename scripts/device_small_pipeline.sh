@@ -3,8 +3,13 @@
 # /tmp/res, logs to /tmp/logs; each stage's timing is echoed here.
 set -u
 L=/tmp/logs; R=/tmp/res
+# DEMOS=N (with NAME, default small-reduced) runs a reduced copy of the small profile in its own lake folder
 P="python3 scripts/policy_experiment.py --profile small --algo bet"
 S="python3 scripts/scene_experiment.py --profile small"
+if [ -n "${DEMOS:-}" ]; then
+  P="$P --demos $DEMOS --name ${NAME:-small-reduced}"; S="$S --name ${NAME:-small-reduced}"
+fi
+echo "policy: $P; scenes: $S; steps ${STEPS:-3000}"
 STEPS=${STEPS:-3000}
 T0=$(date +%s)
 stamp() { echo "[$(( $(date +%s) - T0 )) s] $*"; }

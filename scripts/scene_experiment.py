@@ -111,7 +111,7 @@ def search(lake, profile, task, key, seeds, dino, out: Path):
             start = sample_start_pose(spec, task, seed=seed, episode=0)
             scorer = make_scorer(spec, task, splat_dir, occ, b, start, dino=dino)
             run = run_search(scorer, spec, task, seed, "bo", profile.search_init, profile.search_iterations,
-                             profile.search_batch)
+                             profile.search_batch, refine=profile.search_refine)
             s = run.summary()
             rnd = random_valid_distances(scorer, spec, task, 200, seed)
             # yaw error of random valid poses too: re-draw them with their yaw (same seed -> same poses)
@@ -154,7 +154,7 @@ def evaluate_part(lake, profile, task, key, methods, dino, workers):
     t = time.perf_counter()
     records = run_mobile_evaluation(task, spec, ckpt, occ, occ_path, splat_dir, b, frames, dino, methods, seeds,
                                     profile.eval_episodes, (profile.search_init, profile.search_iterations,
-                                                            profile.search_batch), workers=workers)
+                                                            profile.search_batch, profile.search_refine), workers=workers)
     s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, key))
     by_method = {}
     for r in records:

@@ -80,10 +80,11 @@ def test_batched_equals_single(setup):
 def test_search_is_seeded_and_at_least_matches_random(setup):
     spec, scorer, start, floor = setup
     bounds = pose_bounds(floor, start[2])
-    a = bayes_opt_search(scorer, bounds, n_init=48, iterations=5, batch=5, seed=3)
-    b = bayes_opt_search(scorer, bounds, n_init=48, iterations=5, batch=5, seed=3)
+    a = bayes_opt_search(scorer, bounds, n_init=48, iterations=5, batch=5, seed=3, refine=2)
+    b = bayes_opt_search(scorer, bounds, n_init=48, iterations=5, batch=5, seed=3, refine=2)
     np.testing.assert_allclose(a.poses, b.poses)
-    assert a.best_score == b.best_score and len(a.poses) == 48 + 25
+    assert a.best_score == b.best_score and len(a.poses) == 48 + 25 + 10 and a.method == "bo_qucb+refine"
+    assert a.iteration.max() == 7
     assert (np.diff(a.best_so_far()) >= 0).all()
     rnd = random_search(scorer, bounds, len(a.poses), seed=3)
     assert a.best_score > 0 and a.best_score >= rnd.best_score
@@ -102,9 +103,22 @@ def test_cma_es_comparison_is_seeded(setup):
     assert (a.poses[:, 2] >= bounds[2, 0] - 1e-9).all() and (a.poses[:, 2] <= bounds[2, 1] + 1e-9).all()
 
 
+def test_search_lands_closer_than_random_valid_poses(setup):
+    """From two seeded start poses, BO (48 + 5 x 5) plus 5 rounds of local refinement picks a pose closer to
+    the training-relative pose than the median random valid pose (cone, collision-free, stove in view)."""
+    from mobipi_pipeline.search.pipeline import random_valid_distances, run_search
+
+    spec, scorer, _, floor = setup
+    for seed in (0, 1):
+        start = sample_start_pose(spec, TASK, seed=seed, episode=0)
+        sc = PoseScorer(scorer.bank, scorer.renderer, scorer.dino, scorer.occ, start, spec.targets[TASK], floor_rect=floor)
+        run = run_search(sc, spec, TASK, seed, n_init=48, iterations=5, batch=5, refine=5, plots=False)
+        rand = random_valid_distances(sc, spec, TASK, n=40, seed=seed)
+        assert run.distance[0] < np.median(rand), (seed, run.summary(), np.median(rand))
+
+
 def test_search_run_summary_and_plots(setup, tmp_path):
-    """The run wrapper: summary, history and the three plots (PNG). The acceptance item "closer to the
-    training-relative pose than the median random valid pose" is not met yet on this tiny setup (see NOTES)."""
+    """The run wrapper: summary, history and the three plots (PNG)."""
     from mobipi_pipeline.search.pipeline import random_valid_distances, run_search
 
     spec, scorer, start, floor = setup

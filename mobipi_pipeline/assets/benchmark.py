@@ -59,7 +59,8 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
     seeds = eval_seeds(task, scene, profile.eval_seeds)
     records = run_mobile_evaluation(
         task, spec, ckpt, OccupancyGrid.from_npz(occ_path), occ_path, splat_dir, bank, frames, DenseDino(load_dinov2()),
-        method_names(), seeds, profile.eval_episodes, (profile.search_init, profile.search_iterations, profile.search_batch),
+        method_names(), seeds, profile.eval_episodes, (profile.search_init, profile.search_iterations, profile.search_batch,
+                                                  profile.search_refine),
         workers=max(1, min(os.cpu_count() or 1, 16)), log=context.log.info)
     s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, scene))
     by_method = {}

@@ -61,7 +61,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
                 start = sample_start_pose(spec, task, seed=seed, episode=0)
                 scorer = make_scorer(spec, task, splat_dir, occ, bank, start, dino=dino)
                 run = run_search(scorer, spec, task, seed, "bo", profile.search_init, profile.search_iterations,
-                                 profile.search_batch)
+                                 profile.search_batch, refine=profile.search_refine)
                 s = run.summary()
                 context.log.info(f"{task} {scene} seed {seed}: score {s['best_score']:.3f}, {s['distance_cm']} cm, "
                                  f"{s['yaw_error_deg']} deg, {s['evaluations']} evaluations, {s['seconds']} s")
@@ -73,7 +73,8 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
                 with mlflow.start_run("pose_optimisation_runs", run_name=f"{task} {scene} seed {seed}",
                                       context=context, nested=True, tags={"seed": str(seed)}):
                     mlf.log_params({"seed": seed, "init": profile.search_init, "iterations": profile.search_iterations,
-                                    "batch": profile.search_batch, "method": r.method})
+                                    "batch": profile.search_batch, "refine": profile.search_refine,
+                                    "method": r.method})
                     mlf.log_metrics({"best_score": s["best_score"], "distance_cm": s["distance_cm"],
                                      "yaw_error_deg": s["yaw_error_deg"], "evaluations": s["evaluations"],
                                      "seconds": s["seconds"]})

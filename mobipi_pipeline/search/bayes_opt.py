@@ -46,13 +46,19 @@ def _excluded(poses: np.ndarray, exclusions, radius: float) -> np.ndarray:
 
 def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int, batch: int, seed: int,
                      kappa: float = 1.96, exclusions=None, exclusion_radius: float = 0.5,
-                     progress=None, refit_every: int = 5) -> SearchResult:
+                     progress=None, refit_every: int = 5, gp_device: str | None = None,
+                     refine: int = 0) -> SearchResult:
     """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from.
 
     The GP's hyperparameters are fitted (marginal likelihood) at the first iteration and every ``refit_every``
     iterations after it, each fit starting from the previous values; in between the GP is conditioned on all
     observations with the last fitted hyperparameters. Fitting dominates the cost of an iteration (about 90 %
     at 1,000 observations), and the hyperparameters move little between neighbouring iterations.
+    ``gp_device``: where the GP and the acquisition run (default: CUDA when present, else the CPU).
+    ``refine``: rounds of local refinement after the BO iterations (an extension; 0 = the paper's method):
+    each round scores ``batch`` Gaussian perturbations of the best pose so far (0.15 m, 0.15 m, 12 deg at
+    first, shrinking by 0.7 after a round without improvement). K_id's peak at the training-relative pose is
+    about 0.25 m wide, narrower than the GP resolves from a few thousand samples of the whole room.
     """
     from botorch.acquisition import qUpperConfidenceBound
     from botorch.fit import fit_gpytorch_mll
@@ -63,6 +69,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     from gpytorch.mlls import ExactMarginalLogLikelihood
 
     t0 = time.perf_counter()
+    dev = torch.device(gp_device or ("cuda" if torch.cuda.is_available() else "cpu"))
     rng = np.random.default_rng([int(seed), 0xB0])
     torch.manual_seed(int(seed))
     lo, hi = bounds[:, 0], bounds[:, 1]
@@ -76,8 +83,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     xs, ys, cs, its = [X], [scores], [res.codes], [np.zeros(n_init, int)]
     hyper = None  # the last fitted hyperparameters (state dict without the training data)
     for it in range(1, iterations + 1):
-        Xt = torch.tensor(np.concatenate(xs), dtype=torch.float64)
-        Yt = torch.tensor(np.concatenate(ys), dtype=torch.float64)[:, None]
+        Xt = torch.tensor(np.concatenate(xs), dtype=torch.float64, device=dev)
+        Yt = torch.tensor(np.concatenate(ys), dtype=torch.float64, device=dev)[:, None]
         gp = SingleTaskGP(Xt, Yt, outcome_transform=Standardize(m=1))
         if hyper is not None:
             gp.load_state_dict(hyper, strict=False)
@@ -86,9 +93,9 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
             hyper = {k: v.detach().clone() for k, v in gp.state_dict().items() if not k.startswith("outcome_transform")}
         gp.eval()
         acq = qUpperConfidenceBound(gp, beta=kappa**2, sampler=SobolQMCNormalSampler(torch.Size([128]), seed=int(seed) + it))
-        cand, _ = optimize_acqf(acq, bounds=torch.tensor([[0.0] * d, [1.0] * d], dtype=torch.float64), q=batch,
+        cand, _ = optimize_acqf(acq, bounds=torch.tensor([[0.0] * d, [1.0] * d], dtype=torch.float64, device=dev), q=batch,
                                 num_restarts=4, raw_samples=256, options={"seed": int(seed) + it})
-        Xn = cand.detach().numpy().clip(0, 1)
+        Xn = cand.detach().cpu().numpy().clip(0, 1)
         Pn = lo + Xn * (hi - lo)
         r = score_fn(Pn)
         sc = np.where(_excluded(Pn, exclusions, exclusion_radius), 0.0, r.scores)
@@ -98,12 +105,40 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
         its.append(np.full(len(Xn), it))
         if progress:
             progress(it, float(np.concatenate(ys).max()))
+    if refine:
+        _refine(score_fn, lo, hi, xs, ys, cs, its, refine, batch, rng, iterations, exclusions, exclusion_radius)
     X_all = np.concatenate(xs)
     P_all = lo + X_all * (hi - lo)
     S = np.concatenate(ys)
     best = int(np.argmax(S))
     return SearchResult(best_pose=P_all[best], best_score=float(S[best]), poses=P_all, scores=S, codes=np.concatenate(cs),
-                        iteration=np.concatenate(its), seconds=time.perf_counter() - t0, method="bo_qucb")
+                        iteration=np.concatenate(its), seconds=time.perf_counter() - t0,
+                        method="bo_qucb" + ("+refine" if refine else ""))
+
+
+REFINE_SCALE = (0.15, 0.15, math.radians(12.0))  # first local step (m, m, rad); extra dimensions: 5 % of the range
+
+
+def _refine(score_fn, lo, hi, xs, ys, cs, its, rounds, batch, rng, last_it, exclusions, radius) -> None:
+    """Local refinement around the incumbent (see ``bayes_opt_search``); appends to the history lists."""
+    span = hi - lo
+    scale = np.array([REFINE_SCALE[i] if i < 3 else 0.05 * span[i] for i in range(len(lo))]) / np.maximum(span, 1e-12)
+    X, S = np.concatenate(xs), np.concatenate(ys)
+    best_x, best_s = X[int(np.argmax(S))].copy(), float(S.max())
+    for r in range(1, rounds + 1):
+        Xn = np.clip(best_x + rng.normal(0.0, 1.0, (batch, len(lo))) * scale, 0.0, 1.0)
+        Pn = lo + Xn * span
+        res = score_fn(Pn)
+        sc = np.where(_excluded(Pn, exclusions, radius), 0.0, res.scores)
+        xs.append(Xn)
+        ys.append(sc)
+        cs.append(res.codes)
+        its.append(np.full(batch, last_it + r))
+        j = int(np.argmax(sc))
+        if sc[j] > best_s:
+            best_x, best_s = Xn[j].copy(), float(sc[j])
+        else:
+            scale = scale * 0.7
 
 
 def random_search(score_fn, bounds: np.ndarray, evaluations: int, seed: int, batch: int = 256) -> SearchResult:

@@ -63,16 +63,17 @@ def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=No
 
 
 def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo", n_init: int = 64,
-               iterations: int = 4, batch: int = 5, start_pose=None, plots: bool = True, progress=None) -> SearchRun:
+               iterations: int = 4, batch: int = 5, start_pose=None, plots: bool = True, progress=None,
+               refine: int = 0) -> SearchRun:
     from mobipi_pipeline.sim.tasks import training_base_pose
 
     if method not in METHODS:
         raise unknown_choice("search method", method, METHODS)
     start = np.asarray(scorer.start if start_pose is None else start_pose, float)
     bounds = pose_bounds(scorer.floor, float(start[2]))
-    budget = n_init + iterations * batch
+    budget = n_init + (iterations + refine) * batch
     if method == "bo":
-        res = bayes_opt_search(scorer, bounds, n_init, iterations, batch, seed, progress=progress)
+        res = bayes_opt_search(scorer, bounds, n_init, iterations, batch, seed, progress=progress, refine=refine)
     elif method == "random":
         res = random_search(scorer, bounds, budget, seed)
     else:
