@@ -31,18 +31,23 @@ def plan(profile) -> list[Step]:
     algo = f"{profile.policy_algo}_policy"
     steps = [Step("kitchen_scenes", s, ()) for s in scenes]
     steps += [Step("mimicgen_demos", t, tuple(("kitchen_scenes", s) for s in profile.train_scenes)) for t in tasks]
-    for s in tests:
-        steps += [Step("scene_scans", s, (("kitchen_scenes", s),)), Step("occupancy_maps", s, (("scene_scans", s),)),
-                  Step("scene_splats", s, (("scene_scans", s),))]
+    for s in scenes:  # training layouts need occupancy (mobile demos), test scenes splats too
+        steps += [Step("scene_scans", s, (("kitchen_scenes", s),)), Step("occupancy_maps", s, (("scene_scans", s),))]
+        if s in tests:
+            steps.append(Step("scene_splats", s, (("scene_scans", s),)))
     for t in tasks:
         steps += [Step("dino_feature_banks", t, (("mimicgen_demos", t),)),
                   Step("bet_policy", t, (("mimicgen_demos", t),)), Step("diffusion_policy", t, (("mimicgen_demos", t),)),
-                  Step("manipulation_performance", t, ((algo, t), *(("kitchen_scenes", s) for s in scenes)))]
+                  Step("manipulation_performance", t, ((algo, t), *(("kitchen_scenes", s) for s in scenes))),
+                  Step("mimicgen_nav_demos", t, tuple(x for s in profile.train_scenes
+                                                      for x in (("kitchen_scenes", s), ("occupancy_maps", s)))),
+                  Step("bc_with_nav_policy", t, (("mimicgen_nav_demos", t),))]
     for t in tasks:
         for s in tests:
             up = (("dino_feature_banks", t), ("scene_splats", s), ("occupancy_maps", s))
             steps.append(Step("pose_optimisation_runs", f"{s}|{t}", up))
-            steps.append(Step("evaluation_runs", f"{s}|{t}", (*up, (algo, t), ("mimicgen_demos", t), ("kitchen_scenes", s))))
+            steps.append(Step("evaluation_runs", f"{s}|{t}", (*up, (algo, t), ("bc_with_nav_policy", t),
+                                                              ("mimicgen_demos", t), ("kitchen_scenes", s))))
     steps.append(Step("benchmark_report", None, tuple([("evaluation_runs", f"{s}|{t}") for t in tasks for s in tests]
                                                       + [("manipulation_performance", t) for t in tasks])))
     return steps

@@ -25,6 +25,7 @@ class Profile:
     camera_size: int = 128
     # demos (MimicGen-style): successful demos per task, spread over the training scenes
     demos_per_task: int = 10
+    nav_demos_per_task: int = 6      # mobile demos (navigation + manipulation) for bc_with_nav (paper: 5x demos)
     # policies
     policy_train_steps: int = 200
     policy_size: str = "tiny"        # size preset of policies.config (tiny, small, paper)
@@ -62,7 +63,7 @@ PROFILES: dict[str, Profile] = {
     "small": Profile(
         name="small", description="one GPU in under an hour: two tasks, all scenes, reduced sizes",
         tasks=("close_drawer", "turn_on_stove"), train_scenes=_TRAIN, test_scenes=_TEST,
-        demos_per_task=100, policy_train_steps=5_000, policy_size="small", scan_positions=100, scan_image_size=256, splat_steps=7_000,
+        demos_per_task=100, nav_demos_per_task=500, policy_train_steps=5_000, policy_size="small", scan_positions=100, scan_image_size=256, splat_steps=7_000,
         splat_init_points=None,
         search_init=1_000, search_iterations=40, search_batch=5, search_refine=10, eval_episodes=4, eval_seeds=2,
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=10,
@@ -70,7 +71,7 @@ PROFILES: dict[str, Profile] = {
     "paper": Profile(
         name="paper", description="the paper's scale: 5 tasks, 300 demos, 1,000-view scans, 30k splat steps",
         tasks=ALL_TASKS, train_scenes=_TRAIN, test_scenes=_TEST,
-        demos_per_task=300, policy_train_steps=100_000, policy_size="paper",
+        demos_per_task=300, nav_demos_per_task=1_500, policy_train_steps=100_000, policy_size="paper",
         scan_positions=250, scan_image_size=512, splat_steps=30_000,
         splat_init_points=None,
         search_init=2_500, search_iterations=100, search_batch=5, search_refine=0, eval_episodes=10, eval_seeds=3,

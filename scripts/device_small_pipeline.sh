@@ -13,7 +13,9 @@ echo "policy: $P; scenes: $S; steps ${STEPS:-3000}"
 STEPS=${STEPS:-3000}
 T0=$(date +%s)
 stamp() { echo "[$(( $(date +%s) - T0 )) s] $*"; }
-python3 - <<'PY' > $L/gsplat_build.log 2>&1 &
+ORIG=${ORIG:-$PWD}   # the synced tree, where .dino arrives with a later call
+export PYTHONPATH=/tmp/site:$PWD
+(cd /tmp && python3 - <<'PY' > $L/gsplat_build.log 2>&1) &
 import time, torch; t = time.time()
 import gsplat
 from gsplat.cuda._backend import _C
@@ -22,16 +24,16 @@ PY
 GS=$!
 stamp "demos + scans start"
 for t in close_drawer turn_on_stove; do $P --tasks $t --stage demos --workers 6 --out $R/demos_$t > $L/demos_$t.log 2>&1 & done
-( $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
+( while kill -0 $GS 2>/dev/null; do sleep 2; done; $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
 SA=$!
-( $S --stage scene --scenes test-3 test-4 --out $R/scene_b > $L/scene_b.log 2>&1 ) &
+( while kill -0 $GS 2>/dev/null; do sleep 2; done; $S --stage scene --scenes test-3 test-4 --out $R/scene_b > $L/scene_b.log 2>&1 ) &
 SB=$!
 while pgrep -f "stage demos" > /dev/null; do sleep 5; done
 stamp "demos done"
 $P --tasks close_drawer turn_on_stove --stage train --device cuda --steps $STEPS --out $R/train > $L/train.log 2>&1 &
 TR=$!
-while [ -z "${MOBIPI_DINO_WEIGHTS:-}" ] && [ ! -d .dino/dinov2_small_imgfocus_bf16 ]; do sleep 5; done
-export MOBIPI_DINO_WEIGHTS=$PWD/.dino/dinov2_small_imgfocus_bf16
+while [ -z "${MOBIPI_DINO_WEIGHTS:-}" ] && [ ! -d $ORIG/.dino/dinov2_small_imgfocus_bf16 ]; do sleep 5; done
+[ -n "${MOBIPI_DINO_WEIGHTS:-}" ] || { cp -r $ORIG/.dino . && export MOBIPI_DINO_WEIGHTS=$PWD/.dino/dinov2_small_imgfocus_bf16; }
 $S --stage bank --tasks close_drawer turn_on_stove --out $R/bank > $L/bank.log 2>&1
 stamp "banks done"
 wait $SA $SB; stamp "scenes done"; wait $GS

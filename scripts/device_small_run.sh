@@ -11,7 +11,9 @@ L=/tmp/logs; mkdir -p $L /tmp/res
 if [ "$1" = start ] && [ ! -f /tmp/pipeline.started ]; then
   touch /tmp/pipeline.started
   nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; nproc
-  setsid nohup bash scripts/device_small_pipeline.sh > $L/pipeline.log 2>&1 < /dev/null &
+  # run from a copy: each call re-syncs the tree under the running jobs (a build there lost its cwd)
+  rm -rf /tmp/repo && cp -r "$PWD" /tmp/repo
+  (cd /tmp/repo && ORIG="$OLDPWD" setsid nohup bash scripts/device_small_pipeline.sh > $L/pipeline.log 2>&1 < /dev/null &)
 fi
 end=$(( $(date +%s) + ${2:-540} ))
 while [ $(date +%s) -lt $end ] && [ ! -f /tmp/pipeline.done ]; do sleep 10; done

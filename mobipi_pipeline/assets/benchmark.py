@@ -10,7 +10,7 @@ from mobipi_pipeline.assets.feature_banks import dino_feature_banks
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
 from mobipi_pipeline.assets.metadata import md_images
 from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos
-from mobipi_pipeline.assets.policies import POLICY_ASSETS, manipulation_performance
+from mobipi_pipeline.assets.policies import POLICY_ASSETS, bc_with_nav_policy, manipulation_performance
 from mobipi_pipeline.assets.pose_search import BY_SCENE, BY_TASK, task_scene_partitions
 from mobipi_pipeline.assets.scene_models import occupancy_maps, scene_splats
 from mobipi_pipeline.assets.seeds import partition_seed
@@ -26,6 +26,7 @@ def eval_seeds(task: str, scene: str, n: int) -> list[int]:
 
 @dg.asset(partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v1-{PROFILE.name}",
           deps=[dg.AssetDep(POLICY_ASSETS[PROFILE.policy_algo], partition_mapping=BY_TASK),
+                dg.AssetDep(bc_with_nav_policy, partition_mapping=BY_TASK),
                 dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
                 dg.AssetDep(mimicgen_demos, partition_mapping=BY_TASK),
                 dg.AssetDep(scene_splats, partition_mapping=BY_SCENE),
@@ -51,6 +52,7 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
     profile = get_profile(data_lake.profile)
     lake = data_lake.lake()
     ckpt = lake.require(f"{profile.policy_algo}_policy", task, "checkpoint/policy.json").parent
+    mobile_ckpt = lake.require("bc_with_nav_policy", task, "checkpoint/policy.json").parent
     bank = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
     _, frames, _ = demo_first_frames(lake.require("mimicgen_demos", task, "demos.hdf5"))
     occ_path = lake.require("occupancy_maps", scene, "occupancy.npz")
@@ -61,7 +63,7 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
         task, spec, ckpt, OccupancyGrid.from_npz(occ_path), occ_path, splat_dir, bank, frames, DenseDino(load_dinov2()),
         method_names(), seeds, profile.eval_episodes, (profile.search_init, profile.search_iterations, profile.search_batch,
                                                   profile.search_refine),
-        workers=max(1, min(os.cpu_count() or 1, 16)), log=context.log.info)
+        workers=max(1, min(os.cpu_count() or 1, 16)), log=context.log.info, mobile_checkpoint=mobile_ckpt)
     s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, scene))
     by_method = {}
     for r in records:

@@ -32,10 +32,11 @@ def first_frame_strip(frames: list[np.ndarray], max_frames: int = 10) -> bytes:
     return png_bytes(np.concatenate(frames, axis=1))
 
 
-@dg.asset(partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-v1-{PROFILE.name}",
-          deps=[dg.AssetDep(kitchen_scenes, partition_mapping=TRAIN_SCENE_MAPPING)],
-          description="MimicGen-style demos (robomimic HDF5) of one task in the profile's training scenes.")
-def mimicgen_demos(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
+def materialize_demos(context, data_lake: DataLakeResource, asset: str, num: int,
+                      occupancy: dict[str, str] | None = None) -> dg.MaterializeResult:
+    """Generate ``num`` demos of the partition's task (mobile ones with ``occupancy``), write them to the lake
+    under ``asset`` with a report, and return the asset's metadata (shared by ``mimicgen_demos`` and
+    ``mimicgen_nav_demos``)."""
     from mobipi_pipeline.demos.dataset import DemoDataset, write_dataset
     from mobipi_pipeline.demos.mimicgen import generate_demos
 
@@ -44,11 +45,12 @@ def mimicgen_demos(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
     lake = data_lake.lake()
     specs = load_training_specs(lake, profile.train_scenes)
     workers = max(1, min(os.cpu_count() or 1, 8))
-    seed = partition_seed(ASSET, task)
-    context.log.info(f"{task}: generating {profile.demos_per_task} demos over {len(specs)} scenes, {workers} workers")
-    report = generate_demos(task, specs, profile.demos_per_task, seed=seed, workers=workers,
-                            camera_size=profile.camera_size, progress=True)
-    if report.successes < profile.demos_per_task:
+    seed = partition_seed(asset, task)
+    kind = "mobile demos (navigation + manipulation)" if occupancy else "demos"
+    context.log.info(f"{task}: generating {num} {kind} over {len(specs)} scenes, {workers} workers")
+    report = generate_demos(task, specs, num, seed=seed, workers=workers, camera_size=profile.camera_size,
+                            progress=True, occupancy=occupancy)
+    if report.successes < num:
         raise RuntimeError(f"{task}: only {report.successes}/{report.attempts} attempts succeeded")
     per_scene = {}
     for ep in report.episodes:
@@ -57,11 +59,13 @@ def mimicgen_demos(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
                "success_rate": report.success_rate, "seconds": report.seconds, "workers": workers, "seed": seed,
                "demos_per_scene": per_scene, "sources": len(report.sources),
                "demos_per_core_hour": report.successes / (report.seconds * workers / 3600.0)}
-    with lake.writing(ASSET, task) as tmp:
+    if occupancy:
+        summary["mean_steps"] = float(np.mean([len(ep.actions) for ep in report.episodes]))
+    with lake.writing(asset, task) as tmp:
         write_dataset(tmp / "demos.hdf5", task, report.episodes, camera_size=profile.camera_size,
-                      extra_attrs={"generator": "mobipi mimicgen", "seed": seed})
+                      extra_attrs={"generator": "mobipi mimicgen" + (" mobile" if occupancy else ""), "seed": seed})
         (tmp / "report.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    path = lake.path(ASSET, task) / "demos.hdf5"
+    path = lake.path(asset, task) / "demos.hdf5"
     with DemoDataset(path) as ds:
         frames = list(ds.first_frames().values())
         frames_total = int(ds.data.attrs["total"])
@@ -74,6 +78,13 @@ def mimicgen_demos(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
         "throughput_demos_per_core_hour": float(round(summary["demos_per_core_hour"], 1)),
         "first_frames": md_images({"first frames (agentview_right)": first_frame_strip(frames)}, width=640),
     })
+
+
+@dg.asset(partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-v1-{PROFILE.name}",
+          deps=[dg.AssetDep(kitchen_scenes, partition_mapping=TRAIN_SCENE_MAPPING)],
+          description="MimicGen-style demos (robomimic HDF5) of one task in the profile's training scenes.")
+def mimicgen_demos(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
+    return materialize_demos(context, data_lake, ASSET, get_profile(data_lake.profile).demos_per_task)
 
 
 @dg.asset_check(asset=mimicgen_demos, partitions_def=task_partitions,

@@ -1,4 +1,5 @@
-"""Assets ``bet_policy`` and ``diffusion_policy`` (by task) and ``manipulation_performance`` (by task)."""
+"""Assets ``bet_policy`` and ``diffusion_policy`` (by task), ``bc_with_nav_policy`` (by task: the profile's
+algorithm on the mobile demos, 10-D actions) and ``manipulation_performance`` (by task)."""
 
 import json
 import os
@@ -9,6 +10,7 @@ from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
 from mobipi_pipeline.assets.metadata import md_images
 from mobipi_pipeline.assets.mimicgen_demos import load_training_specs as load_scene_specs
 from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos
+from mobipi_pipeline.assets.nav_demos import mimicgen_nav_demos
 from mobipi_pipeline.assets.partitions import task_partitions
 from mobipi_pipeline.assets.seeds import partition_seed
 from mobipi_pipeline.profiles import ALL_TASKS, get_profile
@@ -36,13 +38,14 @@ def loss_curve_png(losses: list[float], title: str) -> bytes:
     return figure_png(fig)
 
 
-def _policy_asset(algo: str):
-    name = f"{algo}_policy"
+def _policy_asset(algo: str, name: str | None = None, demos=mimicgen_demos, description: str | None = None):
+    name = name or f"{algo}_policy"
+    demos_key = demos.key.to_user_string()
+    description = description or (f"{'Behavior Transformer' if algo == 'bet' else 'Diffusion Policy'} trained on the "
+                                  "task's demos from the fixed training pose (self-describing checkpoint folder).")
 
-    @dg.asset(name=name, partitions_def=task_partitions, deps=[mimicgen_demos], group_name="policies",
-              code_version=f"{algo}-v1-{PROFILE.name}",
-              description=f"{'Behavior Transformer' if algo == 'bet' else 'Diffusion Policy'} trained on the task's "
-                          "demos from the fixed training pose (self-describing checkpoint folder).")
+    @dg.asset(name=name, partitions_def=task_partitions, deps=[demos], group_name="policies",
+              code_version=f"{algo}-v1-{PROFILE.name}", description=description)
     def _asset(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
         import dataclasses
 
@@ -56,14 +59,14 @@ def _policy_asset(algo: str):
         task = context.partition_key
         profile = get_profile(data_lake.profile)
         lake = data_lake.lake()
-        demos = lake.require("mimicgen_demos", task, "demos.hdf5")
+        demos_path = lake.require(demos_key, task, "demos.hdf5")
         cfg = with_steps(preset(algo, profile.policy_size), profile.policy_train_steps)
         cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, seed=partition_seed(name, task)))
-        data = load_training_data(demos, cfg.encoder.cameras)
+        data = load_training_data(demos_path, cfg.encoder.cameras)
         context.log.info(f"{task}: {algo} ({profile.policy_size}) on {len(data.demo_names)} demos, "
                          f"{data.num_frames} frames, {cfg.train.steps} steps")
-        with mlflow.start_run("policies", run_name=f"{algo} {task}", context=context,
-                              tags={"profile": profile.name, "task": task, "algo": algo}) as run:
+        with mlflow.start_run("policies", run_name=f"{name} {task}", context=context,
+                              tags={"profile": profile.name, "task": task, "algo": algo, "asset": name}) as run:
             mlf.log_params({"algo": algo, "task": task, "size": profile.policy_size, "steps": cfg.train.steps,
                             "batch_size": cfg.train.batch_size, "demos": len(data.demo_names)})
             logger = StepMetricLogger(run)
@@ -79,7 +82,7 @@ def _policy_asset(algo: str):
             "train_seconds": summary["seconds"], "steps_per_second": summary["steps_per_second"],
             "loss_first": round(summary["loss_first"], 5), "loss_last": round(summary["loss_last"], 5),
             "demos": summary["demos"], "frames": summary["frames"], "mlflow_run": url,
-            "loss_curve": md_images({"training loss (every 10th step)": loss_curve_png(losses, f"{algo} {task}")}, 420)})
+            "loss_curve": md_images({"training loss (every 10th step)": loss_curve_png(losses, f"{name} {task}")}, 420)})
 
     return _asset
 
@@ -87,6 +90,10 @@ def _policy_asset(algo: str):
 bet_policy = _policy_asset("bet")
 diffusion_policy = _policy_asset("diffusion")
 POLICY_ASSETS = {"bet": bet_policy, "diffusion": diffusion_policy}
+bc_with_nav_policy = _policy_asset(
+    PROFILE.policy_algo, "bc_with_nav_policy", mimicgen_nav_demos,
+    "The bc_with_nav baseline: the profile's policy algorithm trained on the mobile demos (navigation from a "
+    "start pose + manipulation), 10-D actions (arm + base), run from the start pose with horizon 800.")
 
 
 @dg.asset(partitions_def=task_partitions, group_name="policies", code_version=f"performance-v1-{PROFILE.name}",

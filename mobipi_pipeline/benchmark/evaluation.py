@@ -1,5 +1,6 @@
 """Mobile evaluation of one task in one test scene: for every seed and episode a start pose (seeded by
-(seed, episode), the same for every method), every method's chosen pose, then navigation + the policy."""
+(seed, episode), the same for every method), every method's chosen pose, then navigation + the policy.
+Methods in ``MOBILE_METHODS`` (``bc_with_nav``) instead run their mobile policy from the start pose."""
 
 from __future__ import annotations
 
@@ -7,14 +8,16 @@ import time
 
 import numpy as np
 
-from mobipi_pipeline.benchmark.methods import MethodContext, choose
+from mobipi_pipeline.benchmark.methods import BC_NAV_HORIZON, MOBILE_METHODS, MethodContext, choose
+from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.evaluation.rollout import evaluate
 from mobipi_pipeline.sim.start_poses import sample_start_pose
 
 
 def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path, splat_dir, bank, bank_frames,
                           dino, methods, seeds, episodes: int, search_budget, workers: int = 1, render_size: int = 224,
-                          max_steps: int | None = None, progress: bool = True, log=print) -> list[dict]:
+                          max_steps: int | None = None, progress: bool = True, log=print,
+                          mobile_checkpoint=None) -> list[dict]:
     starts, chosen, ep_seeds, extra = [], [], [], []
     cache: dict = {}
     for seed in seeds:
@@ -34,5 +37,25 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
                 ep_seeds.append(int(seed) * 1000 + e)
                 extra.append({"method": m, "eval_seed": int(seed), "eval_episode": e, "choice_seconds": dt,
                               "choice_score": float(p.info.get("score", np.nan))})
-    return evaluate(checkpoint, task, spec, np.asarray(chosen), ep_seeds, workers=workers, max_steps=max_steps,
-                    extra=extra, progress=progress, start_poses=starts, occupancy=str(occupancy_path))
+    mobile = np.array([x["method"] in MOBILE_METHODS for x in extra], bool)
+    if mobile.any() and mobile_checkpoint is None:
+        raise InputError(f"methods {sorted({x['method'] for x in extra if x['method'] in MOBILE_METHODS})} need a "
+                         "mobile policy checkpoint (bc_with_nav_policy)")
+    fixed = np.nonzero(~mobile)[0]
+    records: list = [None] * len(extra)
+    if len(fixed):
+        recs = evaluate(checkpoint, task, spec, np.asarray(chosen)[fixed], [ep_seeds[i] for i in fixed], workers=workers,
+                        max_steps=max_steps, extra=[extra[i] for i in fixed], progress=progress,
+                        start_poses=[starts[i] for i in fixed], occupancy=str(occupancy_path))
+        for i, r in zip(fixed, recs):
+            records[i] = r
+    moving = np.nonzero(mobile)[0]
+    if len(moving):  # the robot stands at the start pose; the policy drives and manipulates
+        recs = evaluate(mobile_checkpoint, task, spec, np.asarray(starts)[moving], [ep_seeds[i] for i in moving],
+                        workers=workers, max_steps=max_steps or BC_NAV_HORIZON, extra=[extra[i] for i in moving],
+                        progress=progress)
+        for i, r in zip(moving, recs):
+            r.update(start_x=float(starts[i][0]), start_y=float(starts[i][1]), start_yaw=float(starts[i][2]),
+                     reached_x=r["final_base_x"], reached_y=r["final_base_y"], reached_yaw=r["final_base_yaw"])
+            records[i] = r
+    return records

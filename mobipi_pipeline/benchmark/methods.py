@@ -4,7 +4,9 @@
 dense descriptors, the policy's own encoder instead of DINO), and the baselines ``policy_default`` and
 ``policy_perturb_5cm`` (the training-relative pose, known in simulation: the upper references),
 ``nav_to_object`` (a fixed stand-off in front of the target located from the splat's label channel, facing
-it; not policy-aware) and ``random_valid`` (a random collision-free pose with the target in view).
+it; not policy-aware), ``random_valid`` (a random collision-free pose with the target in view) and
+``bc_with_nav`` (no placement: a policy trained on mobile demos, navigation + manipulation, runs from the start
+pose itself; ``MOBILE_METHODS`` lists such methods, which the evaluation runs with their own checkpoint).
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ class Placement:
 
 METHODS: dict[str, Callable[[MethodContext], Placement]] = {}
 ABLATIONS = ("mobipi_no_kid", "mobipi_no_kobj", "mobipi_no_kcol", "mobipi_cls", "mobipi_policy_encoder")
+MOBILE_METHODS = ("bc_with_nav",)  # the policy drives the base itself from the start pose (horizon BC_NAV_HORIZON)
+BC_NAV_HORIZON = 800
 
 
 def register(name: str):
@@ -193,8 +197,14 @@ def random_valid(ctx):
     return Placement(P[0] if len(P) else lo + (hi - lo) / 2, {"no_valid_pose": True})
 
 
+@register("bc_with_nav")
+def bc_with_nav(ctx):
+    """No placement: the mobile policy starts where the robot stands."""
+    return Placement(np.asarray(ctx.start_pose, float)[:3].copy(), {"mobile_policy": True})
+
+
 def method_names(ablations: bool = True) -> list[str]:
-    base = ["mobipi", "policy_default", "policy_perturb_5cm", "nav_to_object", "random_valid"]
+    base = ["mobipi", "policy_default", "policy_perturb_5cm", "nav_to_object", "random_valid", "bc_with_nav"]
     return base + (list(ABLATIONS) if ablations else [])
 
 

@@ -2,10 +2,11 @@
 
 Layout::
 
-    data/                       attrs: total (frames), num_demos, task, env_args (JSON: everything to rebuild the env)
+    data/                       attrs: total (frames), num_demos, task, env_args (JSON: everything to rebuild the env),
+                                       action_dim (7; 10 for mobile demos: + base forward, side, turn)
       demo_<i>/                 attrs: num_samples, model_file (MJCF), scene, layout_seed, style_seed,
                                        episode_seed, attempt, episode_info (JSON), spec_json (scene spec)
-        actions      (T, 7) float32 in [-1, 1]  (OSC delta xyz, axis-angle, gripper)
+        actions      (T, 7) float32 in [-1, 1]  (OSC delta xyz, axis-angle, gripper[, base forward, side, turn])
         states       (T, D) float64             (simulator state before each action)
         rewards (T,), dones (T,)
         obs/agentview_left_image, obs/agentview_right_image, obs/robot0_eye_in_hand_image  (T, H, W, 3) uint8
@@ -31,6 +32,7 @@ from mobipi_pipeline.errors import InputError
 IMAGE_KEYS = ("agentview_left_image", "agentview_right_image", "robot0_eye_in_hand_image")
 LOWDIM_KEYS = {"robot0_eef_pos_base": 3, "robot0_eef_quat_base": 4, "robot0_gripper_qpos": 2}
 ACTION_DIM = 7
+ACTION_DIMS = (7, 10)  # arm only; arm + base (mobile demos)
 
 
 class DatasetError(InputError):
@@ -74,6 +76,10 @@ def write_dataset(path: str | Path, task: str, episodes, camera_size: int = 128,
     try:
         with h5py.File(tmp, "w") as f:
             data = f.create_group("data")
+            dims = {int(ep.actions.shape[1]) for ep in episodes}
+            if len(dims) != 1 or not dims <= set(ACTION_DIMS):
+                raise InputError(f"episodes for {path} have action widths {sorted(dims)}; expected one of {ACTION_DIMS}")
+            data.attrs["action_dim"] = dims.pop()
             total = 0
             names = []
             for i, ep in enumerate(episodes):
@@ -190,8 +196,9 @@ class DemoDataset:
                 actions = g["actions"][()]
             except OSError as e:
                 raise DatasetError(f"{where}: {name}/actions cannot be read (truncated file?): {e}") from e
-            if actions.ndim != 2 or actions.shape[1] != ACTION_DIM:
-                raise DatasetError(f"{where}: {name}/actions has shape {actions.shape}, expected (T, {ACTION_DIM})")
+            want = int(self.data.attrs.get("action_dim", ACTION_DIM))
+            if actions.ndim != 2 or actions.shape[1] != want:
+                raise DatasetError(f"{where}: {name}/actions has shape {actions.shape}, expected (T, {want})")
             T = actions.shape[0]
             if not np.isfinite(actions).all():
                 bad = int(np.argwhere(~np.isfinite(actions))[0][0])

@@ -10,6 +10,11 @@ Mechanism:
    (``T_new @ inv(T_src) @ T_eef``), interpolate from the current pose to the segment's first pose, and replay
    the poses through the OSC controller (pose error -> delta action) with optional action noise.
 3. Keep only successful episodes; their observations are rendered by replaying the recorded simulator states.
+4. *Mobile demos* (``mobile=True``, for the ``bc_with_nav`` baseline): each attempt first places the robot at
+   a seeded start pose (the benchmark's start-pose constraints), plans a path to the training pose on the
+   layout's occupancy grid and drives it with the base controller; the manipulation follows from wherever the
+   base stopped. Actions are then 10-D: arm (7) + base inputs (3), the arm part zero while driving and the
+   base part zero while manipulating.
 
 Every attempt is seeded by (seed, attempt index), attempts are assigned to scenes round-robin and results are
 kept in attempt order, so the output does not depend on the number of worker processes.
@@ -22,10 +27,12 @@ import math
 import multiprocessing as mp
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from mobipi_pipeline.demos.frames import eef_pose_world, object_frame, base_frame
+from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.demos.scripted_expert import POS_SCALE, ROT_SCALE, _axis_angle, run_expert
 from mobipi_pipeline.parallel import worker_init
 from mobipi_pipeline.sim.scene_spec import SceneSpec
@@ -168,8 +175,9 @@ def attempt_seeds(seed: int, attempt: int) -> tuple[int, int]:
 
 def generate_attempt(task: str, base_spec_json: str, attempt: int, seed: int, sources: list[SourceDemo],
                      action_noise: float = 0.05, interp_steps: int = 5, render: bool = True,
-                     camera_size: int = 128, horizon: int = 500) -> GeneratedEpisode:
-    """One MimicGen attempt in the layout of ``base_spec_json`` with a fresh style; see the module docstring."""
+                     camera_size: int = 128, horizon: int = 500, occupancy_npz: str | None = None) -> GeneratedEpisode:
+    """One MimicGen attempt in the layout of ``base_spec_json`` with a fresh style; see the module docstring.
+    With ``occupancy_npz`` (the layout's occupancy grid) the attempt is a mobile one: navigation first."""
     t0 = time.perf_counter()
     base = SceneSpec.from_json(base_spec_json)
     style_seed, ep_seed = attempt_seeds(seed, attempt)
@@ -179,10 +187,19 @@ def generate_attempt(task: str, base_spec_json: str, attempt: int, seed: int, so
     try:
         env.reset_episode(ep_seed)
         info = dict(env.episode_info)
-        obj = object_frame(spec, task, env.fixture_state(), info)
-        obj_b = np.linalg.inv(base_frame(env)) @ obj
         states = [env.sim.get_state().flatten()]
         actions, targets, eefs, chosen, bounds = [], [], [], [], []
+        nav = {}
+        if occupancy_npz is not None:
+            nav = _navigate_recorded(env, spec, task, seed, attempt, occupancy_npz, states, actions, targets, eefs)
+            if nav["unreachable"]:
+                return GeneratedEpisode(attempt=attempt, scene=base.key, layout_seed=base.layout_seed, style_seed=style_seed,
+                                        episode_seed=ep_seed, success=False, actions=np.zeros((0, 10), np.float32),
+                                        states=np.asarray(states[:-1]), episode_info=info, spec_json=spec.to_json(),
+                                        seconds=time.perf_counter() - t0)
+        obj = object_frame(spec, task, env.fixture_state(), info)
+        obj_b = np.linalg.inv(base_frame(env)) @ obj
+        mobile = occupancy_npz is not None
         success = False
 
         def act(target, grip):
@@ -191,7 +208,7 @@ def generate_attempt(task: str, base_spec_json: str, attempt: int, seed: int, so
             if action_noise > 0:
                 a[:6] = np.clip(a[:6] + rng.normal(0.0, action_noise, 6), -1, 1)
             env.step_arm(a)
-            actions.append(a.astype(np.float32))
+            actions.append((np.r_[a, 0.0, 0.0, 0.0] if mobile else a).astype(np.float32))
             targets.append(target)
             eefs.append(eef_pose_world(env))
             states.append(env.sim.get_state().flatten())
@@ -206,18 +223,20 @@ def generate_attempt(task: str, base_spec_json: str, attempt: int, seed: int, so
             rel = obj @ np.linalg.inv(src.object_T)
             seg = [rel @ T for T in src.eef[a:b]]
             start = len(actions)
+            horizon_left = horizon + nav.get("steps", 0)
             for T in _interpolate(eef_pose_world(env), seg[0], interp_steps):
-                if len(actions) >= horizon:
+                if len(actions) >= horizon_left:
                     break
                 act(T, src.grip[a])
             for T, g in zip(seg, src.grip[a:b]):
-                if len(actions) >= horizon:
+                if len(actions) >= horizon_left:
                     break
                 act(T, g)
             bounds.append((start, len(actions)))
         success = bool(env._check_success())  # final state decides (e.g. gripper away from the button)
         ep = GeneratedEpisode(attempt=attempt, scene=base.key, layout_seed=base.layout_seed, style_seed=style_seed,
-                              episode_seed=ep_seed, success=success, actions=np.asarray(actions, np.float32).reshape(-1, 7),
+                              episode_seed=ep_seed, success=success,
+                              actions=np.asarray(actions, np.float32).reshape(-1, 10 if mobile else 7),
                               states=np.asarray(states[:-1]), episode_info=info, spec_json=spec.to_json())
         ep.datagen = {
             "source_demo_ids": np.asarray(chosen, np.int64),
@@ -228,6 +247,8 @@ def generate_attempt(task: str, base_spec_json: str, attempt: int, seed: int, so
             "gripper_action": ep.actions[:, 6:7].copy(),
             "seeds": np.asarray([seed, attempt, style_seed, ep_seed], np.int64),
         }
+        if mobile:
+            ep.datagen["navigation"] = np.asarray([*nav["start"], nav["steps"], nav["position_error"]], np.float64)
         if success and render:
             ep.obs = render_observations(env, ep.states, camera_size)
             ep.model_xml = env.sim.model.get_xml()
@@ -235,6 +256,45 @@ def generate_attempt(task: str, base_spec_json: str, attempt: int, seed: int, so
         return ep
     finally:
         env.close()
+
+
+def _navigate_recorded(env, spec, task, seed, attempt, occupancy_npz, states, actions, targets, eefs) -> dict:
+    """The navigation segment of a mobile demo: a seeded start pose, a planned path to the training pose and
+    the drive, every step recorded as a 10-D action (arm part zero)."""
+    from mobipi_pipeline.nav.drive import drive
+    from mobipi_pipeline.nav.planner import Unreachable, plan_path
+    from mobipi_pipeline.sim.start_poses import sample_start_pose
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    goal = training_base_pose(spec, task)
+    start = sample_start_pose(spec, task, seed=int(seed), episode=int(attempt))
+    env.set_base_pose(start)
+    states[0] = env.sim.get_state().flatten()
+    try:
+        plan = plan_path(_occupancy(occupancy_npz), start, goal)
+    except Unreachable:
+        return {"unreachable": True, "start": start, "steps": 0, "position_error": float("nan")}
+
+    def record(full):
+        actions.append(np.r_[np.zeros(7), env.base_part(full)].astype(np.float32))
+        targets.append(eef_pose_world(env))
+        eefs.append(eef_pose_world(env))
+        states.append(env.sim.get_state().flatten())
+
+    r = drive(env, plan.waypoints, on_step=record)
+    return {"unreachable": False, "start": start, "steps": r.steps + 5, "position_error": r.position_error,
+            "collided": r.collided}
+
+
+_OCC: dict = {}
+
+
+def _occupancy(path: str):
+    from mobipi_pipeline.scans.occupancy import OccupancyGrid
+
+    if path not in _OCC:
+        _OCC[path] = OccupancyGrid.from_npz(Path(path))
+    return _OCC[path]
 
 
 def render_observations(env, states: np.ndarray, camera_size: int = 128) -> dict[str, np.ndarray]:
@@ -251,7 +311,7 @@ def render_observations(env, states: np.ndarray, camera_size: int = 128) -> dict
 
 # --------------------------------------------------------------------------------------------------------
 def _run(args):
-    return generate_attempt(*args)
+    return generate_attempt(*args[:9], horizon=args[9], occupancy_npz=args[10])
 
 
 @dataclass
@@ -270,14 +330,24 @@ class GenerationReport:
 
 def generate_demos(task: str, specs: list[SceneSpec], num: int, seed: int = 0, workers: int = 1,
                    action_noise: float = 0.05, camera_size: int = 128, max_attempts: int | None = None,
-                   num_sources: int = 3, progress: bool = True) -> GenerationReport:
-    """``num`` successful demos of ``task`` spread round-robin over the training layouts ``specs``."""
+                   num_sources: int = 3, progress: bool = True, occupancy: dict[str, str] | None = None,
+                   horizon: int | None = None) -> GenerationReport:
+    """``num`` successful demos of ``task`` spread round-robin over the training layouts ``specs``.
+
+    ``occupancy`` (scene key -> occupancy.npz of that layout) makes them mobile demos (navigation from a
+    seeded start pose, then the manipulation; see the module docstring), ``horizon`` 800 steps by default."""
     from tqdm import tqdm
 
     t0 = time.perf_counter()
     sources = collect_source_demos(task, specs, num_sources, seed)
     max_attempts = max_attempts or max(4 * num, num + 8)
     spec_json = [s.to_json() for s in specs]
+    if occupancy is not None:
+        missing = [s.key for s in specs if s.key not in occupancy]
+        if missing:
+            raise InputError(f"mobile demos need an occupancy grid for every layout; missing for {missing}")
+    occ = [None if occupancy is None else str(occupancy[s.key]) for s in specs]
+    horizon = horizon or (800 if occupancy is not None else 500)
     kept: list[GeneratedEpisode] = []
     attempts = 0
     bar = tqdm(total=num, desc=f"mimicgen {task}", unit="demo", disable=not progress)
@@ -287,7 +357,7 @@ def generate_demos(task: str, specs: list[SceneSpec], num: int, seed: int = 0, w
         while len(kept) < num and attempts < max_attempts:
             batch = min(max(workers, num - len(kept)), max_attempts - attempts)
             jobs = [(task, spec_json[(attempts + i) % len(specs)], attempts + i, seed, sources, action_noise, 5, True,
-                     camera_size) for i in range(batch)]
+                     camera_size, horizon, occ[(attempts + i) % len(specs)]) for i in range(batch)]
             results = pool.map(_run, jobs) if pool else [_run(j) for j in jobs]
             for ep in sorted(results, key=lambda e: e.attempt):
                 attempts += 1

@@ -85,7 +85,7 @@ def run_episode(checkpoint: str, task: str, ep: Episode, max_steps: int | None, 
         obs = robot_observation(env, policy.cameras, size)
         if video_dir:
             frames.append(np.concatenate([obs[f"{c}_image"] for c in policy.cameras], axis=1))
-        env.step_arm(runner.act(obs))
+        env.step_policy_action(runner.act(obs))
         if env._check_success():
             success = True
             break
@@ -120,7 +120,8 @@ def navigate(env, ep: Episode) -> dict:
 
 
 def _record(task, ep, env, collides, success, steps, video, t0, nav) -> dict:
-    rec = {"task": task, "scene": ep.scene, "episode": ep.index, "seed": ep.seed,
+    fx, fy, fyaw = (float(v) for v in env.base_pose())
+    rec = {"final_base_x": fx, "final_base_y": fy, "final_base_yaw": fyaw,"task": task, "scene": ep.scene, "episode": ep.index, "seed": ep.seed,
            "base_x": float(ep.pose[0]), "base_y": float(ep.pose[1]), "base_yaw": float(ep.pose[2]),
            "start_collision": collides, "success": bool(success), "steps": int(steps),
            "final_state": json.dumps({k: round(v, 5) for k, v in env.fixture_state().items()}, sort_keys=True),

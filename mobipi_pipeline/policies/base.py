@@ -2,15 +2,17 @@
 
 Shapes: ``encode`` takes images ``{camera: (N, H, W, 3) uint8}`` and raw low-dim ``(N, 15)`` and returns
 features ``(N, D)``; ``predict`` takes features ``(B, obs_horizon, D)`` and returns actions
-``(B, action_horizon, 7)`` in the env's units (OSC deltas and gripper, each in [-1, 1]).
+``(B, action_horizon, A)`` in the env's units (OSC deltas and gripper, each in [-1, 1]; A = 7, or 10 with the
+base controller's forward / side / turn inputs for mobile policies).
 """
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
-from mobipi_pipeline.policies.config import ACTION_DIM, PolicyConfig
+from mobipi_pipeline.policies.config import PolicyConfig
 from mobipi_pipeline.policies.encoder import ObservationEncoder
 from mobipi_pipeline.policies.normalizer import Normalizer
 
@@ -25,7 +27,7 @@ class Policy(nn.Module):
         self.action_norm = action_norm
         self.lowdim_norm = lowdim_norm
         self.encoder = ObservationEncoder(cfg.encoder)
-        self.action_dim = ACTION_DIM
+        self.action_dim = int(np.asarray(action_norm.low).size)  # 7 (arm) or 10 (arm + base, bc_with_nav)
 
     @property
     def obs_horizon(self) -> int:

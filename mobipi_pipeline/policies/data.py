@@ -38,7 +38,7 @@ class TrainingData:
     task: str
     images: dict[str, np.ndarray]   # camera -> (N, H, W, 3) uint8
     lowdim: np.ndarray              # (N, 15) float32, raw
-    actions: np.ndarray             # (N, 7) float32
+    actions: np.ndarray             # (N, 7) float32; (N, 10) for mobile demos (arm + base)
     starts: np.ndarray              # (E,) first frame of each episode
     ends: np.ndarray                # (E,) one past the last frame
     demo_names: list[str]

@@ -16,7 +16,11 @@ CAMS = tuple(BASE_CAMERA_RIG)
 
 
 class SplatRenderer:
-    def __init__(self, params: dict, label_names: list[str], size: int = 224, backend: str = "auto", chunk: int = 128):
+    def __init__(self, params: dict, label_names: list[str], size: int = 224, backend: str = "auto",
+                 chunk: int | None = None, chunk_bytes: float = 2**31):
+        """``chunk``: poses per rasteriser call; by default as many as keep the per-call colour tensor
+        (views x Gaussians x channels, which gsplat materialises) under ``chunk_bytes`` (2 GiB): 128 poses of a
+        400k-Gaussian splat with ~25 label channels asked for 12.6 GiB and ran out of memory beside other jobs."""
         from mobipi_pipeline.splats.model import get_rasterizer
 
         self.rasterize, used = get_rasterizer(backend)
@@ -24,7 +28,8 @@ class SplatRenderer:
         self.params = {k: v.detach().to(self.device) for k, v in params.items()}
         self.label_names = list(label_names)
         self.size = size
-        self.chunk = chunk
+        n, channels = int(self.params["means"].shape[0]), 3 + len(self.label_names)
+        self.chunk = int(chunk or max(1, min(128, chunk_bytes // (n * channels * 4 * len(CAMS)))))
         f = size / (2 * np.tan(np.radians(FOVY_DEG) / 2))
         self.K = torch.tensor([[f, 0, size / 2], [0, f, size / 2], [0, 0, 1]], dtype=torch.float32, device=self.device)
 

@@ -56,6 +56,9 @@ LABEL_BACKGROUND, LABEL_ROBOT = 0, 1
 INIT_ARM_QPOS = np.array([0.0, -0.7, 0.0, -2.6, 0.0, 1.9, math.pi / 4])
 
 
+MOBILE_ACTION_DIM = 10  # arm 7 + base 3 (bc_with_nav policies)
+BASE_ACTIVE = 0.05      # |base input| above this in any entry -> base mode
+
 class KitchenArena(Arena):
     """A robosuite arena made from MJCF text (written to a private temp file for robosuite's loader)."""
 
@@ -316,6 +319,34 @@ class KitchenTaskEnv(ManipulationEnv):
 
     def step_arm(self, arm7):
         return self.step(self.arm_action(arm7))
+
+    def mobile_action(self, a10) -> np.ndarray:
+        """The full action for a 10-D mobile action: arm (7, as ``arm_action``) then the base controller's three
+        inputs (forward, side, turn; each in [-1, 1]). A base part above ``BASE_ACTIVE`` in any entry drives
+        the base (arm still); otherwise the arm moves and the base holds."""
+        a10 = np.asarray(a10, dtype=float).reshape(-1)
+        if a10.shape != (MOBILE_ACTION_DIM,):
+            raise InputError(f"mobile action must have {MOBILE_ACTION_DIM} entries (arm 7 + base 3), got {a10.shape}")
+        if np.abs(a10[7:]).max() <= BASE_ACTIVE:
+            return self.arm_action(a10[:7])
+        full = np.zeros(self.action_dim)
+        b0, b1 = self.robots[0].composite_controller._action_split_indexes["base"]
+        full[b0:b1] = np.clip(a10[7:], -1, 1)
+        full[-1] = 1.0  # base mode
+        return full
+
+    def base_part(self, full_action) -> np.ndarray:
+        """The base controller's three inputs inside a full action (zeros unless in base mode)."""
+        full = np.asarray(full_action, dtype=float)
+        if full[-1] <= 0:
+            return np.zeros(3)
+        b0, b1 = self.robots[0].composite_controller._action_split_indexes["base"]
+        return full[b0:b1].copy()
+
+    def step_policy_action(self, action):
+        """Step with a policy's action: 7-D (arm only) or 10-D (arm + base)."""
+        a = np.asarray(action, dtype=float).reshape(-1)
+        return self.step(self.mobile_action(a) if len(a) == MOBILE_ACTION_DIM else self.arm_action(a))
 
     # --- rendering ---------------------------------------------------------------------------------------
     def render_views(self, cameras, size: int = 128, depth: bool = True, segmentation: bool = True) -> dict[str, RenderedView]:
