@@ -87,7 +87,8 @@ def cmd_search(args) -> int:
     occ = OccupancyGrid.from_npz(Path(args.occupancy) / "occupancy.npz")
     start = sample_start_pose(spec, args.task, seed=args.seed, episode=0)
     scorer = make_scorer(spec, args.task, args.splat, occ, bank, start, render_size=args.size)
-    run = run_search(scorer, spec, args.task, args.seed, args.method, n_init, iters, batch, refine=refine)
+    run = run_search(scorer, spec, args.task, args.seed, args.method, n_init, iters, batch, refine=refine,
+                     feasible_init=prof.search_feasible_init)
     atomic_write_bytes(map_path.resolve(), run.plots["topdown"])
     s = run.summary()
     x, y, yaw = s["chosen_pose"][:3]

@@ -41,6 +41,7 @@ class Profile:
     search_iterations: int = 4
     search_batch: int = 5
     search_refine: int = 6           # local refinement rounds after BO (x search_batch poses; 0 = the paper's search)
+    search_feasible_init: bool = True  # initial poses drawn inside the view cone and free footprint (paper: uniform)
     # evaluation
     eval_episodes: int = 1           # per test scene and seed
     eval_seeds: int = 1
@@ -74,7 +75,8 @@ PROFILES: dict[str, Profile] = {
         demos_per_task=300, nav_demos_per_task=1_500, policy_train_steps=100_000, policy_size="paper",
         scan_positions=250, scan_image_size=512, splat_steps=30_000,
         splat_init_points=None,
-        search_init=2_500, search_iterations=100, search_batch=5, search_refine=0, eval_episodes=10, eval_seeds=3,
+        search_init=2_500, search_iterations=100, search_batch=5, search_refine=0, search_feasible_init=False,
+        eval_episodes=10, eval_seeds=3,
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=50,
     ),
 }

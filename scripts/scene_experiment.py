@@ -96,7 +96,7 @@ def search(lake, profile, task, key, seeds, dino, out: Path):
     import numpy as np
 
     from mobipi_pipeline.features.bank import FeatureBank
-    from mobipi_pipeline.search.pipeline import make_scorer, random_valid_distances, run_search
+    from mobipi_pipeline.search.pipeline import SearchBudget, make_scorer, random_valid_distances, run_budget
     from mobipi_pipeline.sim.start_poses import sample_start_pose
     from mobipi_pipeline.sim.tasks import training_base_pose
 
@@ -110,8 +110,7 @@ def search(lake, profile, task, key, seeds, dino, out: Path):
             seed = partition_seed("pose_optimisation_runs", task, key, str(i)) % 100_000
             start = sample_start_pose(spec, task, seed=seed, episode=0)
             scorer = make_scorer(spec, task, splat_dir, occ, b, start, dino=dino)
-            run = run_search(scorer, spec, task, seed, "bo", profile.search_init, profile.search_iterations,
-                             profile.search_batch, refine=profile.search_refine)
+            run = run_budget(scorer, spec, task, seed, SearchBudget.of(profile))
             s = run.summary()
             rnd = random_valid_distances(scorer, spec, task, 200, seed)
             # yaw error of random valid poses too: re-draw them with their yaw (same seed -> same poses)
@@ -141,6 +140,7 @@ def evaluate_part(lake, profile, task, key, methods, dino, workers):
     from mobipi_pipeline.evaluation.rollout import write_records
     from mobipi_pipeline.evaluation.visual_feasibility import visual_feasibility
     from mobipi_pipeline.features.bank import FeatureBank, demo_first_frames
+    from mobipi_pipeline.search.pipeline import SearchBudget
 
     part = f"{key}|{task}"
     if (lake.path("evaluation_runs", part) / "summary.json").exists():
@@ -153,8 +153,7 @@ def evaluate_part(lake, profile, task, key, methods, dino, workers):
     seeds = [partition_seed("evaluation_runs", task, key, str(i)) % 10_000 for i in range(profile.eval_seeds)]
     t = time.perf_counter()
     records = run_mobile_evaluation(task, spec, ckpt, occ, occ_path, splat_dir, b, frames, dino, methods, seeds,
-                                    profile.eval_episodes, (profile.search_init, profile.search_iterations,
-                                                            profile.search_batch, profile.search_refine), workers=workers)
+                                    profile.eval_episodes, SearchBudget.of(profile), workers=workers)
     s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, key))
     by_method = {}
     for r in records:

@@ -91,10 +91,10 @@ def test_cli_bank_build_and_search(ctx, tmp_path, capsys):
     write_occupancy(ctx.occupancy, tmp_path / "occ")
     args = ["search", "--task", TASK, "--scene", "test-0", "--splat", str(ctx.splat_dir), "--occupancy",
             str(tmp_path / "occ"), "--bank", str(tmp_path / "bank.pt"), "--seed", "0", "--init", "8", "--iters", "1",
-            "--batch", "2", "--size", "64", "--map", str(tmp_path / "map.png")]
+            "--batch", "2", "--refine", "1", "--size", "64", "--map", str(tmp_path / "map.png")]
     assert main(args) == 0
     out = capsys.readouterr().out
-    assert "chosen pose x=" in out and "cm /" in out and "10 evaluations" in out
+    assert "chosen pose x=" in out and "cm /" in out and "12 evaluations" in out
     assert (tmp_path / "map.png").read_bytes()[:4] == b"\x89PNG"
     # bad input: one line, exit 2, nothing written
     bad = list(args)

@@ -83,7 +83,11 @@ def test_main_job_second_run_materialises_nothing(tmp_path, monkeypatch):
     monkeypatch.setenv("MOBIPI_DATA_LAKE", str(tmp_path / "lake"))
     monkeypatch.setenv("MOBIPI_PROFILE", "jobtest")
     full = main_job.plan(tiny)
-    assert [s.asset for s in full][-1] == "benchmark_report" and len(full) == 13
+    assert [s.asset for s in full][-1] == "benchmark_report" and len(full) == 17
+    order = [s.asset for s in full]
+    # the training layout is scanned for its occupancy grid, which plans the mobile demos' drives
+    assert ("occupancy_maps", "train-0") in [(s.asset, s.partition) for s in full]
+    assert order.index("mimicgen_nav_demos") < order.index("bc_with_nav_policy") < order.index("evaluation_runs")
     monkeypatch.setattr(main_job, "plan", lambda p: full[:3])  # scenes + demos: the real steps, not the slow tail
     with dg.instance_for_test() as instance:
         monkeypatch.setattr(dg.DagsterInstance, "get", staticmethod(lambda: instance))

@@ -45,6 +45,7 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
     from mobipi_pipeline.scans.occupancy import OccupancyGrid
+    from mobipi_pipeline.search.pipeline import SearchBudget
     from mobipi_pipeline.sim.scene_spec import SceneSpec
 
     keys = context.partition_key.keys_by_dimension
@@ -61,8 +62,7 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
     seeds = eval_seeds(task, scene, profile.eval_seeds)
     records = run_mobile_evaluation(
         task, spec, ckpt, OccupancyGrid.from_npz(occ_path), occ_path, splat_dir, bank, frames, DenseDino(load_dinov2()),
-        method_names(), seeds, profile.eval_episodes, (profile.search_init, profile.search_iterations, profile.search_batch,
-                                                  profile.search_refine),
+        method_names(), seeds, profile.eval_episodes, SearchBudget.of(profile),
         workers=max(1, min(os.cpu_count() or 1, 16)), log=context.log.info, mobile_checkpoint=mobile_ckpt)
     s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, scene))
     by_method = {}

@@ -39,7 +39,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
     from mobipi_pipeline.features.dino_weights import load_dinov2
     from mobipi_pipeline.scans.occupancy import OccupancyGrid
     from mobipi_pipeline.scene_registry import load_scene
-    from mobipi_pipeline.search.pipeline import make_scorer, run_search
+    from mobipi_pipeline.search.pipeline import SearchBudget, make_scorer, run_budget
     from mobipi_pipeline.sim.scene_spec import SceneSpec
     from mobipi_pipeline.sim.start_poses import sample_start_pose
 
@@ -60,8 +60,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
             for seed in search_seeds(task, scene, profile.eval_seeds):
                 start = sample_start_pose(spec, task, seed=seed, episode=0)
                 scorer = make_scorer(spec, task, splat_dir, occ, bank, start, dino=dino)
-                run = run_search(scorer, spec, task, seed, "bo", profile.search_init, profile.search_iterations,
-                                 profile.search_batch, refine=profile.search_refine)
+                run = run_budget(scorer, spec, task, seed, SearchBudget.of(profile))
                 s = run.summary()
                 context.log.info(f"{task} {scene} seed {seed}: score {s['best_score']:.3f}, {s['distance_cm']} cm, "
                                  f"{s['yaw_error_deg']} deg, {s['evaluations']} evaluations, {s['seconds']} s")
@@ -74,6 +73,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
                                       context=context, nested=True, tags={"seed": str(seed)}):
                     mlf.log_params({"seed": seed, "init": profile.search_init, "iterations": profile.search_iterations,
                                     "batch": profile.search_batch, "refine": profile.search_refine,
+                                    "feasible_init": profile.search_feasible_init,
                                     "method": r.method})
                     mlf.log_metrics({"best_score": s["best_score"], "distance_cm": s["distance_cm"],
                                      "yaw_error_deg": s["yaw_error_deg"], "evaluations": s["evaluations"],

@@ -26,7 +26,7 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
             for m in methods:
                 ctx = MethodContext(task=task, spec=spec, start_pose=start, seed=int(seed) * 1000 + e,
                                     occupancy=occupancy, splat_dir=splat_dir, bank=bank, bank_frames=bank_frames,
-                                    dino=dino, policy_checkpoint=checkpoint, search_budget=tuple(search_budget),
+                                    dino=dino, policy_checkpoint=checkpoint, search_budget=search_budget,
                                     render_size=render_size, cache=cache)
                 t = time.perf_counter()
                 p = choose(m, ctx)

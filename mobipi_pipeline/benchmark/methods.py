@@ -35,7 +35,7 @@ class MethodContext:
     bank_frames: dict | None = None     # the demos' first frames (for banks of other extractors)
     dino: object = None
     policy_checkpoint: Path | None = None
-    search_budget: tuple[int, ...] = (64, 4, 5)  # (init, iterations, batch[, refine rounds])
+    search_budget: object = (64, 4, 5)  # a search.pipeline.SearchBudget, or (init, iterations, batch[, refine[, feasible_init]])
     render_size: int = 224
     cache: dict = field(default_factory=dict)
 
@@ -78,14 +78,12 @@ def _renderer(ctx: MethodContext):
 
 def _search(ctx: MethodContext, config: ScoreConfig, dino=None, bank=None) -> Placement:
     from mobipi_pipeline.score.kscore import PoseScorer
-    from mobipi_pipeline.search.pipeline import run_search
+    from mobipi_pipeline.search.pipeline import run_budget
 
     renderer = _renderer(ctx)
     scorer = PoseScorer(bank or ctx.bank, renderer, dino or ctx.dino, ctx.occupancy, ctx.start_pose,
                         ctx.spec.targets[ctx.task], config=config, floor_rect=ctx.occupancy.floor)
-    n_init, iters, batch, *rest = ctx.search_budget
-    run = run_search(scorer, ctx.spec, ctx.task, ctx.seed, "bo", n_init, iters, batch, plots=False,
-                     refine=rest[0] if rest else 0)
+    run = run_budget(scorer, ctx.spec, ctx.task, ctx.seed, ctx.search_budget, plots=False)
     return Placement(np.asarray(run.result.best_pose[:3]), {"score": run.result.best_score,
                                                             "evaluations": int(len(run.result.scores)),
                                                             "search_seconds": run.result.seconds})

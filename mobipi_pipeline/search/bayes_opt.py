@@ -47,7 +47,7 @@ def _excluded(poses: np.ndarray, exclusions, radius: float) -> np.ndarray:
 def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int, batch: int, seed: int,
                      kappa: float = 1.96, exclusions=None, exclusion_radius: float = 0.5,
                      progress=None, refit_every: int = 5, gp_device: str | None = None,
-                     refine: int = 0) -> SearchResult:
+                     refine: int = 0, feasible=None) -> SearchResult:
     """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from.
 
     The GP's hyperparameters are fitted (marginal likelihood) at the first iteration and every ``refit_every``
@@ -59,6 +59,9 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     each round scores ``batch`` Gaussian perturbations of the best pose so far (0.15 m, 0.15 m, 12 deg at
     first, shrinking by 0.7 after a round without improvement). K_id's peak at the training-relative pose is
     about 0.25 m wide, narrower than the GP resolves from a few thousand samples of the whole room.
+    ``feasible(poses) -> bool mask``: the initial design is drawn uniformly from the poses it accepts (the cheap
+    cone and footprint checks) instead of the whole box (an extension; None = the paper's uniform design).
+    Measured on the H100 (small profile, test-4): 79-87 % of a uniform design fell outside the view cone.
     """
     from botorch.acquisition import qUpperConfidenceBound
     from botorch.fit import fit_gpytorch_mll
@@ -74,7 +77,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     torch.manual_seed(int(seed))
     lo, hi = bounds[:, 0], bounds[:, 1]
     d = len(bounds)
-    X = rng.uniform(0, 1, size=(n_init, d))
+    X = _initial_design(rng, n_init, d, lo, hi, feasible)
     P = lo + X * (hi - lo)
     res = score_fn(P)
     scores = np.where(_excluded(P, exclusions, exclusion_radius), 0.0, res.scores)
@@ -114,6 +117,23 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     return SearchResult(best_pose=P_all[best], best_score=float(S[best]), poses=P_all, scores=S, codes=np.concatenate(cs),
                         iteration=np.concatenate(its), seconds=time.perf_counter() - t0,
                         method="bo_qucb" + ("+refine" if refine else ""))
+
+
+def _initial_design(rng, n: int, d: int, lo, hi, feasible=None, rounds: int = 64) -> np.ndarray:
+    """``n`` uniform points of [0, 1]^d; with ``feasible``, uniform over the accepted region (rejection sampling;
+    if that region is tiny, the remainder is filled with plain uniform points after ``rounds`` draws)."""
+    if feasible is None:
+        return rng.uniform(0, 1, size=(n, d))
+    kept = []
+    for _ in range(rounds):
+        X = rng.uniform(0, 1, size=(max(4 * n, 256), d))
+        kept.extend(X[np.asarray(feasible(lo + X * (hi - lo)), bool)])
+        if len(kept) >= n:
+            break
+    kept = np.asarray(kept[:n]).reshape(-1, d)
+    if len(kept) < n:
+        kept = np.concatenate([kept, rng.uniform(0, 1, size=(n - len(kept), d))])
+    return kept
 
 
 REFINE_SCALE = (0.15, 0.15, math.radians(12.0))  # first local step (m, m, rad); extra dimensions: 5 % of the range

@@ -17,6 +17,39 @@ from mobipi_pipeline.search.plots import best_so_far_plot, pose_distance, render
 METHODS = ("bo", "random", "cma")
 
 
+@dataclass(frozen=True)
+class SearchBudget:
+    """A BO search's budget and extensions: ``init`` initial poses, ``iterations`` x ``batch`` qUCB poses,
+    ``refine`` rounds x ``batch`` local refinement poses, initial design inside the cheap checks or not."""
+    init: int
+    iterations: int
+    batch: int
+    refine: int = 0
+    feasible_init: bool = False
+
+    @classmethod
+    def of(cls, profile) -> "SearchBudget":
+        return cls(profile.search_init, profile.search_iterations, profile.search_batch, profile.search_refine,
+                   profile.search_feasible_init)
+
+    @classmethod
+    def coerce(cls, b) -> "SearchBudget":
+        """A SearchBudget from itself or a tuple (init, iterations, batch[, refine[, feasible_init]])."""
+        return b if isinstance(b, cls) else cls(*b)
+
+    @property
+    def evaluations(self) -> int:
+        return self.init + (self.iterations + self.refine) * self.batch
+
+
+def run_budget(scorer: PoseScorer, spec, task: str, seed: int, budget: SearchBudget, plots: bool = True,
+               progress=None) -> "SearchRun":
+    """``run_search`` with BO under ``budget``."""
+    b = SearchBudget.coerce(budget)
+    return run_search(scorer, spec, task, seed, "bo", b.init, b.iterations, b.batch, plots=plots, progress=progress,
+                      refine=b.refine, feasible_init=b.feasible_init)
+
+
 @dataclass
 class SearchRun:
     task: str
@@ -64,7 +97,7 @@ def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=No
 
 def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo", n_init: int = 64,
                iterations: int = 4, batch: int = 5, start_pose=None, plots: bool = True, progress=None,
-               refine: int = 0) -> SearchRun:
+               refine: int = 0, feasible_init: bool = False) -> SearchRun:
     from mobipi_pipeline.sim.tasks import training_base_pose
 
     if method not in METHODS:
@@ -73,7 +106,9 @@ def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo
     bounds = pose_bounds(scorer.floor, float(start[2]))
     budget = n_init + (iterations + refine) * batch
     if method == "bo":
-        res = bayes_opt_search(scorer, bounds, n_init, iterations, batch, seed, progress=progress, refine=refine)
+        feasible = (lambda P: scorer.cheap_codes(P) == 0) if feasible_init else None
+        res = bayes_opt_search(scorer, bounds, n_init, iterations, batch, seed, progress=progress, refine=refine,
+                               feasible=feasible)
     elif method == "random":
         res = random_search(scorer, bounds, budget, seed)
     else:

@@ -37,7 +37,7 @@ def topdown_map(occupancy, poses, codes, training_pose=None, start_pose=None, ch
     """``occupancy``: an ``OccupancyGrid`` (background: occupied cells); ``codes``: the scorer's codes."""
     plt = pyplot()
     poses, codes = np.asarray(poses, float), np.asarray(codes, float)
-    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=110)
+    fig, ax = plt.subplots(figsize=(6.4, 6.2), dpi=110)
     draw_occupancy(ax, occupancy)
     fx0, fy0, fx1, fy1 = occupancy.floor
     L = 0.12
@@ -63,7 +63,8 @@ def topdown_map(occupancy, poses, codes, training_pose=None, start_pose=None, ch
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title or f"pose search: {len(poses)} evaluations")
-    ax.legend(fontsize=6, loc="upper right", framealpha=0.85)
+    # below the axes: inside, the box hid poses near the counters (a training pose once)
+    ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, framealpha=0.85)
     fig.tight_layout()
     return figure_png(fig)
 
