@@ -134,38 +134,15 @@ def search(lake, profile, task, key, seeds, dino, out: Path):
 
 
 def evaluate_part(lake, profile, task, key, methods, dino, workers):
-    import numpy as np
-
-    from mobipi_pipeline.benchmark.evaluation import run_mobile_evaluation
-    from mobipi_pipeline.evaluation.rollout import write_records
-    from mobipi_pipeline.evaluation.visual_feasibility import visual_feasibility
-    from mobipi_pipeline.features.bank import FeatureBank, demo_first_frames
-    from mobipi_pipeline.search.pipeline import SearchBudget
+    from mobipi_pipeline.benchmark.evaluation import evaluate_partition
 
     part = f"{key}|{task}"
     if (lake.path("evaluation_runs", part) / "summary.json").exists():
         return json.loads((lake.path("evaluation_runs", part) / "summary.json").read_text())
-    spec = scene_for_key(key)
-    occ, occ_path, splat_dir = _scene_inputs(lake, key)
-    ckpt = lake.require(f"{profile.policy_algo}_policy", task, "checkpoint/policy.json").parent
-    b = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
-    _, frames, _ = demo_first_frames(lake.require("mimicgen_demos", task, "demos.hdf5"))
-    seeds = [partition_seed("evaluation_runs", task, key, str(i)) % 10_000 for i in range(profile.eval_seeds)]
-    t = time.perf_counter()
-    records = run_mobile_evaluation(task, spec, ckpt, occ, occ_path, splat_dir, b, frames, dino, methods, seeds,
-                                    profile.eval_episodes, SearchBudget.of(profile), workers=workers)
-    s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, key))
-    by_method = {}
-    for r in records:
-        by_method.setdefault(r["method"], []).append(r["success"])
-    summary = {"task": task, "scene": key, "seeds": seeds, "episodes_per_seed": profile.eval_episodes,
-               "success": {m: float(np.mean(v)) for m, v in by_method.items()}, "visual_feasibility": s_v,
-               "unreachable": int(sum(r.get("nav_unreachable", False) for r in records)),
-               "nav_collisions": int(sum(bool(r.get("nav_collision", False)) for r in records)),
-               "seconds": round(time.perf_counter() - t, 1)}
-    with lake.writing("evaluation_runs", part) as tmp:
-        write_records(records, tmp / "records.parquet")
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if not (lake.path("kitchen_scenes", key) / "spec.json").exists():  # the spec as the kitchen_scenes asset keeps it
+        with lake.writing("kitchen_scenes", key) as tmp:
+            (tmp / "spec.json").write_text(scene_for_key(key).to_json() + "\n")
+    summary = evaluate_partition(lake, profile, task, key, methods, dino, workers)
     print(json.dumps(summary), flush=True)
     return summary
 

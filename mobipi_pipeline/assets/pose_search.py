@@ -23,7 +23,7 @@ def search_seeds(task: str, scene: str, n: int) -> list[int]:
     return [partition_seed("pose_optimisation_runs", task, scene, str(i)) % 100_000 for i in range(n)]
 
 
-@dg.asset(partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v1-{PROFILE.name}",
+@dg.asset(partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v2-{PROFILE.name}",
           deps=[dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
                 dg.AssetDep(scene_splats, partition_mapping=BY_SCENE),
                 dg.AssetDep(occupancy_maps, partition_mapping=BY_SCENE)],

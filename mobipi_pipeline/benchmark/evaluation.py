@@ -4,6 +4,7 @@ Methods in ``MOBILE_METHODS`` (``bc_with_nav``) instead run their mobile policy 
 
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
@@ -59,3 +60,43 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
                      reached_x=r["final_base_x"], reached_y=r["final_base_y"], reached_yaw=r["final_base_yaw"])
             records[i] = r
     return records
+
+
+def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, workers: int, log=print) -> dict:
+    """The ``evaluation_runs`` partition (task, scene) from the lake's inputs: every method's episodes, S_v and
+    a summary, written atomically to ``evaluation_runs/<scene>/<task>/``. Returns the summary."""
+    from mobipi_pipeline.assets.seeds import partition_seed
+    from mobipi_pipeline.evaluation.rollout import write_records
+    from mobipi_pipeline.evaluation.visual_feasibility import visual_feasibility
+    from mobipi_pipeline.features.bank import FeatureBank, demo_first_frames
+    from mobipi_pipeline.scans.occupancy import OccupancyGrid
+    from mobipi_pipeline.search.pipeline import SearchBudget
+    from mobipi_pipeline.sim.scene_spec import SceneSpec
+
+    t0 = time.perf_counter()
+    ckpt = lake.require(f"{profile.policy_algo}_policy", task, "checkpoint/policy.json").parent
+    mobile = [m for m in methods if m in MOBILE_METHODS]
+    mobile_ckpt = lake.require("bc_with_nav_policy", task, "checkpoint/policy.json").parent if mobile else None
+    bank = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
+    _, frames, _ = demo_first_frames(lake.require("mimicgen_demos", task, "demos.hdf5"))
+    occ_path = lake.require("occupancy_maps", scene, "occupancy.npz")
+    splat_dir = lake.require("scene_splats", scene, "splat.json").parent
+    spec = SceneSpec.load(lake.require("kitchen_scenes", scene, "spec.json"))
+    seeds = [partition_seed("evaluation_runs", task, scene, str(i)) % 10_000 for i in range(profile.eval_seeds)]
+    records = run_mobile_evaluation(task, spec, ckpt, OccupancyGrid.from_npz(occ_path), occ_path, splat_dir, bank, frames,
+                                    dino, list(methods), seeds, profile.eval_episodes, SearchBudget.of(profile),
+                                    workers=workers, log=log, mobile_checkpoint=mobile_ckpt)
+    s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, scene))
+    by_method: dict = {}
+    for r in records:
+        by_method.setdefault(r["method"], []).append(r["success"])
+    summary = {"task": task, "scene": scene, "seeds": seeds, "episodes_per_seed": profile.eval_episodes,
+               "success": {m: float(np.mean(v)) for m, v in by_method.items()},
+               "episodes": {m: len(v) for m, v in by_method.items()}, "visual_feasibility": s_v,
+               "unreachable": int(sum(r.get("nav_unreachable", False) for r in records)),
+               "nav_collisions": int(sum(bool(r.get("nav_collision", False)) for r in records)),
+               "seconds": round(time.perf_counter() - t0, 1)}
+    with lake.writing("evaluation_runs", f"{scene}|{task}") as tmp:
+        write_records(records, tmp / "records.parquet")
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
