@@ -42,6 +42,7 @@ class Profile:
     search_batch: int = 5
     search_refine: int = 6           # local refinement rounds after BO (x search_batch poses; 0 = the paper's search)
     search_feasible_init: bool = True  # initial poses drawn inside the view cone and free footprint (paper: uniform)
+    score_render_size: int = 224     # splat render side for K(p) (the reference's 224; smoke: 112, for CPU time)
     # evaluation
     eval_episodes: int = 1           # per test scene and seed
     eval_seeds: int = 1
@@ -59,7 +60,7 @@ PROFILES: dict[str, Profile] = {
     "smoke": Profile(
         name="smoke", description="2-core CPU in minutes: one task, two training and two test scenes, tiny sizes",
         tasks=("close_drawer",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2], policy_train_steps=1_000,
-        splat_densify=False,
+        splat_densify=False, nav_demos_per_task=4, search_refine=3, search_feasible_init=False, score_render_size=112,
     ),
     "small": Profile(
         name="small", description="one GPU in under an hour: two tasks, all scenes, reduced sizes",

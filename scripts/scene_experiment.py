@@ -109,7 +109,7 @@ def search(lake, profile, task, key, seeds, dino, out: Path):
         for i in range(seeds):
             seed = partition_seed("pose_optimisation_runs", task, key, str(i)) % 100_000
             start = sample_start_pose(spec, task, seed=seed, episode=0)
-            scorer = make_scorer(spec, task, splat_dir, occ, b, start, dino=dino)
+            scorer = make_scorer(spec, task, splat_dir, occ, b, start, dino=dino, render_size=profile.score_render_size)
             run = run_budget(scorer, spec, task, seed, SearchBudget.of(profile))
             s = run.summary()
             rnd = random_valid_distances(scorer, spec, task, 200, seed)

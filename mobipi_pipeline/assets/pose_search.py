@@ -59,7 +59,8 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
         with lake.writing("pose_optimisation_runs", context.partition_key) as tmp:
             for seed in search_seeds(task, scene, profile.eval_seeds):
                 start = sample_start_pose(spec, task, seed=seed, episode=0)
-                scorer = make_scorer(spec, task, splat_dir, occ, bank, start, dino=dino)
+                scorer = make_scorer(spec, task, splat_dir, occ, bank, start, dino=dino,
+                                     render_size=profile.score_render_size)
                 run = run_budget(scorer, spec, task, seed, SearchBudget.of(profile))
                 s = run.summary()
                 context.log.info(f"{task} {scene} seed {seed}: score {s['best_score']:.3f}, {s['distance_cm']} cm, "

@@ -42,23 +42,15 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
     if mobile.any() and mobile_checkpoint is None:
         raise InputError(f"methods {sorted({x['method'] for x in extra if x['method'] in MOBILE_METHODS})} need a "
                          "mobile policy checkpoint (bc_with_nav_policy)")
-    fixed = np.nonzero(~mobile)[0]
-    records: list = [None] * len(extra)
-    if len(fixed):
-        recs = evaluate(checkpoint, task, spec, np.asarray(chosen)[fixed], [ep_seeds[i] for i in fixed], workers=workers,
-                        max_steps=max_steps, extra=[extra[i] for i in fixed], progress=progress,
-                        start_poses=[starts[i] for i in fixed], occupancy=str(occupancy_path))
-        for i, r in zip(fixed, recs):
-            records[i] = r
-    moving = np.nonzero(mobile)[0]
-    if len(moving):  # the robot stands at the start pose; the policy drives and manipulates
-        recs = evaluate(mobile_checkpoint, task, spec, np.asarray(starts)[moving], [ep_seeds[i] for i in moving],
-                        workers=workers, max_steps=max_steps or BC_NAV_HORIZON, extra=[extra[i] for i in moving],
-                        progress=progress)
-        for i, r in zip(moving, recs):
-            r.update(start_x=float(starts[i][0]), start_y=float(starts[i][1]), start_yaw=float(starts[i][2]),
+    # one pool for every episode: mobile ones stand at the start pose (no drive) and run their own policy
+    records = evaluate([mobile_checkpoint if m else checkpoint for m in mobile], task, spec, np.asarray(chosen), ep_seeds,
+                       workers=workers, max_steps=[(max_steps or BC_NAV_HORIZON) if m else max_steps for m in mobile],
+                       extra=extra, progress=progress, start_poses=[None if m else s for m, s in zip(mobile, starts)],
+                       occupancy=str(occupancy_path))
+    for r, m, s in zip(records, mobile, starts):
+        if m:
+            r.update(start_x=float(s[0]), start_y=float(s[1]), start_yaw=float(s[2]),
                      reached_x=r["final_base_x"], reached_y=r["final_base_y"], reached_yaw=r["final_base_yaw"])
-            records[i] = r
     return records
 
 
@@ -85,7 +77,8 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
     seeds = [partition_seed("evaluation_runs", task, scene, str(i)) % 10_000 for i in range(profile.eval_seeds)]
     records = run_mobile_evaluation(task, spec, ckpt, OccupancyGrid.from_npz(occ_path), occ_path, splat_dir, bank, frames,
                                     dino, list(methods), seeds, profile.eval_episodes, SearchBudget.of(profile),
-                                    workers=workers, log=log, mobile_checkpoint=mobile_ckpt)
+                                    workers=workers, render_size=profile.score_render_size, log=log,
+                                    mobile_checkpoint=mobile_ckpt)
     s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, scene))
     by_method: dict = {}
     for r in records:

@@ -156,17 +156,23 @@ def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, 
     either, one per episode); ``extra``: optional per-episode dicts merged into the records; ``device``: where
     each worker runs the policy (``cpu`` or ``cuda``). With ``start_poses`` (one per episode) and ``occupancy``
     (an occupancy.npz, or a list of them, one per episode) the robot first navigates from the start pose to the
-    base pose on the grid, and the policy starts wherever the drive ended."""
+    base pose on the grid, and the policy starts wherever the drive ended (a ``None`` entry: no drive).
+    ``checkpoint`` and ``max_steps`` may also be lists, one per episode (policies of several kinds in one pool)."""
     from tqdm import tqdm
 
     from mobipi_pipeline.policies.checkpoint import read_policy_meta
     from mobipi_pipeline.scene_registry import load_scene
 
-    checkpoint = str(Path(checkpoint).expanduser().resolve())
-    meta = read_policy_meta(checkpoint)
-    if meta["task"] != task:
-        raise InputError(f"checkpoint {checkpoint} is a {meta['task']!r} policy, not {task!r}")
     poses = np.asarray(base_poses, dtype=float).reshape(-1, 3)
+    ckpts = list(checkpoint) if isinstance(checkpoint, (list, tuple)) else [checkpoint] * len(poses)
+    steps = list(max_steps) if isinstance(max_steps, (list, tuple)) else [max_steps] * len(poses)
+    if len(ckpts) != len(poses) or len(steps) != len(poses):
+        raise InputError(f"{len(ckpts)} checkpoints / {len(steps)} step limits for {len(poses)} base poses")
+    ckpts = [str(Path(c).expanduser().resolve()) for c in ckpts]
+    for c in sorted(set(ckpts)):
+        meta = read_policy_meta(c)
+        if meta["task"] != task:
+            raise InputError(f"checkpoint {c} is a {meta['task']!r} policy, not {task!r}")
     seeds = np.broadcast_to(np.asarray(seeds, dtype=np.int64), (len(poses),))
     scenes = scene if isinstance(scene, (list, tuple)) else [scene] * len(poses)
     if len(scenes) != len(poses):
@@ -179,11 +185,11 @@ def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, 
             spec = specs[sc]
         else:
             spec = sc
-        st = None if start_poses is None else tuple(map(float, np.asarray(start_poses[i], float)[:3]))
+        st = None if start_poses is None or start_poses[i] is None else tuple(map(float, np.asarray(start_poses[i], float)[:3]))
         occ = occupancy[i] if isinstance(occupancy, (list, tuple)) else occupancy
         eps.append(Episode(i, spec.to_json(), spec.key, tuple(map(float, p)), int(s),
                            tuple(sorted((extra[i] if extra else {}).items())), st, None if occ is None else str(occ)))
-    jobs = [(checkpoint, task, e, max_steps, None if video_dir is None else str(video_dir), device) for e in eps]
+    jobs = [(ckpts[i], task, e, steps[i], None if video_dir is None else str(video_dir), device) for i, e in enumerate(eps)]
     bar = tqdm(total=len(jobs), desc=f"eval {task}", unit="ep", disable=not progress)
     records = []
     if workers > 1:
