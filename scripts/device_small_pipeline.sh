@@ -32,6 +32,14 @@ while pgrep -f "stage demos" > /dev/null; do sleep 5; done
 stamp "demos done"
 $P --tasks close_drawer turn_on_stove --stage train --device cuda --steps $STEPS --out $R/train > $L/train.log 2>&1 &
 TR=$!
+if [ -n "${BC:-}" ]; then  # bc_with_nav for close_drawer: training layouts' occupancy, mobile demos, policy
+  BCN=${NAME:-small}; [ -z "${DEMOS:-}" ] || BCN=${NAME:-small-reduced}   # the same lake folder as $S
+  B="python3 scripts/policy_experiment.py --profile small --algo bet --name $BCN --nav-demos ${NAV_DEMOS:-100}"
+  [ -z "${DEMOS:-}" ] || B="$B --demos $DEMOS"
+  ( $S --stage scene --no-splat --scenes train-0 train-1 train-2 train-3 train-4 --out $R/train_scenes &&
+    $B --tasks close_drawer --stage nav-demos --workers 6 --out $R/nav_demos &&
+    $B --tasks close_drawer --stage train-bc --device cuda --steps $STEPS --out $R/train_bc ) > $L/bc.log 2>&1 &
+fi
 while [ -z "${MOBIPI_DINO_WEIGHTS:-}" ] && [ ! -d $ORIG/.dino/dinov2_small_imgfocus_bf16 ]; do sleep 5; done
 [ -n "${MOBIPI_DINO_WEIGHTS:-}" ] || { cp -r $ORIG/.dino . && export MOBIPI_DINO_WEIGHTS=$PWD/.dino/dinov2_small_imgfocus_bf16; }
 $S --stage bank --tasks close_drawer turn_on_stove --out $R/bank > $L/bank.log 2>&1

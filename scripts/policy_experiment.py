@@ -5,6 +5,9 @@ data-lake layout as the assets ``mimicgen_demos``, ``<algo>_policy`` and ``manip
     python scripts/policy_experiment.py --profile small --tasks close_drawer turn_on_stove --stage demos
     python scripts/policy_experiment.py --profile small --tasks close_drawer turn_on_stove --stage train
     python scripts/policy_experiment.py --profile small --tasks close_drawer turn_on_stove --stage eval --out DIR
+    # bc_with_nav: mobile demos (after scene_experiment.py --stage scene --no-splat --scenes train-0 ...), policy
+    python scripts/policy_experiment.py --profile small --tasks close_drawer --stage nav-demos
+    python scripts/policy_experiment.py --profile small --tasks close_drawer --stage train-bc --device cuda
 
 Each stage skips what already exists in the data lake; a summary JSON per stage goes to ``--out``.
 """
@@ -47,18 +50,38 @@ def demos(lake, profile, task, workers):
             "workers": workers}
 
 
-def train(lake, profile, task, algo, device, steps=None):
+def nav_demos(lake, profile, task, workers):
+    """The ``mimicgen_nav_demos`` asset's demos (needs the training layouts' occupancy grids in the lake)."""
+    from mobipi_pipeline.demos.dataset import write_dataset
+    from mobipi_pipeline.demos.mimicgen import generate_demos
+
+    path = lake.path("mimicgen_nav_demos", task) / "demos.hdf5"
+    if path.exists():
+        return {"task": task, "skipped": True}
+    specs = [scene_for_key(k) for k in profile.train_scenes]
+    occ = {k: str(lake.require("occupancy_maps", k, "occupancy.npz")) for k in profile.train_scenes}
+    seed = partition_seed("mimicgen_nav_demos", task)
+    rep = generate_demos(task, specs, profile.nav_demos_per_task, seed=seed, workers=workers,
+                         camera_size=profile.camera_size, progress=True, occupancy=occ)
+    with lake.writing("mimicgen_nav_demos", task) as tmp:
+        write_dataset(tmp / "demos.hdf5", task, rep.episodes, camera_size=profile.camera_size,
+                      extra_attrs={"generator": "mobipi mimicgen mobile", "seed": seed})
+    return {"task": task, "demos": rep.successes, "attempts": rep.attempts, "seconds": round(rep.seconds, 1),
+            "workers": workers}
+
+
+def train(lake, profile, task, algo, device, steps=None, name=None, demos_asset="mimicgen_demos"):
     from mobipi_pipeline.policies.config import preset, with_steps
     from mobipi_pipeline.policies.data import load_training_data
     from mobipi_pipeline.policies.pipeline import train_and_save
 
-    name = f"{algo}_policy"
+    name = name or f"{algo}_policy"
     if (lake.path(name, task) / "checkpoint" / "policy.json").exists():
         return {"task": task, "skipped": True}
     cfg = with_steps(preset(algo, profile.policy_size), steps or profile.policy_train_steps)
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, seed=partition_seed(name, task)))
     t = time.perf_counter()
-    data = load_training_data(lake.require("mimicgen_demos", task, "demos.hdf5"), cfg.encoder.cameras)
+    data = load_training_data(lake.require(demos_asset, task, "demos.hdf5"), cfg.encoder.cameras)
     load_s = time.perf_counter() - t
     with lake.writing(name, task) as tmp:
         summary = train_and_save(cfg, data, tmp / "checkpoint", device=device, progress=True)
@@ -88,13 +111,14 @@ def main():
     ap.add_argument("--profile", default="small")
     ap.add_argument("--tasks", nargs="+", required=True)
     ap.add_argument("--algo", default=None)
-    ap.add_argument("--stage", choices=["demos", "train", "train-one", "eval"], required=True)
+    ap.add_argument("--stage", choices=["demos", "nav-demos", "train", "train-one", "train-bc", "eval"], required=True)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--device", default="auto")
     ap.add_argument("--eval-device", default="cpu")
     ap.add_argument("--steps", type=int, default=None)
     ap.add_argument("--out", default="policy_experiment_out")
     ap.add_argument("--demos", type=int, default=None, help="override: demos per task")
+    ap.add_argument("--nav-demos", type=int, default=None, help="override: mobile demos per task (bc_with_nav)")
     ap.add_argument("--size", default=None, help="override: policy size preset")
     ap.add_argument("--episodes-per-sigma", type=int, default=None, help="override: feasibility episodes per sigma")
     ap.add_argument("--sigmas", type=float, nargs="+", default=None, help="override: feasibility sigmas")
@@ -102,7 +126,7 @@ def main():
     ap.add_argument("--name", default=None, help="data-lake profile folder for a run with overrides")
     a = ap.parse_args()
     profile = get_profile(a.profile)
-    over = {k: v for k, v in {"demos_per_task": a.demos, "policy_size": a.size,
+    over = {k: v for k, v in {"demos_per_task": a.demos, "policy_size": a.size, "nav_demos_per_task": a.nav_demos,
                               "feasibility_episodes": a.episodes_per_sigma,
                               "feasibility_sigmas": tuple(a.sigmas) if a.sigmas else None}.items() if v is not None}
     if a.test_episodes is not None:
@@ -118,6 +142,11 @@ def main():
     res = []
     if a.stage == "demos":
         res = [demos(lake, profile, t, a.workers) for t in a.tasks]
+    elif a.stage == "nav-demos":
+        res = [nav_demos(lake, profile, t, a.workers) for t in a.tasks]
+    elif a.stage == "train-bc":  # bc_with_nav_policy: the profile's algorithm on the mobile demos
+        res = [train(lake, profile, t, algo, a.device, a.steps, "bc_with_nav_policy", "mimicgen_nav_demos")
+               for t in a.tasks]
     elif a.stage == "train-one":
         res = [train(lake, profile, a.tasks[0], algo, a.device, a.steps)]
     elif a.stage == "train":  # every task at once on the one device, one process each

@@ -35,7 +35,7 @@ from mobipi_pipeline.sim.layout import scene_for_key  # noqa: E402
 BANK_DIM = 128  # as the dino_feature_banks asset
 
 
-def scene(lake, profile, key):
+def scene(lake, profile, key, splat: bool = True):
     from mobipi_pipeline.scans.nerfstudio_format import read_scan
     from mobipi_pipeline.scans.occupancy import build_occupancy, write_occupancy
     from mobipi_pipeline.scans.scan import capture_scan
@@ -54,7 +54,7 @@ def scene(lake, profile, key):
     if not (lake.path("occupancy_maps", key) / "occupancy.npz").exists():
         with lake.writing("occupancy_maps", key) as tmp:
             write_occupancy(build_occupancy(read_scan(scan_dir, check_images=False)), tmp)
-    if not (lake.path("scene_splats", key) / "splat.json").exists():
+    if splat and not (lake.path("scene_splats", key) / "splat.json").exists():
         with lake.writing("scene_splats", key) as tmp:
             meta = train_from_scan(scan_dir, tmp, profile.splat_steps, seed=partition_seed("scene_splats", key),
                                    max_points=profile.splat_init_points, progress=True, densify=profile.splat_densify)
@@ -160,6 +160,7 @@ def main():
     ap.add_argument("--seeds", type=int, default=None, help="override: evaluation seeds")
     ap.add_argument("--name", default=None, help="data-lake profile folder (default: the profile's name)")
     ap.add_argument("--out", default="scene_experiment_out")
+    ap.add_argument("--no-splat", action="store_true", help="scene stage: scan + occupancy only (training layouts)")
     a = ap.parse_args()
     profile = get_profile(a.profile)
     over = {k: v for k, v in {"eval_episodes": a.episodes, "eval_seeds": a.seeds}.items() if v is not None}
@@ -170,7 +171,7 @@ def main():
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     if a.stage == "scene":
-        res = [scene(lake, profile, k) for k in scenes]
+        res = [scene(lake, profile, k, splat=not a.no_splat) for k in scenes]
     elif a.stage == "bank":
         res = [bank(lake, profile, t) for t in tasks]
     elif a.stage == "search":
