@@ -33,3 +33,12 @@ o='-oAPT::Architecture=amd64 -oAPT::Architectures=amd64 -oDir::State::Lists=/tmp
 mkdir -p /tmp/amd64/partial && apt-get $o update > /dev/null
 (cd .gl && apt-get $o download libvulkan1 libegl1 libglvnd0 libopengl0 libgl1 libglx0 libgles2 > /dev/null 2>&1)
 du -sh .whl .device_data .gl
+# .dino/: the offline DINOv2-S/14 as a bf16 Hugging Face checkpoint (43 MB; travels with the second call of a
+# device run, as the wheels leave too little room; device runs set MOBIPI_DINO_WEIGHTS to it)
+grep -qx "/.dino/" .git/info/exclude || echo "/.dino/" >> .git/info/exclude
+.venv/bin/python - <<'PY'
+import torch
+from mobipi_pipeline.features.dino_weights import load_dinov2
+load_dinov2().to(torch.bfloat16).save_pretrained(".dino/dinov2_small_imgfocus_bf16")
+PY
+du -sh .dino
