@@ -27,7 +27,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mobipi_pipeline.assets.seeds import partition_seed  # noqa: E402  (plain module: no Dagster import)
+from mobipi_pipeline.assets.seeds import partition_seed, search_seeds  # noqa: E402  (plain module: no Dagster)
 from mobipi_pipeline.io.data_lake import DataLake  # noqa: E402
 from mobipi_pipeline.profiles import get_profile  # noqa: E402
 from mobipi_pipeline.sim.layout import scene_for_key  # noqa: E402
@@ -98,7 +98,6 @@ def search(lake, profile, task, key, seeds, dino, out: Path):
     from mobipi_pipeline.features.bank import FeatureBank
     from mobipi_pipeline.search.pipeline import SearchBudget, make_scorer, random_valid_distances, run_budget
     from mobipi_pipeline.sim.start_poses import sample_start_pose
-    from mobipi_pipeline.sim.tasks import training_base_pose
 
     spec = scene_for_key(key)
     occ, _, splat_dir = _scene_inputs(lake, key)
@@ -106,21 +105,15 @@ def search(lake, profile, task, key, seeds, dino, out: Path):
     runs = []
     part = f"{key}|{task}"
     with lake.writing("pose_optimisation_runs", part) as tmp:
-        for i in range(seeds):
-            seed = partition_seed("pose_optimisation_runs", task, key, str(i)) % 100_000
+        for seed in search_seeds(task, key, seeds):
             start = sample_start_pose(spec, task, seed=seed, episode=0)
             scorer = make_scorer(spec, task, splat_dir, occ, b, start, dino=dino, render_size=profile.score_render_size)
             run = run_budget(scorer, spec, task, seed, SearchBudget.of(profile))
             s = run.summary()
             rnd = random_valid_distances(scorer, spec, task, 200, seed)
-            # yaw error of random valid poses too: re-draw them with their yaw (same seed -> same poses)
             s["random_valid_median_cm"] = round(100 * float(np.median(rnd)), 1) if len(rnd) else None
             s["random_valid_n"] = int(len(rnd))
-            r = run.result
-            np.savez_compressed(tmp / f"history_seed{seed}.npz", poses=r.poses, scores=r.scores, codes=r.codes,
-                                iteration=r.iteration, start=run.start_pose, training=training_base_pose(spec, task))
-            for name, png in run.plots.items():
-                (tmp / f"{name}_seed{seed}.png").write_bytes(png)
+            run.save(tmp)
             print(f"{task} {key} seed {seed}: K {s['best_score']:.3f}, {s['distance_cm']} cm, {s['yaw_error_deg']} deg "
                   f"(random valid median {s['random_valid_median_cm']} cm), {s['evaluations']} evals, {s['seconds']} s",
                   flush=True)

@@ -9,7 +9,7 @@ from mobipi_pipeline.assets.feature_banks import dino_feature_banks
 from mobipi_pipeline.assets.metadata import md_images
 from mobipi_pipeline.assets.partitions import scene_partitions, task_partitions
 from mobipi_pipeline.assets.scene_models import occupancy_maps, scene_splats
-from mobipi_pipeline.assets.seeds import partition_seed
+from mobipi_pipeline.assets.seeds import search_seeds
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 
@@ -17,10 +17,6 @@ PROFILE = get_profile()
 task_scene_partitions = dg.MultiPartitionsDefinition({"scene": scene_partitions, "task": task_partitions})
 BY_TASK = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="task")
 BY_SCENE = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="scene")
-
-
-def search_seeds(task: str, scene: str, n: int) -> list[int]:
-    return [partition_seed("pose_optimisation_runs", task, scene, str(i)) % 100_000 for i in range(n)]
 
 
 @dg.asset(partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v2-{PROFILE.name}",
@@ -66,10 +62,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
                 context.log.info(f"{task} {scene} seed {seed}: score {s['best_score']:.3f}, {s['distance_cm']} cm, "
                                  f"{s['yaw_error_deg']} deg, {s['evaluations']} evaluations, {s['seconds']} s")
                 r = run.result
-                np.savez_compressed(tmp / f"history_seed{seed}.npz", poses=r.poses, scores=r.scores, codes=r.codes,
-                                    iteration=r.iteration, start=run.start_pose, training=run.training_pose)
-                for name, png in run.plots.items():
-                    (tmp / f"{name}_seed{seed}.png").write_bytes(png)
+                run.save(tmp)
                 with mlflow.start_run("pose_optimisation_runs", run_name=f"{task} {scene} seed {seed}",
                                       context=context, nested=True, tags={"seed": str(seed)}):
                     mlf.log_params({"seed": seed, "init": profile.search_init, "iterations": profile.search_iterations,

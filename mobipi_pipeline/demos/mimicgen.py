@@ -27,7 +27,6 @@ import math
 import multiprocessing as mp
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -189,8 +188,9 @@ def generate_attempt(task: str, base_spec_json: str, attempt: int, seed: int, so
         info = dict(env.episode_info)
         states = [env.sim.get_state().flatten()]
         actions, targets, eefs, chosen, bounds = [], [], [], [], []
+        mobile = occupancy_npz is not None
         nav = {}
-        if occupancy_npz is not None:
+        if mobile:
             nav = _navigate_recorded(env, spec, task, seed, attempt, occupancy_npz, states, actions, targets, eefs)
             if nav["unreachable"]:
                 return GeneratedEpisode(attempt=attempt, scene=base.key, layout_seed=base.layout_seed, style_seed=style_seed,
@@ -199,7 +199,6 @@ def generate_attempt(task: str, base_spec_json: str, attempt: int, seed: int, so
                                         seconds=time.perf_counter() - t0)
         obj = object_frame(spec, task, env.fixture_state(), info)
         obj_b = np.linalg.inv(base_frame(env)) @ obj
-        mobile = occupancy_npz is not None
         success = False
 
         def act(target, grip):
@@ -263,6 +262,7 @@ def _navigate_recorded(env, spec, task, seed, attempt, occupancy_npz, states, ac
     the drive, every step recorded as a 10-D action (arm part zero)."""
     from mobipi_pipeline.nav.drive import drive
     from mobipi_pipeline.nav.planner import Unreachable, plan_path
+    from mobipi_pipeline.scans.occupancy import load_occupancy_cached
     from mobipi_pipeline.sim.start_poses import sample_start_pose
     from mobipi_pipeline.sim.tasks import training_base_pose
 
@@ -271,7 +271,7 @@ def _navigate_recorded(env, spec, task, seed, attempt, occupancy_npz, states, ac
     env.set_base_pose(start)
     states[0] = env.sim.get_state().flatten()
     try:
-        plan = plan_path(_occupancy(occupancy_npz), start, goal)
+        plan = plan_path(load_occupancy_cached(str(occupancy_npz)), start, goal)
     except Unreachable:
         return {"unreachable": True, "start": start, "steps": 0, "position_error": float("nan")}
 
@@ -284,17 +284,6 @@ def _navigate_recorded(env, spec, task, seed, attempt, occupancy_npz, states, ac
     r = drive(env, plan.waypoints, on_step=record)
     return {"unreachable": False, "start": start, "steps": r.steps + 5, "position_error": r.position_error,
             "collided": r.collided}
-
-
-_OCC: dict = {}
-
-
-def _occupancy(path: str):
-    from mobipi_pipeline.scans.occupancy import OccupancyGrid
-
-    if path not in _OCC:
-        _OCC[path] = OccupancyGrid.from_npz(Path(path))
-    return _OCC[path]
 
 
 def render_observations(env, states: np.ndarray, camera_size: int = 128) -> dict[str, np.ndarray]:
@@ -311,7 +300,7 @@ def render_observations(env, states: np.ndarray, camera_size: int = 128) -> dict
 
 # --------------------------------------------------------------------------------------------------------
 def _run(args):
-    return generate_attempt(*args[:9], horizon=args[9], occupancy_npz=args[10])
+    return generate_attempt(*args)
 
 
 @dataclass

@@ -100,15 +100,12 @@ def navigate(env, ep: Episode) -> dict:
     from mobipi_pipeline.nav.drive import drive
     from mobipi_pipeline.nav.planner import Unreachable, plan_path
 
-    key = ("occ", ep.occupancy)
-    if key not in _CACHE:
-        from mobipi_pipeline.scans.occupancy import OccupancyGrid
+    from mobipi_pipeline.scans.occupancy import load_occupancy_cached
 
-        _CACHE[key] = OccupancyGrid.from_npz(Path(ep.occupancy))
     out = {"start_x": ep.start[0], "start_y": ep.start[1], "start_yaw": ep.start[2], "nav_unreachable": False,
            "nav_collision": False, "nav_steps": 0, "nav_length": 0.0}
     try:
-        plan = plan_path(_CACHE[key], np.asarray(ep.start), np.asarray(ep.pose))
+        plan = plan_path(load_occupancy_cached(str(ep.occupancy)), np.asarray(ep.start), np.asarray(ep.pose))
     except Unreachable as e:
         p = env.base_pose()
         out.update(nav_unreachable=True, nav_error=str(e), reached_x=p[0], reached_y=p[1], reached_yaw=p[2])
@@ -121,7 +118,8 @@ def navigate(env, ep: Episode) -> dict:
 
 def _record(task, ep, env, collides, success, steps, video, t0, nav) -> dict:
     fx, fy, fyaw = (float(v) for v in env.base_pose())
-    rec = {"final_base_x": fx, "final_base_y": fy, "final_base_yaw": fyaw,"task": task, "scene": ep.scene, "episode": ep.index, "seed": ep.seed,
+    rec = {"final_base_x": fx, "final_base_y": fy, "final_base_yaw": fyaw,
+           "task": task, "scene": ep.scene, "episode": ep.index, "seed": ep.seed,
            "base_x": float(ep.pose[0]), "base_y": float(ep.pose[1]), "base_yaw": float(ep.pose[2]),
            "start_collision": collides, "success": bool(success), "steps": int(steps),
            "final_state": json.dumps({k: round(v, 5) for k, v in env.fixture_state().items()}, sort_keys=True),
@@ -185,7 +183,8 @@ def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, 
             spec = specs[sc]
         else:
             spec = sc
-        st = None if start_poses is None or start_poses[i] is None else tuple(map(float, np.asarray(start_poses[i], float)[:3]))
+        start = None if start_poses is None else start_poses[i]
+        st = None if start is None else tuple(map(float, np.asarray(start, float)[:3]))
         occ = occupancy[i] if isinstance(occupancy, (list, tuple)) else occupancy
         eps.append(Episode(i, spec.to_json(), spec.key, tuple(map(float, p)), int(s),
                            tuple(sorted((extra[i] if extra else {}).items())), st, None if occ is None else str(occ)))

@@ -46,6 +46,12 @@ def drive(env, waypoints, pos_tol: float = 0.015, yaw_tol: float = 0.02, max_ste
     """Follow ``waypoints`` (K, 3); each is reached within the tolerances before the next starts.
     ``on_step(action)`` is called after every step with the full action taken (demo recording)."""
     steps, contacts = 0, []
+
+    def step(a):
+        env.step(a)
+        if on_step is not None:
+            on_step(a)
+
     for k, wp in enumerate(np.asarray(waypoints, float)):
         last = k == len(waypoints) - 1
         tol_p = pos_tol if last else 3 * pos_tol
@@ -59,20 +65,14 @@ def drive(env, waypoints, pos_tol: float = 0.015, yaw_tol: float = 0.02, max_ste
             # the base sticks below ~0.15 m/s commanded (friction): never command less than V_MIN while moving
             v = d / max(n, 1e-9) * min(speed, max(3.0 * n, V_MIN)) if n > 0.5 * pos_tol else np.zeros(2)
             w = float(np.sign(dyaw) * min(1.2, max(3.0 * abs(dyaw), 0.08))) if abs(dyaw) > 0.3 * yaw_tol else 0.0
-            a = base_action(env, v, w)
-            env.step(a)
+            step(base_action(env, v, w))
             steps += 1
-            if on_step is not None:
-                on_step(a)
             for g1, g2, dist in env.robot_contacts():
                 if dist < -contact_tol:
                     contacts.append((steps, g1, g2, round(float(dist), 4)))
     # settle: zero velocity for a few steps so the arm starts from rest
     for _ in range(5):
-        a = base_action(env, np.zeros(2), 0.0)
-        env.step(a)
-        if on_step is not None:
-            on_step(a)
+        step(base_action(env, np.zeros(2), 0.0))
     p = env.base_pose()
     goal = np.asarray(waypoints[-1], float)
     return DriveResult(p, steps, bool(contacts), float(np.linalg.norm(p[:2] - goal[:2])),

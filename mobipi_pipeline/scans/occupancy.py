@@ -8,6 +8,7 @@ points. ``is_free(x, y, yaw)`` takes arrays.
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -87,6 +88,13 @@ class OccupancyGrid:
         img[~((cx >= fx0) & (cx <= fx1) & (cy >= fy0) & (cy <= fy1))] = 160
         img[self.occupied] = 0
         return img[::-1].copy()
+
+
+@functools.lru_cache(maxsize=8)
+def load_occupancy_cached(path: str) -> OccupancyGrid:
+    """``OccupancyGrid.from_npz`` once per path and process (rollout and demo workers plan on the same few
+    grids, episode after episode). Treat the grid as read-only."""
+    return OccupancyGrid.from_npz(Path(path))
 
 
 def scan_points(scan: Scan, stride: int = 1) -> np.ndarray:

@@ -71,19 +71,18 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     from botorch.sampling import SobolQMCNormalSampler
     from gpytorch.mlls import ExactMarginalLogLikelihood
 
+    if refit_every < 1:
+        raise ValueError(f"refit_every must be >= 1, got {refit_every}")
     t0 = time.perf_counter()
     dev = torch.device(gp_device or ("cuda" if torch.cuda.is_available() else "cpu"))
     rng = np.random.default_rng([int(seed), 0xB0])
     torch.manual_seed(int(seed))
     lo, hi = bounds[:, 0], bounds[:, 1]
     d = len(bounds)
-    X = _initial_design(rng, n_init, d, lo, hi, feasible)
-    P = lo + X * (hi - lo)
-    res = score_fn(P)
-    scores = np.where(_excluded(P, exclusions, exclusion_radius), 0.0, res.scores)
-    if refit_every < 1:
-        raise ValueError(f"refit_every must be >= 1, got {refit_every}")
-    xs, ys, cs, its = [X], [scores], [res.codes], [np.zeros(n_init, int)]
+    hist = ([], [], [], [])  # normalised poses, scores, codes, iteration index: one array per scored batch
+    _score_batch(score_fn, lo, hi, _initial_design(rng, n_init, d, lo, hi, feasible), 0, hist, exclusions,
+                 exclusion_radius)
+    xs, ys = hist[0], hist[1]
     hyper = None  # the last fitted hyperparameters (state dict without the training data)
     for it in range(1, iterations + 1):
         Xt = torch.tensor(np.concatenate(xs), dtype=torch.float64, device=dev)
@@ -98,25 +97,27 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
         acq = qUpperConfidenceBound(gp, beta=kappa**2, sampler=SobolQMCNormalSampler(torch.Size([128]), seed=int(seed) + it))
         cand, _ = optimize_acqf(acq, bounds=torch.tensor([[0.0] * d, [1.0] * d], dtype=torch.float64, device=dev), q=batch,
                                 num_restarts=4, raw_samples=256, options={"seed": int(seed) + it})
-        Xn = cand.detach().cpu().numpy().clip(0, 1)
-        Pn = lo + Xn * (hi - lo)
-        r = score_fn(Pn)
-        sc = np.where(_excluded(Pn, exclusions, exclusion_radius), 0.0, r.scores)
-        xs.append(Xn)
-        ys.append(sc)
-        cs.append(r.codes)
-        its.append(np.full(len(Xn), it))
+        _score_batch(score_fn, lo, hi, cand.detach().cpu().numpy().clip(0, 1), it, hist, exclusions, exclusion_radius)
         if progress:
             progress(it, float(np.concatenate(ys).max()))
     if refine:
-        _refine(score_fn, lo, hi, xs, ys, cs, its, refine, batch, rng, iterations, exclusions, exclusion_radius)
-    X_all = np.concatenate(xs)
+        _refine(score_fn, lo, hi, hist, refine, batch, rng, iterations, exclusions, exclusion_radius)
+    X_all, S, C, I = (np.concatenate(h) for h in hist)
     P_all = lo + X_all * (hi - lo)
-    S = np.concatenate(ys)
     best = int(np.argmax(S))
-    return SearchResult(best_pose=P_all[best], best_score=float(S[best]), poses=P_all, scores=S, codes=np.concatenate(cs),
-                        iteration=np.concatenate(its), seconds=time.perf_counter() - t0,
+    return SearchResult(best_pose=P_all[best], best_score=float(S[best]), poses=P_all, scores=S, codes=C,
+                        iteration=I, seconds=time.perf_counter() - t0,
                         method="bo_qucb" + ("+refine" if refine else ""))
+
+
+def _score_batch(score_fn, lo, hi, X: np.ndarray, it: int, hist, exclusions, radius) -> np.ndarray:
+    """Score normalised poses ``X`` (0 inside exclusion zones) and append them to the history; returns scores."""
+    P = lo + X * (hi - lo)
+    res = score_fn(P)
+    sc = np.where(_excluded(P, exclusions, radius), 0.0, res.scores)
+    for h, v in zip(hist, (X, sc, res.codes, np.full(len(X), it))):
+        h.append(v)
+    return sc
 
 
 def _initial_design(rng, n: int, d: int, lo, hi, feasible=None, rounds: int = 64) -> np.ndarray:
@@ -139,21 +140,15 @@ def _initial_design(rng, n: int, d: int, lo, hi, feasible=None, rounds: int = 64
 REFINE_SCALE = (0.15, 0.15, math.radians(12.0))  # first local step (m, m, rad); extra dimensions: 5 % of the range
 
 
-def _refine(score_fn, lo, hi, xs, ys, cs, its, rounds, batch, rng, last_it, exclusions, radius) -> None:
-    """Local refinement around the incumbent (see ``bayes_opt_search``); appends to the history lists."""
+def _refine(score_fn, lo, hi, hist, rounds, batch, rng, last_it, exclusions, radius) -> None:
+    """Local refinement around the incumbent (see ``bayes_opt_search``); appends to the history."""
     span = hi - lo
     scale = np.array([REFINE_SCALE[i] if i < 3 else 0.05 * span[i] for i in range(len(lo))]) / np.maximum(span, 1e-12)
-    X, S = np.concatenate(xs), np.concatenate(ys)
+    X, S = np.concatenate(hist[0]), np.concatenate(hist[1])
     best_x, best_s = X[int(np.argmax(S))].copy(), float(S.max())
     for r in range(1, rounds + 1):
         Xn = np.clip(best_x + rng.normal(0.0, 1.0, (batch, len(lo))) * scale, 0.0, 1.0)
-        Pn = lo + Xn * span
-        res = score_fn(Pn)
-        sc = np.where(_excluded(Pn, exclusions, radius), 0.0, res.scores)
-        xs.append(Xn)
-        ys.append(sc)
-        cs.append(res.codes)
-        its.append(np.full(batch, last_it + r))
+        sc = _score_batch(score_fn, lo, hi, Xn, last_it + r, hist, exclusions, radius)
         j = int(np.argmax(sc))
         if sc[j] > best_s:
             best_x, best_s = Xn[j].copy(), float(sc[j])

@@ -37,10 +37,6 @@ class SearchBudget:
         """A SearchBudget from itself or a tuple (init, iterations, batch[, refine[, feasible_init]])."""
         return b if isinstance(b, cls) else cls(*b)
 
-    @property
-    def evaluations(self) -> int:
-        return self.init + (self.iterations + self.refine) * self.batch
-
 
 def run_budget(scorer: PoseScorer, spec, task: str, seed: int, budget: SearchBudget, plots: bool = True,
                progress=None) -> "SearchRun":
@@ -64,6 +60,14 @@ class SearchRun:
     def distance(self) -> tuple[float, float]:
         pos, yaw = pose_distance(self.result.best_pose[:3], self.training_pose)
         return float(pos), float(yaw)
+
+    def save(self, folder: Path) -> None:
+        """The history (``history_seed<K>.npz``) and the plots (``<name>_seed<K>.png``) into ``folder``."""
+        r, k = self.result, self.seed
+        np.savez_compressed(Path(folder) / f"history_seed{k}.npz", poses=r.poses, scores=r.scores, codes=r.codes,
+                            iteration=r.iteration, start=self.start_pose, training=self.training_pose)
+        for name, png in self.plots.items():
+            (Path(folder) / f"{name}_seed{k}.png").write_bytes(png)
 
     def summary(self) -> dict:
         pos, yaw = self.distance
