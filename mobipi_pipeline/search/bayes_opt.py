@@ -47,7 +47,7 @@ def _excluded(poses: np.ndarray, exclusions, radius: float) -> np.ndarray:
 def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int, batch: int, seed: int,
                      kappa: float = 1.96, exclusions=None, exclusion_radius: float = 0.5,
                      progress=None, refit_every: int = 5, gp_device: str | None = None,
-                     refine: int = 0, feasible=None) -> SearchResult:
+                     refine: int = 0, feasible=None, fit_points: int = 512) -> SearchResult:
     """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from.
 
     The GP's hyperparameters are fitted (marginal likelihood) at the first iteration and every ``refit_every``
@@ -76,6 +76,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     t0 = time.perf_counter()
     dev = torch.device(gp_device or ("cuda" if torch.cuda.is_available() else "cpu"))
     rng = np.random.default_rng([int(seed), 0xB0])
+    fit_rng = np.random.default_rng([int(seed), 0xF17])
     torch.manual_seed(int(seed))
     lo, hi = bounds[:, 0], bounds[:, 1]
     d = len(bounds)
@@ -87,12 +88,16 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     for it in range(1, iterations + 1):
         Xt = torch.tensor(np.concatenate(xs), dtype=torch.float64, device=dev)
         Yt = torch.tensor(np.concatenate(ys), dtype=torch.float64, device=dev)[:, None]
-        gp = SingleTaskGP(Xt, Yt, outcome_transform=Standardize(m=1))
-        if hyper is not None:
-            gp.load_state_dict(hyper, strict=False)
         if hyper is None or (it - 1) % refit_every == 0:
-            fit_gpytorch_mll(ExactMarginalLogLikelihood(gp.likelihood, gp))
-            hyper = {k: v.detach().clone() for k, v in gp.state_dict().items() if not k.startswith("outcome_transform")}
+            sub = _fit_subset(Yt[:, 0].cpu().numpy(), fit_points, fit_rng)
+            fit_gp = SingleTaskGP(Xt[sub], Yt[sub], outcome_transform=Standardize(m=1))
+            if hyper is not None:
+                fit_gp.load_state_dict(hyper, strict=False)
+            fit_gpytorch_mll(ExactMarginalLogLikelihood(fit_gp.likelihood, fit_gp))
+            hyper = {k: v.detach().clone() for k, v in fit_gp.state_dict().items()
+                     if not k.startswith("outcome_transform") and not k.startswith("train_")}
+        gp = SingleTaskGP(Xt, Yt, outcome_transform=Standardize(m=1))
+        gp.load_state_dict(hyper, strict=False)
         gp.eval()
         acq = qUpperConfidenceBound(gp, beta=kappa**2, sampler=SobolQMCNormalSampler(torch.Size([128]), seed=int(seed) + it))
         cand, _ = optimize_acqf(acq, bounds=torch.tensor([[0.0] * d, [1.0] * d], dtype=torch.float64, device=dev), q=batch,
@@ -108,6 +113,16 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     return SearchResult(best_pose=P_all[best], best_score=float(S[best]), poses=P_all, scores=S, codes=C,
                         iteration=I, seconds=time.perf_counter() - t0,
                         method="bo_qucb" + ("+refine" if refine else ""))
+
+
+def _fit_subset(y: np.ndarray, m: int, rng) -> np.ndarray:
+    """Indices of at most ``m`` observations for the hyperparameter fit: the best ``m // 8`` and a random rest."""
+    n = len(y)
+    if n <= m:
+        return np.arange(n)
+    order = np.argsort(-y, kind="stable")
+    top, rest = order[: m // 8], order[m // 8:]
+    return np.sort(np.concatenate([top, rng.choice(rest, m - len(top), replace=False)]))
 
 
 def _score_batch(score_fn, lo, hi, X: np.ndarray, it: int, hist, exclusions, radius) -> np.ndarray:
