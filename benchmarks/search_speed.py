@@ -60,7 +60,7 @@ def main() -> None:
         capture_scan(spec, Path(tmp), a.scan_positions, a.scan_size, seed=0)
         scan = read_scan(Path(tmp))
         pts = dict(np.load(Path(tmp) / "points.npz"))
-    occ = build_occupancy(scan)
+        occ = build_occupancy(scan)  # reads the scan's depth images: inside the temporary folder's lifetime
     params = {k: v.detach() for k, v in init_params(pts["xyz"], pts["rgb"], pts["label"], len(scan.label_names)).items()}
     print(f"scan {a.scan_positions * 4} views at {a.scan_size}^2 -> {len(pts['xyz'])} Gaussians "
           f"({time.perf_counter() - t:.0f} s)")
@@ -81,20 +81,23 @@ def main() -> None:
         if gpu:
             torch.cuda.synchronize()
 
-    print(f"\nK(p) evaluations/s (render 224^2 x 2 cameras, bank {a.bank} x 2 cameras, backend {renderer.device}):")
+    print(f"\nK(p) evaluations/s (render 224^2 x 2 cameras, bank {a.bank} x 2 cameras, backend {renderer.device}),")
+    print("every pose passing the cheap checks (so every one is rendered; the DINO share is the visible one):")
+    near = goal + rng.normal(0, [0.3, 0.3, 0.3], size=(16 * max(a.batches), 3))
+    near = near[scorer.cheap_codes(near) == 0]
     for b in a.batches:
-        near = goal + rng.normal(0, [0.3, 0.3, 0.3], size=(b, 3))  # poses that mostly pass the cheap checks
-        scorer(near[: min(b, 4)])
+        poses = near[np.arange(b) % len(near)]
+        scorer(poses[: min(b, 4)])
         sync()
         reps = max(1, min(20, 2048 // b)) if gpu else max(1, min(3, 64 // b))
         t = time.perf_counter()
-        passed = 0
+        seen = 0
         for _ in range(reps):
-            r = scorer(near)
-            passed += int((r.codes != -3).sum() - (r.codes == -2).sum())
+            r = scorer(poses)
+            seen += int((r.codes >= 0).sum())
         sync()
         dt = time.perf_counter() - t
-        print(f"  batch {b:4d}: {reps * b / dt:10.1f} evaluations/s ({passed / (reps * b):.0%} rendered)")
+        print(f"  batch {b:4d}: {reps * b / dt:10.1f} evaluations/s ({seen / (reps * b):.0%} visible, DINO-scored)")
     prof = get_profile(a.profile)
     budgets = [(f"{prof.name} profile", prof.search_init, prof.search_iterations, prof.search_batch)]
     if a.paper:
