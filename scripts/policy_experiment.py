@@ -26,7 +26,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mobipi_pipeline.assets.seeds import partition_seed  # noqa: E402  (plain module: no Dagster import)
+from mobipi_pipeline.seeds import partition_seed  # noqa: E402
 from mobipi_pipeline.io.data_lake import DataLake  # noqa: E402
 from mobipi_pipeline.profiles import get_profile  # noqa: E402
 from mobipi_pipeline.sim.layout import scene_for_key  # noqa: E402

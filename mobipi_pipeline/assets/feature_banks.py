@@ -4,7 +4,7 @@ import dagster as dg
 
 from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos
 from mobipi_pipeline.assets.partitions import task_partitions
-from mobipi_pipeline.assets.seeds import partition_seed
+from mobipi_pipeline.seeds import partition_seed
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource
 

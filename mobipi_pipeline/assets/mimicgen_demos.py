@@ -10,7 +10,7 @@ import numpy as np
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
 from mobipi_pipeline.assets.metadata import md_images
 from mobipi_pipeline.assets.partitions import task_partitions
-from mobipi_pipeline.assets.seeds import partition_seed
+from mobipi_pipeline.seeds import partition_seed
 from mobipi_pipeline.profiles import ALL_TASKS, get_profile
 from mobipi_pipeline.resources.data_lake import DataLakeResource
 from mobipi_pipeline.sim.layout import TRAIN_SCENES

@@ -12,7 +12,7 @@ from mobipi_pipeline.assets.mimicgen_demos import load_training_specs as load_sc
 from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos
 from mobipi_pipeline.assets.nav_demos import mimicgen_nav_demos
 from mobipi_pipeline.assets.partitions import task_partitions
-from mobipi_pipeline.assets.seeds import partition_seed
+from mobipi_pipeline.seeds import partition_seed
 from mobipi_pipeline.profiles import ALL_TASKS, get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 from mobipi_pipeline.sim.layout import TEST_SCENES, TRAIN_SCENES

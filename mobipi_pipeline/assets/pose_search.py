@@ -9,7 +9,7 @@ from mobipi_pipeline.assets.feature_banks import dino_feature_banks
 from mobipi_pipeline.assets.metadata import md_images
 from mobipi_pipeline.assets.partitions import scene_partitions, task_partitions
 from mobipi_pipeline.assets.scene_models import occupancy_maps, scene_splats
-from mobipi_pipeline.assets.seeds import search_seeds
+from mobipi_pipeline.seeds import search_seeds
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 

@@ -7,7 +7,7 @@ import dagster as dg
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
 from mobipi_pipeline.assets.metadata import md_images
 from mobipi_pipeline.assets.partitions import scene_partitions
-from mobipi_pipeline.assets.seeds import partition_seed
+from mobipi_pipeline.seeds import partition_seed
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 from mobipi_pipeline.sim.scene_spec import SceneSpec

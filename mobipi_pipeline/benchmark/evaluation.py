@@ -57,7 +57,7 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
 def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, workers: int, log=print) -> dict:
     """The ``evaluation_runs`` partition (task, scene) from the lake's inputs: every method's episodes, S_v and
     a summary, written atomically to ``evaluation_runs/<scene>/<task>/``. Returns the summary."""
-    from mobipi_pipeline.assets.seeds import partition_seed
+    from mobipi_pipeline.seeds import partition_seed
     from mobipi_pipeline.evaluation.rollout import write_records
     from mobipi_pipeline.evaluation.visual_feasibility import visual_feasibility
     from mobipi_pipeline.features.bank import FeatureBank, demo_first_frames
