@@ -93,32 +93,22 @@ def _scene_inputs(lake, key):
 
 def search(lake, profile, task, key, seeds, dino, out: Path):
     """The ``pose_optimisation_runs`` searches of (task, scene), plus random valid poses as the baseline."""
-    import numpy as np
-
     from mobipi_pipeline.features.bank import FeatureBank
-    from mobipi_pipeline.search.pipeline import SearchBudget, make_scorer, random_valid_distances, run_budget
-    from mobipi_pipeline.sim.start_poses import sample_start_pose
+    from mobipi_pipeline.search.partition import search_partition
+    from mobipi_pipeline.search.pipeline import SearchBudget
 
-    spec = scene_for_key(key)
+    def show(run, s):
+        print(f"{task} {key} seed {run.seed}: K {s['best_score']:.3f}, {s['distance_cm']} cm, {s['yaw_error_deg']} deg "
+              f"(random valid median {s['random_valid_median_cm']} cm), {s['evaluations']} evals, {s['seconds']} s",
+              flush=True)
+
     occ, _, splat_dir = _scene_inputs(lake, key)
     b = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
-    runs = []
     part = f"{key}|{task}"
     with lake.writing("pose_optimisation_runs", part) as tmp:
-        for seed in search_seeds(task, key, seeds):
-            start = sample_start_pose(spec, task, seed=seed, episode=0)
-            scorer = make_scorer(spec, task, splat_dir, occ, b, start, dino=dino, render_size=profile.score_render_size)
-            run = run_budget(scorer, spec, task, seed, SearchBudget.of(profile))
-            s = run.summary()
-            rnd = random_valid_distances(scorer, spec, task, 200, seed)
-            s["random_valid_median_cm"] = round(100 * float(np.median(rnd)), 1) if len(rnd) else None
-            s["random_valid_n"] = int(len(rnd))
-            run.save(tmp)
-            print(f"{task} {key} seed {seed}: K {s['best_score']:.3f}, {s['distance_cm']} cm, {s['yaw_error_deg']} deg "
-                  f"(random valid median {s['random_valid_median_cm']} cm), {s['evaluations']} evals, {s['seconds']} s",
-                  flush=True)
-            runs.append(s)
-        (tmp / "runs.json").write_text(json.dumps(runs, indent=2) + "\n")
+        runs = search_partition(scene_for_key(key), task, splat_dir, occ, b, search_seeds(task, key, seeds),
+                                SearchBudget.of(profile), tmp, dino=dino, render_size=profile.score_render_size,
+                                random_baseline=200, on_run=show)
     out.mkdir(parents=True, exist_ok=True)
     first = runs[0]["seed"]
     png = lake.path("pose_optimisation_runs", part) / f"topdown_seed{first}.png"

@@ -1,8 +1,6 @@
 """Asset ``pose_optimisation_runs`` (by task x scene): the seeded Mobi-pi pose searches of one task in one
 scene (seeds inside, from the profile), with their histories, plots and one MLflow run per search."""
 
-import json
-
 import dagster as dg
 
 from mobipi_pipeline.assets.feature_banks import dino_feature_banks
@@ -35,9 +33,9 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
     from mobipi_pipeline.features.dino_weights import load_dinov2
     from mobipi_pipeline.scans.occupancy import OccupancyGrid
     from mobipi_pipeline.scene_registry import load_scene
-    from mobipi_pipeline.search.pipeline import SearchBudget, make_scorer, run_budget
+    from mobipi_pipeline.search.partition import search_partition
+    from mobipi_pipeline.search.pipeline import SearchBudget
     from mobipi_pipeline.sim.scene_spec import SceneSpec
-    from mobipi_pipeline.sim.start_poses import sample_start_pose
 
     keys = context.partition_key.keys_by_dimension
     task, scene = keys["task"], keys["scene"]
@@ -49,33 +47,26 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
     spec_path = lake.path("kitchen_scenes", scene) / "spec.json"
     spec = SceneSpec.load(spec_path) if spec_path.exists() else load_scene(scene)
     dino = DenseDino(load_dinov2())
-    runs = []
+    budget = SearchBudget.of(profile)
     with mlflow.start_run("pose_optimisation_runs", run_name=f"{task} {scene}", context=context,
                           tags={"profile": profile.name, "task": task, "scene": scene}) as parent:
         with lake.writing("pose_optimisation_runs", context.partition_key) as tmp:
-            for seed in search_seeds(task, scene, profile.eval_seeds):
-                start = sample_start_pose(spec, task, seed=seed, episode=0)
-                scorer = make_scorer(spec, task, splat_dir, occ, bank, start, dino=dino,
-                                     render_size=profile.score_render_size)
-                run = run_budget(scorer, spec, task, seed, SearchBudget.of(profile))
-                s = run.summary()
+            def log_run(run, s):
+                seed = run.seed
                 context.log.info(f"{task} {scene} seed {seed}: score {s['best_score']:.3f}, {s['distance_cm']} cm, "
                                  f"{s['yaw_error_deg']} deg, {s['evaluations']} evaluations, {s['seconds']} s")
-                r = run.result
-                run.save(tmp)
                 with mlflow.start_run("pose_optimisation_runs", run_name=f"{task} {scene} seed {seed}",
                                       context=context, nested=True, tags={"seed": str(seed)}):
-                    mlf.log_params({"seed": seed, "init": profile.search_init, "iterations": profile.search_iterations,
-                                    "batch": profile.search_batch, "refine": profile.search_refine,
-                                    "feasible_init": profile.search_feasible_init,
-                                    "method": r.method})
-                    mlf.log_metrics({"best_score": s["best_score"], "distance_cm": s["distance_cm"],
-                                     "yaw_error_deg": s["yaw_error_deg"], "evaluations": s["evaluations"],
-                                     "seconds": s["seconds"]})
+                    mlf.log_params({"seed": seed, "init": budget.init, "iterations": budget.iterations,
+                                    "batch": budget.batch, "refine": budget.refine,
+                                    "feasible_init": budget.feasible_init, "method": run.result.method})
+                    mlf.log_metrics({k: s[k] for k in ("best_score", "distance_cm", "yaw_error_deg", "evaluations",
+                                                       "seconds")})
                     for name in run.plots:
                         mlf.log_artifact(str(tmp / f"{name}_seed{seed}.png"))
-                runs.append(s)
-            (tmp / "runs.json").write_text(json.dumps(runs, indent=2) + "\n")
+
+            runs = search_partition(spec, task, splat_dir, occ, bank, search_seeds(task, scene, profile.eval_seeds),
+                                    budget, tmp, dino=dino, render_size=profile.score_render_size, on_run=log_run)
         url = mlflow.run_url(parent)
     out = lake.path("pose_optimisation_runs", context.partition_key)
     first = runs[0]["seed"]
