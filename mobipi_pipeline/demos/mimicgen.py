@@ -260,9 +260,7 @@ def generate_attempt(task: str, base_spec_json: str, attempt: int, seed: int, so
 def _navigate_recorded(env, spec, task, seed, attempt, occupancy_npz, states, actions, targets, eefs) -> dict:
     """The navigation segment of a mobile demo: a seeded start pose, a planned path to the training pose and
     the drive, every step recorded as a 10-D action (arm part zero)."""
-    from mobipi_pipeline.nav.drive import drive
-    from mobipi_pipeline.nav.planner import Unreachable, plan_path
-    from mobipi_pipeline.scans.occupancy import load_occupancy_cached
+    from mobipi_pipeline.nav.drive import plan_and_drive
     from mobipi_pipeline.sim.start_poses import sample_start_pose
     from mobipi_pipeline.sim.tasks import training_base_pose
 
@@ -270,10 +268,6 @@ def _navigate_recorded(env, spec, task, seed, attempt, occupancy_npz, states, ac
     start = sample_start_pose(spec, task, seed=int(seed), episode=int(attempt))
     env.set_base_pose(start)
     states[0] = env.sim.get_state().flatten()
-    try:
-        plan = plan_path(load_occupancy_cached(str(occupancy_npz)), start, goal)
-    except Unreachable:
-        return {"unreachable": True, "start": start, "steps": 0, "position_error": float("nan")}
 
     def record(full):
         actions.append(np.r_[np.zeros(7), env.base_part(full)].astype(np.float32))
@@ -281,7 +275,10 @@ def _navigate_recorded(env, spec, task, seed, attempt, occupancy_npz, states, ac
         eefs.append(eef_pose_world(env))
         states.append(env.sim.get_state().flatten())
 
-    r = drive(env, plan.waypoints, on_step=record)
+    nav = plan_and_drive(env, occupancy_npz, start, goal, on_step=record)
+    if nav.unreachable:
+        return {"unreachable": True, "start": start, "steps": 0, "position_error": float("nan")}
+    r = nav.drive
     return {"unreachable": False, "start": start, "steps": r.steps + 5, "position_error": r.position_error,
             "collided": r.collided}
 

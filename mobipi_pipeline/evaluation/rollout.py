@@ -97,21 +97,17 @@ def run_episode(checkpoint: str, task: str, ep: Episode, max_steps: int | None, 
 
 def navigate(env, ep: Episode) -> dict:
     """Plan on the occupancy grid from the start pose to the chosen pose and drive there."""
-    from mobipi_pipeline.nav.drive import drive
-    from mobipi_pipeline.nav.planner import Unreachable, plan_path
-
-    from mobipi_pipeline.scans.occupancy import load_occupancy_cached
+    from mobipi_pipeline.nav.drive import plan_and_drive
 
     out = {"start_x": ep.start[0], "start_y": ep.start[1], "start_yaw": ep.start[2], "nav_unreachable": False,
            "nav_collision": False, "nav_steps": 0, "nav_length": 0.0}
-    try:
-        plan = plan_path(load_occupancy_cached(str(ep.occupancy)), np.asarray(ep.start), np.asarray(ep.pose))
-    except Unreachable as e:
+    nav = plan_and_drive(env, ep.occupancy, ep.start, ep.pose)
+    if nav.unreachable:
         p = env.base_pose()
-        out.update(nav_unreachable=True, nav_error=str(e), reached_x=p[0], reached_y=p[1], reached_yaw=p[2])
+        out.update(nav_unreachable=True, nav_error=nav.error, reached_x=p[0], reached_y=p[1], reached_yaw=p[2])
         return out
-    r = drive(env, plan.waypoints)
-    out.update(nav_collision=r.collided, nav_steps=r.steps, nav_length=plan.length, reached_x=float(r.reached[0]),
+    r = nav.drive
+    out.update(nav_collision=r.collided, nav_steps=r.steps, nav_length=nav.plan_length, reached_x=float(r.reached[0]),
                reached_y=float(r.reached[1]), reached_yaw=float(r.reached[2]), nav_position_error=r.position_error)
     return out
 

@@ -77,3 +77,26 @@ def drive(env, waypoints, pos_tol: float = 0.015, yaw_tol: float = 0.02, max_ste
     goal = np.asarray(waypoints[-1], float)
     return DriveResult(p, steps, bool(contacts), float(np.linalg.norm(p[:2] - goal[:2])),
                        float(abs(wrap_angle(p[2] - goal[2]))), contacts[:20])
+
+
+@dataclass
+class NavOutcome:
+    """A planned drive: ``unreachable`` (with ``error``) when no path exists, else the plan's length and the
+    drive's result."""
+    unreachable: bool
+    plan_length: float = 0.0
+    drive: DriveResult | None = None
+    error: str = ""
+
+
+def plan_and_drive(env, occupancy_npz, start, goal, on_step=None) -> NavOutcome:
+    """Plan on the occupancy grid (cached by path) from ``start`` to ``goal`` and drive there; used by the
+    benchmark's episodes and the mobile demos (which record each step through ``on_step``)."""
+    from mobipi_pipeline.nav.planner import Unreachable, plan_path
+    from mobipi_pipeline.scans.occupancy import load_occupancy_cached
+
+    try:
+        plan = plan_path(load_occupancy_cached(str(occupancy_npz)), np.asarray(start, float), np.asarray(goal, float))
+    except Unreachable as e:
+        return NavOutcome(unreachable=True, error=str(e))
+    return NavOutcome(unreachable=False, plan_length=plan.length, drive=drive(env, plan.waypoints, on_step=on_step))
