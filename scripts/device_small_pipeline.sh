@@ -13,7 +13,12 @@ if [ -n "${DEMOS:-}" ]; then
   P="$P --demos $DEMOS --name ${NAME:-small-reduced}"; S="$S --name ${NAME:-small-reduced}"
 fi
 STEPS=${STEPS:-3000}
-echo "policy: $P; scenes: $S; steps $STEPS"
+# PTASKS: the tasks whose demos, policy and sweeps run here (default both); the searches use both banks, and a
+# bank carried in .banks/<task>/bank.pt (built elsewhere from the same demos) is used instead of building one
+PTASKS=${PTASKS:-close_drawer turn_on_stove}
+DW=$(( 12 / $(echo $PTASKS | wc -w) ))
+EW=$(( 14 / $(echo $PTASKS | wc -w) ))
+echo "policy: $P; scenes: $S; steps $STEPS; policy tasks $PTASKS (demo workers $DW each)"
 T0=$(date +%s)
 stamp() { echo "[$(( $(date +%s) - T0 )) s] $*"; }
 ORIG=${ORIG:-$PWD}   # the synced tree, where .dino arrives with a later call
@@ -26,7 +31,7 @@ print("gsplat CUDA build", round(time.time() - t), "s", _C is not None)
 PY
 GS=$!
 stamp "demos + scans start"
-for t in close_drawer turn_on_stove; do $P --tasks $t --stage demos --workers 6 --out $R/demos_$t > $L/demos_$t.log 2>&1 & done
+for t in $PTASKS; do $P --tasks $t --stage demos --workers $DW --out $R/demos_$t > $L/demos_$t.log 2>&1 & done
 waitgs() { while kill -0 $GS 2>/dev/null; do sleep 2; done; }
 ( waitgs; $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
 SA=$!
@@ -40,20 +45,29 @@ stamp "dino weights here"
   echo "[search speed done]" >> $L/search_speed.log ) &
 while pgrep -f "stage demos" > /dev/null; do sleep 5; done
 stamp "demos done"
-$P --tasks close_drawer turn_on_stove --stage train --device cuda --steps $STEPS --out $R/train > $L/train.log 2>&1 &
+$P --tasks $PTASKS --stage train --device cuda --steps $STEPS --out $R/train > $L/train.log 2>&1 &
 TR=$!
-$S --stage bank --tasks close_drawer turn_on_stove --out $R/bank > $L/bank.log 2>&1
-stamp "banks done"
+LAKE=$MOBIPI_DATA_LAKE/${NAME:-small}; [ -z "${DEMOS:-}" ] || LAKE=$MOBIPI_DATA_LAKE/${NAME:-small-reduced}
+for b in $ORIG/.banks/*/bank.pt; do
+  [ -f "$b" ] || continue; t=$(basename $(dirname $b)); mkdir -p $LAKE/dino_feature_banks/$t; cp $b $LAKE/dino_feature_banks/$t/
+  stamp "bank of $t carried"
+done
+STASKS=""   # the tasks with a bank (carried, or built here from this run's demos)
+for t in close_drawer turn_on_stove; do
+  [ -f $LAKE/dino_feature_banks/$t/bank.pt ] || $S --stage bank --tasks $t --out $R/bank_$t >> $L/bank.log 2>&1
+  [ -f $LAKE/dino_feature_banks/$t/bank.pt ] && STASKS="$STASKS $t"
+done
+stamp "banks done:$STASKS"
 wait $SA $SB; stamp "scenes done"
 Q=""
 for k in 0 1 2 3 4; do
-  OMP_NUM_THREADS=2 $S --stage search --scenes test-$k --search-seeds 2 --out $R/search_test-$k > $L/search_test-$k.log 2>&1 &
+  OMP_NUM_THREADS=2 $S --stage search --tasks $STASKS --scenes test-$k --search-seeds 2 --out $R/search_test-$k > $L/search_test-$k.log 2>&1 &
   Q="$Q $!"
 done
 wait $TR; stamp "training done"; cp $R/train/*.json $R/ 2>/dev/null
 E=""
-for t in close_drawer turn_on_stove; do  # both sweeps at once, one pool each
-  $P --tasks $t --stage eval --workers 7 --eval-device cuda --out $R/eval_$t > $L/eval_$t.log 2>&1 &
+for t in $PTASKS; do  # the sweeps at once, one pool each
+  $P --tasks $t --stage eval --workers $EW --eval-device cuda --out $R/eval_$t > $L/eval_$t.log 2>&1 &
   E="$E $!"
 done
 wait $E; stamp "policy eval done"
@@ -61,7 +75,7 @@ python3 benchmarks/policy_speed.py --size small --skip-cpu-train --train-steps 3
 stamp "policy speed done"
 V=""
 for k in 0 1 2 3 4; do
-  OMP_NUM_THREADS=2 $S --stage evaluate --scenes test-$k --seeds 2 --episodes 2 --workers 3 \
+  OMP_NUM_THREADS=2 $S --stage evaluate --tasks $PTASKS --scenes test-$k --seeds 2 --episodes 2 --workers 3 \
      --methods mobipi policy_default policy_perturb_5cm nav_to_object random_valid --out $R/evaluate_test-$k > $L/evaluate_test-$k.log 2>&1 &
   V="$V $!"
 done
