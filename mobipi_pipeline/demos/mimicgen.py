@@ -344,13 +344,14 @@ def generate_demos(task: str, specs: list[SceneSpec], num: int, seed: int = 0, w
             batch = min(max(workers, num - len(kept)), max_attempts - attempts)
             jobs = [(task, spec_json[(attempts + i) % len(specs)], attempts + i, seed, sources, action_noise, 5, True,
                      camera_size, horizon, occ[(attempts + i) % len(specs)]) for i in range(batch)]
-            results = pool.map(_run, jobs) if pool else [_run(j) for j in jobs]
-            for ep in sorted(results, key=lambda e: e.attempt):
+            # in attempt order (imap keeps it), so the kept demos do not depend on the worker count; the bar
+            # moves with every attempt rather than once per batch
+            for ep in (pool.imap(_run, jobs) if pool else map(_run, jobs)):
                 attempts += 1
                 if ep.success and len(kept) < num:
                     kept.append(ep)
                     bar.update(1)
-            bar.set_postfix(attempts=attempts, rate=f"{len(kept) / max(attempts, 1):.0%}")
+                bar.set_postfix(attempts=attempts, rate=f"{len(kept) / max(attempts, 1):.0%}")
     finally:
         bar.close()
         if pool:
