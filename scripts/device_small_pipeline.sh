@@ -33,10 +33,17 @@ GS=$!
 stamp "demos + scans start"
 for t in $PTASKS; do $P --tasks $t --stage demos --workers $DW --out $R/demos_$t > $L/demos_$t.log 2>&1 & done
 waitgs() { while kill -0 $GS 2>/dev/null; do sleep 2; done; }
+if [ -n "${SHORT:-}" ]; then  # a short lease: the two speed benchmarks and PTASKS' sweeps, no scenes or searches
+  python3 benchmarks/policy_speed.py --size small --skip-cpu-train --train-steps 30 > $R/policy_speed_gpu.txt 2> $L/policy_speed.log
+  stamp "policy speed done (GPU idle; CPUs busy with demos)"
+fi
+SA=""; SB=""
+if [ -z "${SHORT:-}" ]; then
 ( waitgs; $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
 SA=$!
 ( waitgs; $S --stage scene --scenes test-3 test-4 --out $R/scene_b > $L/scene_b.log 2>&1 ) &
 SB=$!
+fi
 while [ -z "${MOBIPI_DINO_WEIGHTS:-}" ] && [ ! -d $ORIG/.dino/dinov2_small_imgfocus_bf16 ]; do sleep 5; done
 [ -n "${MOBIPI_DINO_WEIGHTS:-}" ] || { cp -r $ORIG/.dino . && export MOBIPI_DINO_WEIGHTS=$PWD/.dino/dinov2_small_imgfocus_bf16; }
 stamp "dino weights here"
@@ -47,6 +54,11 @@ while pgrep -f "stage demos" > /dev/null; do sleep 5; done
 stamp "demos done"
 $P --tasks $PTASKS --stage train --device cuda --steps $STEPS --out $R/train > $L/train.log 2>&1 &
 TR=$!
+if [ -n "${SHORT:-}" ]; then
+  wait $TR; stamp "training done"; cp $R/train/*.json $R/ 2>/dev/null
+  for t in $PTASKS; do $P --tasks $t --stage eval --workers $EW --eval-device cuda --out $R/eval_$t > $L/eval_$t.log 2>&1 & done
+  wait; stamp "policy eval + search speed done"; touch /tmp/pipeline.done; exit 0
+fi
 LAKE=$MOBIPI_DATA_LAKE/${NAME:-small}; [ -z "${DEMOS:-}" ] || LAKE=$MOBIPI_DATA_LAKE/${NAME:-small-reduced}
 for b in $ORIG/.banks/*/bank.pt; do
   [ -f "$b" ] || continue; t=$(basename $(dirname $b)); mkdir -p $LAKE/dino_feature_banks/$t; cp $b $LAKE/dino_feature_banks/$t/
