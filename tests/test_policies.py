@@ -127,6 +127,19 @@ def test_feasibility_fit_recovers_gamma():
         fit_feasibility(sig, n + 1, n)
 
 
+def test_performance_summary_of_one_sigma_has_no_fit_but_keeps_the_counts():
+    from mobipi_pipeline.evaluation.performance import summarise
+
+    recs = [{"split": "train", "sigma": 0.0, "success": i < 3} for i in range(5)] + \
+           [{"split": "test", "sigma": 0.0, "success": i < 1} for i in range(4)]
+    summary, png = summarise(recs, "close_drawer", [0.0])
+    assert summary["fit"] == {"c0": None, "gamma": None, "phi": None}
+    assert summary["success_training_pose"] == pytest.approx(0.6) and summary["success_test_scenes"] == 0.25
+    assert summary["sweep"] == [{"sigma": 0.0, "successes": 3, "episodes": 5}] and png[:4] == b"\x89PNG"
+    two, _ = summarise(recs + [{"split": "train", "sigma": 0.2, "success": False}] * 5, "close_drawer", [0.0, 0.2])
+    assert two["fit"]["gamma"] is not None and two["fit"]["gamma"] > 0
+
+
 def test_perturbed_poses_are_seeded_and_scaled():
     p = np.array([1.0, 2.0, 0.5])
     a, b = perturbed_poses(p, 0.1, 400, 3), perturbed_poses(p, 0.1, 400, 3)

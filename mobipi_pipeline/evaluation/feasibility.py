@@ -78,8 +78,8 @@ def binomial_interval(k, n, z: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     return c - h, c + h
 
 
-def feasibility_plot(sigmas, successes, trials, fit: FeasibilityFit, title: str = "") -> bytes:
-    """PNG: success rate per sigma with binomial error bars, and the fitted curve."""
+def feasibility_plot(sigmas, successes, trials, fit: FeasibilityFit | None, title: str = "") -> bytes:
+    """PNG: success rate per sigma with binomial error bars, and the fitted curve (none when ``fit`` is None)."""
     from mobipi_pipeline.plotting import figure_png, pyplot
 
     plt = pyplot()
@@ -90,7 +90,7 @@ def feasibility_plot(sigmas, successes, trials, fit: FeasibilityFit, title: str 
     fig, ax = plt.subplots(figsize=(5, 3.4), dpi=110)
     ax.errorbar(s, p, yerr=[p - lo, hi - p], fmt="o", capsize=3, label="success (Wilson ±1 s.e.)")
     xs = np.linspace(0, max(s.max(), 0.3), 200)
-    if math.isfinite(fit.gamma):
+    if fit is not None and math.isfinite(fit.gamma):
         ax.plot(xs, fit.predict(xs), "-", label=f"C0 e^(-γσ): C0={fit.c0:.2f}, γ={fit.gamma:.1f}, φ={fit.phi:.3f}")
     ax.set_xlabel("σ of base-pose noise (m, rad)")
     ax.set_ylabel("success rate")

@@ -47,7 +47,8 @@ def summarise(records: list[dict], task: str, sigmas) -> tuple[dict, bytes]:
     test = [r for r in records if r["split"] == "test"]
     k = np.array([sum(r["success"] for r in train if r["sigma"] == s) for s in sigmas], float)
     n = np.array([sum(1 for r in train if r["sigma"] == s) for s in sigmas], float)
-    fit = fit_feasibility(sigmas, k, n)
+    # a sweep of one sigma (e.g. success at the training pose only) has no fit; its points are still plotted
+    fit = fit_feasibility(sigmas, k, n) if len(sigmas) >= 2 else None
     png = feasibility_plot(sigmas, k, n, fit, title=f"{task}: spatial feasibility")
     at0 = [r["success"] for r in train if r["sigma"] == 0.0]
     summary = {
@@ -56,6 +57,6 @@ def summarise(records: list[dict], task: str, sigmas) -> tuple[dict, bytes]:
         "success_test_scenes": float(np.mean([r["success"] for r in test])) if test else None,
         "episodes_test_scenes": len(test),
         "sweep": [{"sigma": float(s), "successes": int(a), "episodes": int(b)} for s, a, b in zip(sigmas, k, n)],
-        "fit": fit.to_dict(),
+        "fit": fit.to_dict() if fit is not None else {"c0": None, "gamma": None, "phi": None},
     }
     return summary, png
