@@ -88,7 +88,7 @@ def feasibility_plot(sigmas, successes, trials, fit: FeasibilityFit | None, titl
     lo, hi = binomial_interval(k, n)
     p = k / n
     fig, ax = plt.subplots(figsize=(5, 3.4), dpi=110)
-    ax.errorbar(s, p, yerr=[p - lo, hi - p], fmt="o", capsize=3, label="success (Wilson ±1 s.e.)")
+    ax.errorbar(s, p, yerr=np.vstack([p - lo, hi - p]), fmt="o", capsize=3, label="success (Wilson ±1 s.e.)")
     xs = np.linspace(0, max(s.max(), 0.3), 200)
     if fit is not None and math.isfinite(fit.gamma):
         ax.plot(xs, fit.predict(xs), "-", label=f"C0 e^(-γσ): C0={fit.c0:.2f}, γ={fit.gamma:.1f}, φ={fit.phi:.3f}")

@@ -190,11 +190,19 @@ def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, 
     if workers > 1:
         # group by scene so each worker rebuilds its env rarely
         order = sorted(range(len(jobs)), key=lambda i: (eps[i].scene, i))
-        with mp.get_context("spawn").Pool(workers, initializer=worker_init) as pool:
+        pool = mp.get_context("spawn").Pool(workers, initializer=worker_init)
+        try:
             for rec in pool.imap_unordered(_run, [jobs[i] for i in order], chunksize=1):
                 records.append(rec)
                 bar.update(1)
                 bar.set_postfix(success=f"{np.mean([r['success'] for r in records]):.0%}")
+        except BaseException:
+            pool.terminate()
+            raise
+        # a graceful shutdown: Pool.__exit__'s terminate() relies on SIGTERM, and an idle worker that ignores it
+        # (inherited SIG_IGN) hung the join forever once the drain of the task queue had eaten its sentinel
+        pool.close()
+        pool.join()
     else:
         for j in jobs:
             records.append(_run(j))
