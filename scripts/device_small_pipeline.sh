@@ -33,10 +33,21 @@ GS=$!
 stamp "demos + scans start"
 for t in $PTASKS; do $P --tasks $t --stage demos --workers $DW --out $R/demos_$t > $L/demos_$t.log 2>&1 & done
 waitgs() { while kill -0 $GS 2>/dev/null; do sleep 2; done; }
-if [ -n "${SHORT:-}" ]; then  # a short lease: the two speed benchmarks and PTASKS' sweeps, no scenes or searches
+policy_speed() {
   python3 benchmarks/policy_speed.py --size small --skip-cpu-train --train-steps 30 > $R/policy_speed_gpu.txt 2> $L/policy_speed.log
-  stamp "policy speed done (GPU idle; CPUs busy with demos)"
-fi
+  stamp "policy speed done$1"
+}
+sweeps() {  # after training: the manipulation sweeps of PTASKS at once, one pool each
+  wait $TR; stamp "training done"; cp $R/train/*.json $R/ 2>/dev/null
+  local E=""
+  for t in $PTASKS; do
+    $P --tasks $t --stage eval --workers $EW --eval-device cuda --out $R/eval_$t > $L/eval_$t.log 2>&1 &
+    E="$E $!"
+  done
+  wait $E; stamp "policy eval done"
+}
+# a short lease: the two speed benchmarks and PTASKS' sweeps, no scenes or searches
+[ -z "${SHORT:-}" ] || policy_speed " (GPU idle; CPUs busy with demos)"
 SA=""; SB=""
 if [ -z "${SHORT:-}" ]; then
 ( waitgs; $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
@@ -55,9 +66,7 @@ stamp "demos done"
 $P --tasks $PTASKS --stage train --device cuda --steps $STEPS --out $R/train > $L/train.log 2>&1 &
 TR=$!
 if [ -n "${SHORT:-}" ]; then
-  wait $TR; stamp "training done"; cp $R/train/*.json $R/ 2>/dev/null
-  for t in $PTASKS; do $P --tasks $t --stage eval --workers $EW --eval-device cuda --out $R/eval_$t > $L/eval_$t.log 2>&1 & done
-  wait; stamp "policy eval + search speed done"; touch /tmp/pipeline.done; exit 0
+  sweeps; wait; stamp "search speed done"; touch /tmp/pipeline.done; exit 0
 fi
 LAKE=$MOBIPI_DATA_LAKE/${NAME:-small}; [ -z "${DEMOS:-}" ] || LAKE=$MOBIPI_DATA_LAKE/${NAME:-small-reduced}
 for b in $ORIG/.banks/*/bank.pt; do
@@ -76,15 +85,8 @@ for k in 0 1 2 3 4; do
   OMP_NUM_THREADS=2 $S --stage search --tasks $STASKS --scenes test-$k --search-seeds 2 --out $R/search_test-$k > $L/search_test-$k.log 2>&1 &
   Q="$Q $!"
 done
-wait $TR; stamp "training done"; cp $R/train/*.json $R/ 2>/dev/null
-E=""
-for t in $PTASKS; do  # the sweeps at once, one pool each
-  $P --tasks $t --stage eval --workers $EW --eval-device cuda --out $R/eval_$t > $L/eval_$t.log 2>&1 &
-  E="$E $!"
-done
-wait $E; stamp "policy eval done"
-python3 benchmarks/policy_speed.py --size small --skip-cpu-train --train-steps 30 > $R/policy_speed_gpu.txt 2> $L/policy_speed.log
-stamp "policy speed done"
+sweeps
+policy_speed ""
 V=""
 for k in 0 1 2 3 4; do
   OMP_NUM_THREADS=2 $S --stage evaluate --tasks $PTASKS --scenes test-$k --seeds 2 --episodes 2 --workers 3 \

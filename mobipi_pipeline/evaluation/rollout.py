@@ -143,6 +143,15 @@ def _run(args):
     return run_episode(*args)
 
 
+def _per_episode(value, n: int, what: str) -> list:
+    """``value`` as one entry per episode: a list or tuple as given (its length checked), else repeated."""
+    if not isinstance(value, (list, tuple)):
+        return [value] * n
+    if len(value) != n:
+        raise InputError(f"{len(value)} {what} for {n} base poses")
+    return list(value)
+
+
 def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, max_steps: int | None = None,
              video_dir=None, extra=None, progress: bool = True, device: str = "cpu", start_poses=None,
              occupancy=None) -> list[dict]:
@@ -158,19 +167,14 @@ def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, 
     from mobipi_pipeline.scene_registry import load_scene
 
     poses = np.asarray(base_poses, dtype=float).reshape(-1, 3)
-    ckpts = list(checkpoint) if isinstance(checkpoint, (list, tuple)) else [checkpoint] * len(poses)
-    steps = list(max_steps) if isinstance(max_steps, (list, tuple)) else [max_steps] * len(poses)
-    if len(ckpts) != len(poses) or len(steps) != len(poses):
-        raise InputError(f"{len(ckpts)} checkpoints / {len(steps)} step limits for {len(poses)} base poses")
-    ckpts = [str(Path(c).expanduser().resolve()) for c in ckpts]
+    ckpts = [str(Path(c).expanduser().resolve()) for c in _per_episode(checkpoint, len(poses), "checkpoints")]
+    steps = _per_episode(max_steps, len(poses), "step limits")
     for c in sorted(set(ckpts)):
         meta = read_policy_meta(c)
         if meta["task"] != task:
             raise InputError(f"checkpoint {c} is a {meta['task']!r} policy, not {task!r}")
     seeds = np.broadcast_to(np.asarray(seeds, dtype=np.int64), (len(poses),))
-    scenes = scene if isinstance(scene, (list, tuple)) else [scene] * len(poses)
-    if len(scenes) != len(poses):
-        raise InputError(f"{len(scenes)} scenes for {len(poses)} base poses")
+    scenes = _per_episode(scene, len(poses), "scenes")
     specs = {}
     eps = []
     for i, (p, s, sc) in enumerate(zip(poses, seeds, scenes)):

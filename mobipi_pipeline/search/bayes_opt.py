@@ -95,7 +95,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
                 fit_gp.load_state_dict(hyper, strict=False)
             fit_gpytorch_mll(ExactMarginalLogLikelihood(fit_gp.likelihood, fit_gp))
             hyper = {k: v.detach().clone() for k, v in fit_gp.state_dict().items()
-                     if not k.startswith("outcome_transform") and not k.startswith("train_")}
+                     if not k.startswith("outcome_transform")}
         gp = SingleTaskGP(Xt, Yt, outcome_transform=Standardize(m=1))
         gp.load_state_dict(hyper, strict=False)
         gp.eval()
