@@ -70,7 +70,7 @@ def nav_demos(lake, profile, task, workers):
             "workers": workers}
 
 
-def train(lake, profile, task, algo, device, steps=None, name=None, demos_asset="mimicgen_demos"):
+def train(lake, profile, task, algo, device, steps=None, name=None, demos_asset="mimicgen_demos", color_jitter=None):
     from mobipi_pipeline.policies.config import preset, with_steps
     from mobipi_pipeline.policies.data import load_training_data
     from mobipi_pipeline.policies.pipeline import train_and_save
@@ -80,6 +80,8 @@ def train(lake, profile, task, algo, device, steps=None, name=None, demos_asset=
         return {"task": task, "skipped": True}
     cfg = with_steps(preset(algo, profile.policy_size), steps or profile.policy_train_steps)
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, seed=partition_seed(name, task)))
+    if color_jitter is not None:
+        cfg = dataclasses.replace(cfg, encoder=dataclasses.replace(cfg.encoder, color_jitter=color_jitter))
     t = time.perf_counter()
     data = load_training_data(lake.require(demos_asset, task, "demos.hdf5"), cfg.encoder.cameras)
     load_s = time.perf_counter() - t
@@ -120,6 +122,7 @@ def main():
     ap.add_argument("--demos", type=int, default=None, help="override: demos per task")
     ap.add_argument("--nav-demos", type=int, default=None, help="override: mobile demos per task (bc_with_nav)")
     ap.add_argument("--size", default=None, help="override: policy size preset")
+    ap.add_argument("--color-jitter", type=float, default=None, help="override: training colour augmentation")
     ap.add_argument("--episodes-per-sigma", type=int, default=None, help="override: feasibility episodes per sigma")
     ap.add_argument("--sigmas", type=float, nargs="+", default=None, help="override: feasibility sigmas")
     ap.add_argument("--test-episodes", type=int, default=None, help="override: episodes per test scene")
@@ -148,10 +151,11 @@ def main():
         res = [train(lake, profile, t, algo, a.device, a.steps, "bc_with_nav_policy", "mimicgen_nav_demos")
                for t in a.tasks]
     elif a.stage == "train-one":
-        res = [train(lake, profile, a.tasks[0], algo, a.device, a.steps)]
+        res = [train(lake, profile, a.tasks[0], algo, a.device, a.steps, color_jitter=a.color_jitter)]
     elif a.stage == "train":  # every task at once on the one device, one process each
         fwd = ["--profile", a.profile, "--device", a.device]
-        for flag, v in (("--steps", a.steps), ("--demos", a.demos), ("--size", a.size), ("--name", a.name)):
+        for flag, v in (("--steps", a.steps), ("--demos", a.demos), ("--size", a.size), ("--name", a.name),
+                        ("--color-jitter", a.color_jitter)):
             if v is not None:
                 fwd += [flag, str(v)]
         procs = [subprocess.Popen([sys.executable, __file__, *fwd, "--tasks", t, "--algo", algo, "--stage", "train-one",

@@ -147,6 +147,20 @@ def test_perturbed_poses_are_seeded_and_scaled():
     assert np.array_equal(perturbed_poses(p, 0.0, 3, 3), np.tile(p, (3, 1)))
 
 
+def test_colour_jitter_is_seeded_bounded_and_keeps_the_image_structure():
+    from mobipi_pipeline.policies.encoder import jitter_colors
+
+    x = torch.rand(8, 3, 12, 12) * 2 - 1
+    a = jitter_colors(x, 0.3, torch.Generator().manual_seed(4))
+    b = jitter_colors(x, 0.3, torch.Generator().manual_seed(4))
+    assert torch.equal(a, b) and a.shape == x.shape and a.min() >= -1 and a.max() <= 1
+    assert torch.equal(jitter_colors(x, 0.0), x)
+    # each image changes, yet stays correlated with its source (colours move, the layout does not)
+    diff = (a - x).abs().flatten(1).mean(1)
+    corr = torch.stack([torch.corrcoef(torch.stack([a[i].flatten(), x[i].flatten()]))[0, 1] for i in range(8)])
+    assert (diff > 1e-3).all() and (corr > 0.6).all()
+
+
 def test_bad_checkpoints_get_clear_errors(trained, tmp_path, capsys):
     _, path, _ = trained["bet"]
     with pytest.raises(CheckpointError, match="not a folder"):

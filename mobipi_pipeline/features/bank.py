@@ -27,6 +27,15 @@ class FeatureBank:
     phrases: list[str] = field(default_factory=list)
     demo_names: list[str] = field(default_factory=list)
 
+    def to(self, device) -> "FeatureBank":
+        """This bank with its tensors on ``device`` (itself when they are there already). Scoring moves the
+        bank to the DINO device once, so projections and similarities run where the descriptors are."""
+        device = torch.device(device)
+        if self.mean.device == device:
+            return self
+        t = [x.to(device) for x in (self.mean, self.basis, self.dense, self.cls_mean, self.cls)]
+        return FeatureBank(self.task, *t, list(self.phrases), list(self.demo_names))
+
     def project(self, patches: torch.Tensor) -> torch.Tensor:
         """(..., P, D) raw descriptors -> (..., P, d) centred, projected, normalised."""
         z = (patches.to(self.mean.device) - self.mean) @ self.basis

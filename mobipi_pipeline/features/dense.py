@@ -15,11 +15,12 @@ class DenseDino:
     """Wraps a ``Dinov2Model``: ``patches(images)`` -> (B, 256, 384) last-layer patch tokens (CLS dropped),
     ``cls(images)`` -> (B, 384)."""
 
-    def __init__(self, model, device: str | None = None, batch_size: int = 64):
+    def __init__(self, model, device: str | None = None, batch_size: int | None = None):
+        """``batch_size``: images per forward pass (default 256 on CUDA, 64 on the CPU)."""
         self.device = device or ("cuda" if torch.cuda.is_available() else "cpu")
         self.dtype = torch.bfloat16 if self.device == "cuda" else torch.float32
         self.model = model.to(self.device, self.dtype).eval()
-        self.batch_size = batch_size
+        self.batch_size = batch_size or (256 if self.device == "cuda" else 64)
         self.mean = torch.tensor(IMAGENET_MEAN, device=self.device).view(1, 3, 1, 1)
         self.std = torch.tensor(IMAGENET_STD, device=self.device).view(1, 3, 1, 1)
 

@@ -27,6 +27,7 @@ class EncoderConfig:
     keypoints: int = 32            # spatial-softmax keypoints per camera
     feature_dim: int = 64          # per-camera feature after the keypoint projection
     lowdim_dim: int = 9 + 6        # proprioception (9) + stove knob one-hot (6)
+    color_jitter: float = 0.0      # training-time colour augmentation strength (0 = off; see encoder.jitter_colors)
 
 
 @dataclass(frozen=True)

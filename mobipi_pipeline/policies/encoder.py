@@ -1,7 +1,9 @@
 """ResNet-18-style image encoder with spatial-softmax keypoints, one per camera, plus the low-dim input.
 
 GroupNorm instead of BatchNorm (batch statistics do not survive small batches and EMA). Images enter as uint8
-(B, H, W, 3); the crop is random per sample in training and centred in eval mode.
+(B, H, W, 3); the crop is random per sample in training and centred in eval mode. With ``color_jitter`` > 0,
+training images also get a random brightness, contrast, saturation and per-channel gain each (the scenes'
+floors, walls and lights differ in colour; a policy should not key on them).
 """
 
 from __future__ import annotations
@@ -87,6 +89,25 @@ def crop_images(images: torch.Tensor, crop: int, train: bool, generator: torch.G
     return images.permute(0, 3, 1, 2).float().div(127.5).sub(1.0)
 
 
+def jitter_colors(x: torch.Tensor, strength: float, generator: torch.Generator | None = None) -> torch.Tensor:
+    """(N, 3, H, W) in [-1, 1] -> the same with per-image colour changes of relative size ``strength``:
+    brightness and contrast and saturation factors in [1 - s, 1 + s], per-channel gains in [1 - s/3, 1 + s/3]."""
+    if strength <= 0:
+        return x
+    N = x.shape[0]
+
+    def factor(*shape, s=strength):
+        return 1.0 + s * (2.0 * torch.rand((N, *shape), device=x.device, generator=generator) - 1.0)
+
+    y = (x + 1.0) * 0.5
+    y = y * factor(1, 1, 1)                                                   # brightness
+    y = (y - y.mean(dim=(1, 2, 3), keepdim=True)) * factor(1, 1, 1) + y.mean(dim=(1, 2, 3), keepdim=True)
+    grey = (0.299 * y[:, 0:1] + 0.587 * y[:, 1:2] + 0.114 * y[:, 2:3])
+    y = grey + (y - grey) * factor(1, 1, 1)                                   # saturation
+    y = y * factor(3, 1, 1, s=strength / 3)                                   # white balance
+    return y.clamp(0.0, 1.0) * 2.0 - 1.0
+
+
 class ObservationEncoder(nn.Module):
     """Frames -> features: concat(per-camera ResNet features, normalised low-dim). Output dim ``out_dim``."""
 
@@ -103,7 +124,10 @@ class ObservationEncoder(nn.Module):
             img = images[c]
             if img.shape[1] != self.cfg.image_size:
                 img = resize_uint8(img, self.cfg.image_size)
-            feats.append(enc(crop_images(img, self.cfg.crop_size, self.training, generator)))
+            x = crop_images(img, self.cfg.crop_size, self.training, generator)
+            if self.training:
+                x = jitter_colors(x, self.cfg.color_jitter, generator)
+            feats.append(enc(x))
         feats.append(lowdim)
         return torch.cat(feats, -1)
 

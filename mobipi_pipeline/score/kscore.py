@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from mobipi_pipeline.features.bank import FeatureBank, k_id, k_id_cls
 from mobipi_pipeline.sim.geometry import wrap_angle
@@ -45,7 +46,8 @@ class ScoreResult:
 class PoseScorer:
     def __init__(self, bank: FeatureBank, renderer, dino, occupancy, start_pose, target_label: str,
                  config: ScoreConfig | None = None, floor_rect=None):
-        self.bank, self.renderer, self.dino, self.occ = bank, renderer, dino, occupancy
+        self.renderer, self.dino, self.occ = renderer, dino, occupancy
+        self.bank = bank.to(dino.device) if hasattr(dino, "device") else bank
         self.start = np.asarray(start_pose, dtype=float)
         self.cfg = config or ScoreConfig()
         self.target = renderer.label_names.index(target_label)
@@ -75,13 +77,14 @@ class PoseScorer:
         vis = np.full(n, np.nan)
         todo = np.nonzero(codes == 0)[0]
         if len(todo):
-            rgb, labels = self.renderer.render(poses[todo], labels=self.cfg.use_kobj)
             if self.cfg.use_kobj:
-                frac = (labels == self.target).mean(axis=(2, 3)).max(1)
+                rgb, frac = self.renderer.render_target(poses[todo], self.target)
                 vis[todo] = frac
                 seen = frac >= self.cfg.visible_fraction
                 codes[todo[~seen]] = CODE_NOT_VISIBLE
-                todo, rgb = todo[seen], rgb[seen]
+                todo, rgb = todo[seen], rgb[torch.as_tensor(seen)] if torch.is_tensor(rgb) else rgb[seen]
+            else:
+                rgb, _ = self.renderer.render(poses[todo], labels=False)
             if len(todo):
                 if self.cfg.use_kid:
                     B, C = rgb.shape[:2]

@@ -28,26 +28,60 @@ class SplatRenderer:
         self.params = {k: v.detach().to(self.device) for k, v in params.items()}
         self.label_names = list(label_names)
         self.size = size
-        n, channels = int(self.params["means"].shape[0]), 3 + len(self.label_names)
-        self.chunk = int(chunk or max(1, min(128, chunk_bytes // (n * channels * 4 * len(CAMS)))))
+        self._chunk, self._chunk_bytes = chunk, chunk_bytes
+        self.chunk = self.chunk_for(3 + len(self.label_names))
         f = size / (2 * np.tan(np.radians(FOVY_DEG) / 2))
         self.K = torch.tensor([[f, 0, size / 2], [0, f, size / 2], [0, 0, 1]], dtype=torch.float32, device=self.device)
 
+    def chunk_for(self, channels: int, cap: int = 512) -> int:
+        """Poses per rasteriser call for ``channels`` rendered channels (see ``__init__``)."""
+        n = int(self.params["means"].shape[0])
+        return int(self._chunk or max(1, min(cap, self._chunk_bytes // (n * channels * 4 * len(CAMS)))))
+
+    def _views(self, p: np.ndarray):
+        from mobipi_pipeline.splats.model import gl_c2w_to_viewmat
+
+        c2w = np.concatenate([base_cameras_c2w(p, c)[:, None] for c in CAMS], 1).reshape(-1, 4, 4)
+        vm = torch.tensor(gl_c2w_to_viewmat(c2w), dtype=torch.float32, device=self.device)
+        return vm, self.K.expand(len(vm), 3, 3).contiguous()
+
+    def _rgb(self, rgb: torch.Tensor, n: int) -> torch.Tensor:
+        return (rgb.clamp(0, 1) * 255).round().to(torch.uint8).reshape(n, len(CAMS), self.size, self.size, 3)
+
     @torch.no_grad()
     def render(self, poses: np.ndarray, labels: bool = True):
-        from mobipi_pipeline.splats.model import gl_c2w_to_viewmat, render
+        """RGB (n, cams, H, W, 3) uint8 and, with ``labels``, the argmax label per pixel (n, cams, H, W)."""
+        from mobipi_pipeline.splats.model import render
 
         rgbs, labs = [], []
-        for i in range(0, len(poses), self.chunk):
-            p = poses[i:i + self.chunk]
-            c2w = np.concatenate([base_cameras_c2w(p, c)[:, None] for c in CAMS], 1).reshape(-1, 4, 4)
-            vm = torch.tensor(gl_c2w_to_viewmat(c2w), dtype=torch.float32, device=self.device)
-            Ks = self.K.expand(len(vm), 3, 3).contiguous()
+        chunk = self.chunk if labels else self.chunk_for(3, cap=128)
+        for i in range(0, len(poses), chunk):
+            p = poses[i:i + chunk]
+            vm, Ks = self._views(p)
             rgb, _, lp, _, _ = render(self.params, vm, Ks, self.size, self.size, self.rasterize, with_labels=labels)
-            rgbs.append((rgb.clamp(0, 1) * 255).round().to(torch.uint8).reshape(len(p), len(CAMS), self.size, self.size, 3).cpu())
+            rgbs.append(self._rgb(rgb, len(p)).cpu())
             if labels:
                 labs.append(lp.argmax(-1).reshape(len(p), len(CAMS), self.size, self.size).cpu())
         return torch.cat(rgbs).numpy(), (torch.cat(labs).numpy() if labels else None)
+
+    @torch.no_grad()
+    def render_target(self, poses: np.ndarray, target: int):
+        """What the score needs, left on the render device: RGB (n, cams, H, W, 3) uint8 (a tensor) and per pose
+        the largest fraction over the cameras of pixels that the ``target`` label holds (n,) numpy. Only the
+        target's label channel is rendered: a pixel counts as the target's where that channel's composited
+        probability exceeds 0.5, i.e. where the target holds most of the pixel (the argmax of ``render`` agrees
+        except at blended object edges)."""
+        from mobipi_pipeline.splats.model import render
+
+        rgbs, fracs = [], []
+        chunk = self.chunk_for(4)
+        for i in range(0, len(poses), chunk):
+            p = poses[i:i + chunk]
+            vm, Ks = self._views(p)
+            rgb, _, lp, _, _ = render(self.params, vm, Ks, self.size, self.size, self.rasterize, label_subset=[target])
+            rgbs.append(self._rgb(rgb, len(p)))
+            fracs.append((lp[..., 0] > 0.5).float().reshape(len(p), len(CAMS), -1).mean(-1).amax(1))
+        return torch.cat(rgbs), torch.cat(fracs).cpu().numpy()
 
 
 class SimRenderer:
@@ -68,3 +102,8 @@ class SimRenderer:
         self.env.sim.set_state(saved)
         self.env.sim.forward()
         return np.stack(rgbs), (np.stack(labs) if labels else None)
+
+    def render_target(self, poses: np.ndarray, target: int):
+        """RGB (n, cams, H, W, 3) and per pose the largest fraction over the cameras of ``target`` pixels (n,)."""
+        rgb, labels = self.render(poses, labels=True)
+        return rgb, (labels == target).mean(axis=(2, 3)).max(1)

@@ -52,12 +52,15 @@ def init_params(xyz: np.ndarray, rgb: np.ndarray, labels: np.ndarray, n_labels: 
 
 
 def render(params: dict, viewmats: torch.Tensor, Ks: torch.Tensor, width: int, height: int, rasterize,
-           with_labels: bool = True, background: float = 1.0):
-    """Render colour [C,H,W,3], expected depth [C,H,W], label probabilities [C,H,W,L] (or None), alpha, meta."""
+           with_labels: bool = True, background: float = 1.0, label_subset: list[int] | None = None):
+    """Render colour [C,H,W,3], expected depth [C,H,W], label probabilities [C,H,W,L] (or None), alpha, meta.
+    ``label_subset``: render only these label channels (L = its length); the rasteriser's cost and memory grow
+    with the channel count, so the score renders just its target's."""
     colors = torch.sigmoid(params["colors"])
     feats = [colors]
     if with_labels:
-        feats.append(torch.softmax(params["labels"], -1))
+        probs = torch.softmax(params["labels"], -1)
+        feats.append(probs if label_subset is None else probs[:, list(label_subset)])
     feat = torch.cat(feats, -1)
     C = viewmats.shape[0]
     bg = torch.zeros(C, feat.shape[-1], device=feat.device, dtype=feat.dtype)
