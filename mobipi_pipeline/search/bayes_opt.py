@@ -47,13 +47,19 @@ def _excluded(poses: np.ndarray, exclusions, radius: float) -> np.ndarray:
 def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int, batch: int, seed: int,
                      kappa: float = 1.96, exclusions=None, exclusion_radius: float = 0.5,
                      progress=None, refit_every: int = 5, gp_device: str | None = None,
-                     refine: int = 0, feasible=None, fit_points: int = 512) -> SearchResult:
+                     refine: int = 0, feasible=None, fit_points: int = 512,
+                     condition_points: int | None = 1024) -> SearchResult:
     """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from.
 
     The GP's hyperparameters are fitted (marginal likelihood) at the first iteration and every ``refit_every``
-    iterations after it, each fit starting from the previous values; in between the GP is conditioned on all
-    observations with the last fitted hyperparameters. Fitting dominates the cost of an iteration (about 90 %
-    at 1,000 observations), and the hyperparameters move little between neighbouring iterations.
+    iterations after it, each fit starting from the previous values and using at most ``fit_points``
+    observations (the best eighth and a seeded random rest); in between the GP is conditioned on its
+    observations (see ``condition_points``) with the last fitted hyperparameters. A fit on all 2,500 initial
+    poses took 71 s on a 2-core CPU; the hyperparameters move little between neighbouring iterations.
+    ``condition_points``: the GP is conditioned on every BO-iteration observation plus at most this many of
+    the initial design (its best eighth and a seeded random rest, chosen once); None = all. The acquisition's
+    cost grows with the square of the conditioning set: at the paper's 2,500 initial poses the 256 raw samples
+    alone took 0.6 s of each iteration's 0.9 s on a 2-core CPU.
     ``gp_device``: where the GP and the acquisition run (default: CUDA when present, else the CPU).
     ``refine``: rounds of local refinement after the BO iterations (an extension; 0 = the paper's method):
     each round scores ``batch`` Gaussian perturbations of the best pose so far (0.15 m, 0.15 m, 12 deg at
@@ -84,12 +90,18 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     _score_batch(score_fn, lo, hi, _initial_design(rng, n_init, d, lo, hi, feasible), 0, hist, exclusions,
                  exclusion_radius)
     xs, ys = hist[0], hist[1]
+    keep = _fit_subset(ys[0], condition_points, np.random.default_rng([int(seed), 0xC0D])) \
+        if condition_points is not None else np.arange(len(ys[0]))
     hyper = None  # the last fitted hyperparameters (state dict without the training data)
     for it in range(1, iterations + 1):
-        Xt = torch.tensor(np.concatenate(xs), dtype=torch.float64, device=dev)
-        Yt = torch.tensor(np.concatenate(ys), dtype=torch.float64, device=dev)[:, None]
+        X_all, Y_all = np.concatenate(xs), np.concatenate(ys)
+        if len(keep) < len(ys[0]):  # the initial design's subset, then every BO observation
+            idx = np.concatenate([keep, np.arange(len(ys[0]), len(Y_all))])
+            X_all, Y_all = X_all[idx], Y_all[idx]
+        Xt = torch.tensor(X_all, dtype=torch.float64, device=dev)
+        Yt = torch.tensor(Y_all, dtype=torch.float64, device=dev)[:, None]
         if hyper is None or (it - 1) % refit_every == 0:
-            sub = _fit_subset(Yt[:, 0].cpu().numpy(), fit_points, fit_rng)
+            sub = _fit_subset(Y_all, fit_points, fit_rng)
             fit_gp = SingleTaskGP(Xt[sub], Yt[sub], outcome_transform=Standardize(m=1))
             if hyper is not None:
                 fit_gp.load_state_dict(hyper, strict=False)
