@@ -48,11 +48,12 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
                      kappa: float = 1.96, exclusions=None, exclusion_radius: float = 0.5,
                      progress=None, refit_every: int = 5, gp_device: str | None = None,
                      refine: int = 0, feasible=None, fit_points: int = 512,
-                     condition_points: int | None = 1024) -> SearchResult:
+                     condition_points: int | None = 1024, refit_growth: float = 0.1) -> SearchResult:
     """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from.
 
     The GP's hyperparameters are fitted (marginal likelihood) at the first iteration and every ``refit_every``
-    iterations after it, each fit starting from the previous values and using at most ``fit_points``
+    iterations after it once the observations have grown by ``refit_growth`` (10 %) since the last fit (at
+    the paper's budget, 2,500 + 100 x 5, that is 3 fits instead of 20), each fit starting from the previous values and using at most ``fit_points``
     observations (the best eighth and a seeded random rest); in between the GP is conditioned on its
     observations (see ``condition_points``) with the last fitted hyperparameters. A fit on all 2,500 initial
     poses took 71 s on a 2-core CPU; the hyperparameters move little between neighbouring iterations.
@@ -93,6 +94,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     keep = _fit_subset(ys[0], condition_points, np.random.default_rng([int(seed), 0xC0D])) \
         if condition_points is not None else np.arange(len(ys[0]))
     hyper = None  # the last fitted hyperparameters (state dict without the training data)
+    n_fit = 0     # observations when they were fitted
     for it in range(1, iterations + 1):
         X_all, Y_all = np.concatenate(xs), np.concatenate(ys)
         if len(keep) < len(ys[0]):  # the initial design's subset, then every BO observation
@@ -100,7 +102,9 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
             X_all, Y_all = X_all[idx], Y_all[idx]
         Xt = torch.tensor(X_all, dtype=torch.float64, device=dev)
         Yt = torch.tensor(Y_all, dtype=torch.float64, device=dev)[:, None]
-        if hyper is None or (it - 1) % refit_every == 0:
+        n_obs = sum(len(y) for y in ys)
+        if hyper is None or ((it - 1) % refit_every == 0 and n_obs >= (1.0 + refit_growth) * n_fit):
+            n_fit = n_obs
             sub = _fit_subset(Y_all, fit_points, fit_rng)
             fit_gp = SingleTaskGP(Xt[sub], Yt[sub], outcome_transform=Standardize(m=1))
             if hyper is not None:
