@@ -3,6 +3,11 @@ the poses that pass the cheap checks), and the wall time of whole searches (the 
 --paper the paper's 2,500 + 100 x 5).
 
     .venv/bin/python benchmarks/search_speed.py [--scene test-1] [--task turn_on_stove] [--paper]
+    .venv/bin/python benchmarks/search_speed.py --bo-only [--bo-iters 100]   # the BO loop alone
+
+``--bo-only`` times ``bayes_opt_search`` at the paper's budget with a closed-form score (a narrow peak and a
+weaker second mode, zero elsewhere, like K(p)), so the GP and acquisition cost shows without rendering: on
+CUDA when present and on the CPU.
 
 Speed depends on the number of Gaussians, the render size and the bank size, not on how well the splat was
 trained, so the splat here is initialised from a fresh scan's point cloud (no training) and the bank holds
@@ -32,9 +37,14 @@ def main() -> None:
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 512])
     ap.add_argument("--profile", default="smoke", help="profile whose search budget is timed")
     ap.add_argument("--paper", action="store_true", help="also time one paper-budget search (2,500 + 100 x 5)")
+    ap.add_argument("--bo-only", action="store_true", help="time the BO loop alone with a closed-form score")
+    ap.add_argument("--bo-iters", type=int, default=100)
     a = ap.parse_args()
     import numpy as np
     import torch
+
+    if a.bo_only:
+        return bo_only(a.bo_iters)
 
     from mobipi_pipeline.features.bank import build_bank
     from mobipi_pipeline.features.dense import DenseDino
@@ -110,6 +120,32 @@ def main() -> None:
         sync()
         print(f"  {label}: {n_init} + {iters} x {batch} = {len(run.result.scores)} evaluations in "
               f"{time.perf_counter() - t:.1f} s")
+
+
+def bo_only(iterations: int) -> None:
+    from types import SimpleNamespace
+
+    import numpy as np
+    import torch
+
+    from mobipi_pipeline.search.bayes_opt import bayes_opt_search, pose_bounds
+
+    def score(P):
+        s = np.exp(-((P[:, 0] - 1) ** 2 + (P[:, 1] - 0.5) ** 2) / 0.02) * np.cos(P[:, 2]) \
+            + 0.6 * np.exp(-((P[:, 0] - 3) ** 2 + (P[:, 1] - 2) ** 2) / 0.05)
+        return SimpleNamespace(scores=np.clip(s, 0, None), codes=np.zeros(len(P), int))
+
+    bounds = pose_bounds((0.0, 0.0, 4.0, 3.0), 0.3)
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, torch threads "
+          f"{torch.get_num_threads()}, GPU: {gpu or 'none'}")
+    print(f"BO loop alone (closed-form score), 2500 + {iterations} x 5, seed 0:")
+    for dev in (["cuda"] if gpu else []) + ["cpu"]:
+        t = time.perf_counter()
+        r = bayes_opt_search(score, bounds, 2500, iterations, 5, 0, gp_device=dev)
+        if dev == "cuda":
+            torch.cuda.synchronize()
+        print(f"  GP on {dev:4s}: {time.perf_counter() - t:6.1f} s, best score {r.best_score:.4f}")
 
 
 if __name__ == "__main__":
