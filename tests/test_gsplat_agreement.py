@@ -53,6 +53,31 @@ def test_gsplat_and_torch_rasterisers_agree():
     np.testing.assert_allclose(ma["means2d"].cpu().numpy()[both], mb["means2d"].detach().cpu().numpy()[both], atol=1e-2)
 
 
+@cuda
+def test_score_renders_agree_across_backends():
+    """What the score sees: ``SplatRenderer.render_target`` through gsplat and through the torch rasteriser (RGB
+    within 2 uint8 levels on average, visible fractions within 1 % of the image)."""
+    from mobipi_pipeline.score.renderers import SplatRenderer
+
+    g = torch.Generator().manual_seed(1)
+    n = 3000
+    means = torch.cat([1.0 + 2.0 * torch.rand(n, 1, generator=g), 2.0 * torch.rand(n, 1, generator=g) - 1.0,
+                       2.0 * torch.rand(n, 1, generator=g)], 1)  # in front of a base at the origin facing +x
+    labels = torch.full((n, 3), -4.0)
+    labels[torch.arange(n), (means[:, 1] > 0).long() + (means[:, 0] > 2).long()] = 4.0
+    params = {"means": means, "quats": torch.randn(n, 4, generator=g), "scales": torch.log(0.03 + 0.05 * torch.rand(n, 3, generator=g)),
+              "opacities": torch.zeros(n), "colors": torch.randn(n, 3, generator=g), "labels": labels}
+    poses = np.array([[0.0, 0.0, 0.0], [0.2, -0.1, 0.15], [-0.1, 0.2, -0.2]])
+    names = ["a", "b", "c"]
+    rgb_g, frac_g = SplatRenderer(params, names, size=96, backend="gsplat").render_target(poses, 1)
+    rgb_t, frac_t = SplatRenderer(params, names, size=96, backend="torch").render_target(poses, 1)
+    d = (rgb_g.cpu().float() - rgb_t.float()).abs()
+    print(f"score render: rgb mean {d.mean():.2f} max {d.max():.0f} levels; fractions {frac_g} vs {frac_t}")
+    assert float(d.mean()) < 2.0 and frac_g.min() > 0.01
+    np.testing.assert_allclose(frac_g, frac_t, atol=0.01)
+
+
 if __name__ == "__main__":  # the GPU machine may lack pytest
     test_gsplat_and_torch_rasterisers_agree()
+    test_score_renders_agree_across_backends()
     print("gsplat agreement: passed")

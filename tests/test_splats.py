@@ -130,3 +130,24 @@ def test_ply_export(trained, tmp_path):
 def test_heldout_split():
     assert heldout_indices(16) == [7, 15]
     assert heldout_indices(4) == [3]
+
+
+def test_score_render_of_the_target_channel_agrees_with_the_full_label_render(trained, scenes):
+    """``SplatRenderer.render_target`` (RGB + the target's label channel only, as the score renders) against
+    ``render`` (every label channel, argmax per pixel): same colours, visible fractions within 1 % of the image."""
+    from mobipi_pipeline.score.renderers import SplatRenderer
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    scan, res, _ = trained
+    spec = scenes("train-0")
+    target = scan.label_names.index(spec.targets["turn_on_stove"])
+    r = SplatRenderer(res.params, scan.label_names, size=48, backend="torch")
+    pose = training_base_pose(spec, "turn_on_stove")
+    poses = pose + np.random.default_rng(0).normal(0, [0.2, 0.2, 0.3], (6, 3))
+    rgb, labels = r.render(poses)
+    rgb_t, frac = r.render_target(poses, target)
+    assert rgb_t.shape == rgb.shape and frac.shape == (6,)
+    assert np.abs(rgb_t.numpy().astype(int) - rgb.astype(int)).max() <= 1
+    frac_argmax = (labels == target).mean(axis=(2, 3)).max(1)
+    assert frac_argmax[0] > 0.02  # the stove is in view from its training pose
+    assert np.abs(frac - frac_argmax).max() < 0.01, (frac, frac_argmax)

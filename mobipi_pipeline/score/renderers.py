@@ -68,9 +68,9 @@ class SplatRenderer:
     def render_target(self, poses: np.ndarray, target: int):
         """What the score needs, left on the render device: RGB (n, cams, H, W, 3) uint8 (a tensor) and per pose
         the largest fraction over the cameras of pixels that the ``target`` label holds (n,) numpy. Only the
-        target's label channel is rendered: a pixel counts as the target's where that channel's composited
-        probability exceeds 0.5, i.e. where the target holds most of the pixel (the argmax of ``render`` agrees
-        except at blended object edges)."""
+        target's label channel is rendered: a pixel counts as the target's where that channel holds more than half
+        of the pixel's composited label mass (its alpha). ``render``'s argmax agrees wherever at most two labels
+        blend in a pixel."""
         from mobipi_pipeline.splats.model import render
 
         rgbs, fracs = [], []
@@ -78,9 +78,11 @@ class SplatRenderer:
         for i in range(0, len(poses), chunk):
             p = poses[i:i + chunk]
             vm, Ks = self._views(p)
-            rgb, _, lp, _, _ = render(self.params, vm, Ks, self.size, self.size, self.rasterize, label_subset=[target])
+            rgb, _, lp, alpha, _ = render(self.params, vm, Ks, self.size, self.size, self.rasterize,
+                                          label_subset=[target])
             rgbs.append(self._rgb(rgb, len(p)))
-            fracs.append((lp[..., 0] > 0.5).float().reshape(len(p), len(CAMS), -1).mean(-1).amax(1))
+            mine = lp[..., 0] > 0.5 * alpha
+            fracs.append(mine.float().reshape(len(p), len(CAMS), -1).mean(-1).amax(1))
         return torch.cat(rgbs), torch.cat(fracs).cpu().numpy()
 
 

@@ -1,0 +1,34 @@
+"""The BO loop's cost controls on a closed-form score: conditioning the GP on a subset of the initial design,
+and refitting the hyperparameters only after the observations have grown."""
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from mobipi_pipeline.search.bayes_opt import bayes_opt_search, pose_bounds
+
+
+def _peak(P):
+    s = np.exp(-((P[:, 0] - 1.0) ** 2 + (P[:, 1] - 0.6) ** 2) / 0.1) * np.cos(P[:, 2] - 0.2)
+    return SimpleNamespace(scores=np.clip(s, 0, None), codes=np.zeros(len(P), int))
+
+
+BOUNDS = pose_bounds((0.0, 0.0, 3.0, 2.0), 0.0)
+
+
+def test_a_conditioning_set_larger_than_the_design_changes_nothing():
+    a = bayes_opt_search(_peak, BOUNDS, n_init=40, iterations=3, batch=4, seed=1, condition_points=None)
+    b = bayes_opt_search(_peak, BOUNDS, n_init=40, iterations=3, batch=4, seed=1, condition_points=1000)
+    np.testing.assert_array_equal(a.poses, b.poses)
+
+
+def test_a_conditioning_subset_is_seeded_and_still_finds_the_peak():
+    runs = [bayes_opt_search(_peak, BOUNDS, n_init=80, iterations=4, batch=4, seed=2, condition_points=40)
+            for _ in range(2)]
+    np.testing.assert_array_equal(runs[0].poses, runs[1].poses)
+    r = runs[0]
+    assert len(r.poses) == 80 + 16
+    full = bayes_opt_search(_peak, BOUNDS, n_init=80, iterations=4, batch=4, seed=2, condition_points=None)
+    assert not np.array_equal(full.poses[80:], r.poses[80:])  # the subset really changed the GP
+    # conditioned on half the design (its best 5 + 35 random), BO's own picks still beat the design's best
+    assert r.scores[80:].max() > r.scores[:80].max() + 0.05
