@@ -49,10 +49,13 @@ sweeps() {  # after training: the manipulation sweeps of PTASKS at once, one poo
 # a short lease: the two speed benchmarks and PTASKS' sweeps, no scenes or searches
 [ -z "${SHORT:-}" ] || policy_speed " (GPU idle; CPUs busy with demos)"
 SA=""; SB=""
+# the splat jobs start once the speed benchmarks have had the GPU to themselves (or after 300 s at most):
+# session 6's search-speed figures were taken beside the splat training, at 99 % GPU, and meant little
+waitspeed() { local t=0; while [ ! -f /tmp/speed.done ] && [ $t -lt 300 ]; do sleep 5; t=$((t + 5)); done; }
 if [ -z "${SHORT:-}" ]; then
-( waitgs; $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
+( waitgs; waitspeed; $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
 SA=$!
-( waitgs; $S --stage scene --scenes test-3 test-4 --out $R/scene_b > $L/scene_b.log 2>&1 ) &
+( waitgs; waitspeed; $S --stage scene --scenes test-3 test-4 --out $R/scene_b > $L/scene_b.log 2>&1 ) &
 SB=$!
 fi
 while [ -z "${MOBIPI_DINO_WEIGHTS:-}" ] && [ ! -d $ORIG/.dino/dinov2_small_imgfocus_bf16 ]; do sleep 5; done
@@ -60,7 +63,8 @@ while [ -z "${MOBIPI_DINO_WEIGHTS:-}" ] && [ ! -d $ORIG/.dino/dinov2_small_imgfo
 stamp "dino weights here"
 # issue 6's speed benchmark while the GPU is otherwise idle (the CPUs are busy with demos and scans)
 ( waitgs; OMP_NUM_THREADS=2 python3 benchmarks/search_speed.py --paper > $R/search_speed_gpu.txt 2> $L/search_speed.log;
-  echo "[search speed done]" >> $L/search_speed.log ) &
+  echo "[search speed done]" >> $L/search_speed.log; touch /tmp/speed.done; stamp "search speed done"
+  OMP_NUM_THREADS=4 python3 benchmarks/search_speed.py --bo-only > $R/bo_speed_gpu.txt 2>> $L/search_speed.log ) &
 while pgrep -f "stage demos" > /dev/null; do sleep 5; done
 stamp "demos done"
 $P --tasks $PTASKS --stage train --device cuda --steps $STEPS --out $R/train > $L/train.log 2>&1 &
