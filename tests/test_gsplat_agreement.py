@@ -65,8 +65,9 @@ def test_score_renders_agree_across_backends():
                        2.0 * torch.rand(n, 1, generator=g)], 1)  # in front of a base at the origin facing +x
     labels = torch.full((n, 3), -4.0)
     labels[torch.arange(n), (means[:, 1] > 0).long() + (means[:, 0] > 2).long()] = 4.0
-    params = {"means": means, "quats": torch.randn(n, 4, generator=g), "scales": torch.log(0.03 + 0.05 * torch.rand(n, 3, generator=g)),
-              "opacities": torch.zeros(n), "colors": torch.randn(n, 3, generator=g), "labels": labels}
+    params = {"means": means, "quats": torch.randn(n, 4, generator=g),
+              "scales": torch.log(0.03 + 0.05 * torch.rand(n, 3, generator=g)), "opacities": torch.zeros(n),
+              "colors": torch.randn(n, 3, generator=g), "labels": labels}
     poses = np.array([[0.0, 0.0, 0.0], [0.2, -0.1, 0.15], [-0.1, 0.2, -0.2]])
     names = ["a", "b", "c"]
     rgb_g, frac_g = SplatRenderer(params, names, size=96, backend="gsplat").render_target(poses, 1)

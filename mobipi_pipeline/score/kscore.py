@@ -82,7 +82,8 @@ class PoseScorer:
                 vis[todo] = frac
                 seen = frac >= self.cfg.visible_fraction
                 codes[todo[~seen]] = CODE_NOT_VISIBLE
-                todo, rgb = todo[seen], (rgb[torch.as_tensor(seen, device=rgb.device)] if torch.is_tensor(rgb) else rgb[seen])
+                keep = torch.as_tensor(seen, device=rgb.device) if torch.is_tensor(rgb) else seen
+                todo, rgb = todo[seen], rgb[keep]
             else:
                 rgb, _ = self.renderer.render(poses[todo], labels=False)
             if len(todo):
