@@ -55,8 +55,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     iterations after it once the observations have grown by ``refit_growth`` (10 %) since the last fit (at
     the paper's budget, 2,500 + 100 x 5, that is 3 fits instead of 20), each fit starting from the previous
     values and using at most ``fit_points`` observations (the best eighth and a seeded random rest); in
-    between the GP is conditioned on its
-    observations (see ``condition_points``) with the last fitted hyperparameters. A fit on all 2,500 initial
+    between the GP is conditioned on its observations (see ``condition_points``) with the last fitted
+    hyperparameters. A fit on all 2,500 initial
     poses took 71 s on a 2-core CPU; the hyperparameters move little between neighbouring iterations.
     ``condition_points``: the GP is conditioned on every BO-iteration observation plus at most this many of
     the initial design (its best eighth and a seeded random rest, chosen once); None = all. The acquisition's
