@@ -4,7 +4,6 @@ as ``features.dense.DenseDino``."""
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from mobipi_pipeline.policies.encoder import crop_images, resize_uint8
@@ -23,7 +22,7 @@ class PolicyEncoderFeatures:
     def tokens(self, images) -> torch.Tensor:
         out = []
         for i in range(0, len(images), self.batch_size):
-            x = torch.as_tensor(np.asarray(images[i:i + self.batch_size])).to(self.device)
+            x = torch.as_tensor(images[i:i + self.batch_size]).to(self.device)  # numpy, or the splat's GPU tensor
             if x.shape[1] != self.cfg.image_size:
                 x = resize_uint8(x, self.cfg.image_size)
             f = self.trunk.layers(self.trunk.stem(crop_images(x, self.cfg.crop_size, train=False)))  # (B, C, h, w)

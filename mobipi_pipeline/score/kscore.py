@@ -47,7 +47,7 @@ class PoseScorer:
     def __init__(self, bank: FeatureBank, renderer, dino, occupancy, start_pose, target_label: str,
                  config: ScoreConfig | None = None, floor_rect=None):
         self.renderer, self.dino, self.occ = renderer, dino, occupancy
-        self.bank = bank.to(dino.device) if hasattr(dino, "device") else bank
+        self.bank = bank.to(dino.device)  # projections and similarities where the descriptors are
         self.start = np.asarray(start_pose, dtype=float)
         self.cfg = config or ScoreConfig()
         self.target = renderer.label_names.index(target_label)

@@ -29,7 +29,6 @@ class SplatRenderer:
         self.label_names = list(label_names)
         self.size = size
         self._chunk, self._chunk_bytes = chunk, chunk_bytes
-        self.chunk = self.chunk_for(3 + len(self.label_names))
         f = size / (2 * np.tan(np.radians(FOVY_DEG) / 2))
         self.K = torch.tensor([[f, 0, size / 2], [0, f, size / 2], [0, 0, 1]], dtype=torch.float32, device=self.device)
 
@@ -38,30 +37,30 @@ class SplatRenderer:
         n = int(self.params["means"].shape[0])
         return int(self._chunk or max(1, min(cap, self._chunk_bytes // (n * channels * 4 * len(CAMS)))))
 
-    def _views(self, p: np.ndarray):
-        from mobipi_pipeline.splats.model import gl_c2w_to_viewmat
+    def _chunks(self, poses: np.ndarray, chunk: int, **render_kw):
+        """Render ``poses`` ``chunk`` at a time: yields (poses in the chunk, RGB (n, cams, H, W, 3) uint8 on the
+        render device, label channels, alpha); label channels and alpha keep the cameras folded into their first
+        axis (n * cams, H, W, ...)."""
+        from mobipi_pipeline.splats.model import gl_c2w_to_viewmat, render
 
-        c2w = np.concatenate([base_cameras_c2w(p, c)[:, None] for c in CAMS], 1).reshape(-1, 4, 4)
-        vm = torch.tensor(gl_c2w_to_viewmat(c2w), dtype=torch.float32, device=self.device)
-        return vm, self.K.expand(len(vm), 3, 3).contiguous()
-
-    def _rgb(self, rgb: torch.Tensor, n: int) -> torch.Tensor:
-        return (rgb.clamp(0, 1) * 255).round().to(torch.uint8).reshape(n, len(CAMS), self.size, self.size, 3)
+        for i in range(0, len(poses), chunk):
+            p = poses[i:i + chunk]
+            c2w = np.concatenate([base_cameras_c2w(p, c)[:, None] for c in CAMS], 1).reshape(-1, 4, 4)
+            vm = torch.tensor(gl_c2w_to_viewmat(c2w), dtype=torch.float32, device=self.device)
+            Ks = self.K.expand(len(vm), 3, 3).contiguous()
+            rgb, _, lp, alpha, _ = render(self.params, vm, Ks, self.size, self.size, self.rasterize, **render_kw)
+            rgb = (rgb.clamp(0, 1) * 255).round().to(torch.uint8).reshape(len(p), len(CAMS), self.size, self.size, 3)
+            yield len(p), rgb, lp, alpha
 
     @torch.no_grad()
     def render(self, poses: np.ndarray, labels: bool = True):
         """RGB (n, cams, H, W, 3) uint8 and, with ``labels``, the argmax label per pixel (n, cams, H, W)."""
-        from mobipi_pipeline.splats.model import render
-
         rgbs, labs = [], []
-        chunk = self.chunk if labels else self.chunk_for(3, cap=128)
-        for i in range(0, len(poses), chunk):
-            p = poses[i:i + chunk]
-            vm, Ks = self._views(p)
-            rgb, _, lp, _, _ = render(self.params, vm, Ks, self.size, self.size, self.rasterize, with_labels=labels)
-            rgbs.append(self._rgb(rgb, len(p)).cpu())
+        chunk = self.chunk_for(3 + (len(self.label_names) if labels else 0), cap=128)
+        for n, rgb, lp, _ in self._chunks(poses, chunk, with_labels=labels):
+            rgbs.append(rgb.cpu())
             if labels:
-                labs.append(lp.argmax(-1).reshape(len(p), len(CAMS), self.size, self.size).cpu())
+                labs.append(lp.argmax(-1).reshape(n, len(CAMS), self.size, self.size).cpu())
         return torch.cat(rgbs).numpy(), (torch.cat(labs).numpy() if labels else None)
 
     @torch.no_grad()
@@ -71,18 +70,11 @@ class SplatRenderer:
         target's label channel is rendered: a pixel counts as the target's where that channel holds more than half
         of the pixel's composited label mass (its alpha). ``render``'s argmax agrees wherever at most two labels
         blend in a pixel."""
-        from mobipi_pipeline.splats.model import render
-
         rgbs, fracs = [], []
-        chunk = self.chunk_for(4)
-        for i in range(0, len(poses), chunk):
-            p = poses[i:i + chunk]
-            vm, Ks = self._views(p)
-            rgb, _, lp, alpha, _ = render(self.params, vm, Ks, self.size, self.size, self.rasterize,
-                                          label_subset=[target])
-            rgbs.append(self._rgb(rgb, len(p)))
+        for n, rgb, lp, alpha in self._chunks(poses, self.chunk_for(4), label_subset=[target]):
+            rgbs.append(rgb)
             mine = lp[..., 0] > 0.5 * alpha
-            fracs.append(mine.float().reshape(len(p), len(CAMS), -1).mean(-1).amax(1))
+            fracs.append(mine.float().reshape(n, len(CAMS), -1).mean(-1).amax(1))
         return torch.cat(rgbs), torch.cat(fracs).cpu().numpy()
 
 

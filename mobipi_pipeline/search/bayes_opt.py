@@ -56,8 +56,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     the paper's budget, 2,500 + 100 x 5, that is 3 fits instead of 20), each fit starting from the previous
     values and using at most ``fit_points`` observations (the best eighth and a seeded random rest); in
     between the GP is conditioned on its observations (see ``condition_points``) with the last fitted
-    hyperparameters. A fit on all 2,500 initial
-    poses took 71 s on a 2-core CPU; the hyperparameters move little between neighbouring iterations.
+    hyperparameters. A fit on all 2,500 initial poses took 71 s on a 2-core CPU; the hyperparameters move
+    little between neighbouring iterations.
     ``condition_points``: the GP is conditioned on every BO-iteration observation plus at most this many of
     the initial design (its best eighth and a seeded random rest, chosen once); None = all. The acquisition's
     cost grows with the square of the conditioning set: at the paper's 2,500 initial poses the 256 raw samples
@@ -98,12 +98,12 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     n_fit = 0     # observations when they were fitted
     for it in range(1, iterations + 1):
         X_all, Y_all = np.concatenate(xs), np.concatenate(ys)
+        n_obs = len(Y_all)
         if len(keep) < len(ys[0]):  # the initial design's subset, then every BO observation
-            idx = np.concatenate([keep, np.arange(len(ys[0]), len(Y_all))])
+            idx = np.concatenate([keep, np.arange(len(ys[0]), n_obs)])
             X_all, Y_all = X_all[idx], Y_all[idx]
         Xt = torch.tensor(X_all, dtype=torch.float64, device=dev)
         Yt = torch.tensor(Y_all, dtype=torch.float64, device=dev)[:, None]
-        n_obs = sum(len(y) for y in ys)
         if hyper is None or ((it - 1) % refit_every == 0 and n_obs >= (1.0 + refit_growth) * n_fit):
             n_fit = n_obs
             sub = _fit_subset(Y_all, fit_points, fit_rng)
