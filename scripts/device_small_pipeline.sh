@@ -49,9 +49,9 @@ sweeps() {  # after training: the manipulation sweeps of PTASKS at once, one poo
 # a short lease: the two speed benchmarks and PTASKS' sweeps, no scenes or searches
 [ -z "${SHORT:-}" ] || policy_speed " (GPU idle; CPUs busy with demos)"
 SA=""; SB=""
-# the splat jobs start once the speed benchmarks have had the GPU to themselves (or after 300 s at most):
+# the splat jobs start once the speed benchmarks have had the GPU to themselves (or after 200 s at most):
 # session 6's search-speed figures were taken beside the splat training, at 99 % GPU, and meant little
-waitspeed() { local t=0; while [ ! -f /tmp/speed.done ] && [ $t -lt 300 ]; do sleep 5; t=$((t + 5)); done; }
+waitspeed() { local t=0; while [ ! -f /tmp/speed.done ] && [ $t -lt 200 ]; do sleep 5; t=$((t + 5)); done; }
 if [ -z "${SHORT:-}" ]; then
 ( waitgs; waitspeed; $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
 SA=$!
