@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The stages of the small-profile GPU run with their dependencies (see device_small_run.sh). Results go to
-# /tmp/res, logs to /tmp/logs; each stage's timing is echoed here. Order = priority (a run can be cut off by
-# the device budget): search speed on an idle GPU, demos + scans -> training -> the manipulation sweeps of
-# both tasks at once (issue 4) while the fidelity searches run (issue 6) -> policy speed -> the mobile
-# evaluation (issue 7).
+# /tmp/res, logs to /tmp/logs; each stage's timing is echoed here. Order = priority (a lease can end early):
+# demos -> training -> the manipulation sweeps (issue 4) while the scans and splats train; the fidelity
+# searches (issue 6); the search-speed benchmarks, once the GPU is otherwise nearly idle; policy speed; the
+# mobile evaluation (issue 7).
 set -u
 L=/tmp/logs; R=/tmp/res
 # DEMOS=N (with NAME, default small-reduced) runs a reduced copy of the small profile in its own lake folder
@@ -37,8 +37,8 @@ policy_speed() {
   python3 benchmarks/policy_speed.py --size small --skip-cpu-train --train-steps 30 > $R/policy_speed_gpu.txt 2> $L/policy_speed.log
   stamp "policy speed done$1"
 }
-sweeps() {  # after training: the manipulation sweeps of PTASKS at once, one pool each
-  wait $TR; stamp "training done"; cp $R/train/*.json $R/ 2>/dev/null
+sweeps() {  # after training: the manipulation sweeps of PTASKS at once, one pool each (run in the background)
+  while kill -0 $TR 2>/dev/null; do sleep 5; done; stamp "training done"; cp $R/train/*.json $R/ 2>/dev/null
   local E=""
   for t in $PTASKS; do
     $P --tasks $t --stage eval --workers $EW --eval-device cuda --out $R/eval_$t > $L/eval_$t.log 2>&1 &
@@ -49,28 +49,29 @@ sweeps() {  # after training: the manipulation sweeps of PTASKS at once, one poo
 # a short lease: the two speed benchmarks and PTASKS' sweeps, no scenes or searches
 [ -z "${SHORT:-}" ] || policy_speed " (GPU idle; CPUs busy with demos)"
 SA=""; SB=""
-# the splat jobs start once the speed benchmarks have had the GPU to themselves (or after 200 s at most):
-# session 6's search-speed figures were taken beside the splat training, at 99 % GPU, and meant little
-waitspeed() { local t=0; while [ ! -f /tmp/speed.done ] && [ $t -lt 200 ]; do sleep 5; t=$((t + 5)); done; }
 if [ -z "${SHORT:-}" ]; then
-( waitgs; waitspeed; $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
+( waitgs; $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
 SA=$!
-( waitgs; waitspeed; $S --stage scene --scenes test-3 test-4 --out $R/scene_b > $L/scene_b.log 2>&1 ) &
+( waitgs; $S --stage scene --scenes test-3 test-4 --out $R/scene_b > $L/scene_b.log 2>&1 ) &
 SB=$!
 fi
 while [ -z "${MOBIPI_DINO_WEIGHTS:-}" ] && [ ! -d $ORIG/.dino/dinov2_small_imgfocus_bf16 ]; do sleep 5; done
 [ -n "${MOBIPI_DINO_WEIGHTS:-}" ] || { cp -r $ORIG/.dino . && export MOBIPI_DINO_WEIGHTS=$PWD/.dino/dinov2_small_imgfocus_bf16; }
 stamp "dino weights here"
-# issue 6's speed benchmark while the GPU is otherwise idle (the CPUs are busy with demos and scans)
-( waitgs; OMP_NUM_THREADS=2 python3 benchmarks/search_speed.py --paper > $R/search_speed_gpu.txt 2> $L/search_speed.log;
-  echo "[search speed done]" >> $L/search_speed.log; touch /tmp/speed.done; stamp "search speed done"
-  OMP_NUM_THREADS=4 python3 benchmarks/search_speed.py --bo-only > $R/bo_speed_gpu.txt 2>> $L/search_speed.log ) &
+search_speed() {  # issue 6's speed benchmarks
+  OMP_NUM_THREADS=2 python3 benchmarks/search_speed.py --paper > $R/search_speed_gpu.txt 2> $L/search_speed.log
+  stamp "search speed done"
+  OMP_NUM_THREADS=4 python3 benchmarks/search_speed.py --bo-only > $R/bo_speed_gpu.txt 2>> $L/search_speed.log
+  stamp "BO speed done"
+}
 while pgrep -f "stage demos" > /dev/null; do sleep 5; done
 stamp "demos done"
 $P --tasks $PTASKS --stage train --device cuda --steps $STEPS --out $R/train > $L/train.log 2>&1 &
 TR=$!
+sweeps &
+SW=$!
 if [ -n "${SHORT:-}" ]; then
-  sweeps; wait; stamp "search speed done"; touch /tmp/pipeline.done; exit 0
+  wait $SW; waitgs; search_speed; wait; touch /tmp/pipeline.done; exit 0
 fi
 LAKE=$MOBIPI_DATA_LAKE/${NAME:-small}; [ -z "${DEMOS:-}" ] || LAKE=$MOBIPI_DATA_LAKE/${NAME:-small-reduced}
 for b in $ORIG/.banks/*/bank.pt; do
@@ -89,7 +90,9 @@ for k in 0 1 2 3 4; do
   OMP_NUM_THREADS=2 $S --stage search --tasks $STASKS --scenes test-$k --search-seeds 2 --out $R/search_test-$k > $L/search_test-$k.log 2>&1 &
   Q="$Q $!"
 done
-sweeps
+wait $Q; stamp "fidelity searches done"
+wait $SW
+search_speed
 policy_speed ""
 V=""
 for k in 0 1 2 3 4; do
@@ -97,7 +100,6 @@ for k in 0 1 2 3 4; do
      --methods mobipi policy_default policy_perturb_5cm nav_to_object random_valid --out $R/evaluate_test-$k > $L/evaluate_test-$k.log 2>&1 &
   V="$V $!"
 done
-wait $Q; stamp "fidelity searches done"
 wait $V; stamp "mobile evaluation done"
 $S --stage report --out $R/report > $L/report.log 2>&1
 stamp "report done"

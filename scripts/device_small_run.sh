@@ -16,10 +16,14 @@ if [ "$1" = start ] && [ ! -f /tmp/pipeline.started ]; then
   (cd /tmp/repo && ORIG="$OLDPWD" setsid nohup bash scripts/device_small_pipeline.sh > $L/pipeline.log 2>&1 < /dev/null &)
 fi
 end=$(( $(date +%s) + ${2:-540} ))
-while [ $(date +%s) -lt $end ] && [ ! -f /tmp/pipeline.done ]; do sleep 10; done
+# results into $OUT every minute too: a call cut off at the lease's end still brings back what was there
+snap() { (cd /tmp/res && tar czf "$OUT/.results.tgz" . 2>/dev/null && mv "$OUT/.results.tgz" "$OUT/results.tgz")
+         tar czf "$OUT/.logs.tgz" -C $L . 2>/dev/null && mv "$OUT/.logs.tgz" "$OUT/logs.tgz"; }
+n=0
+while [ $(date +%s) -lt $end ] && [ ! -f /tmp/pipeline.done ]; do sleep 10; n=$((n + 1)); [ $((n % 6)) -ne 0 ] || snap; done
 clean() { tr '\r' '\n' | grep -v "WARN\|Warning\|warn(" ; }
 echo "== pipeline"; clean < $L/pipeline.log | tail -40
 for f in $L/*.log; do echo "== $(basename $f)"; clean < $f | grep -v "^\s*$" | tail -4; done
 nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv,noheader; uptime
-(cd /tmp/res && tar czf "$OUT/results.tgz" . 2>/dev/null); tar czf "$OUT/logs.tgz" -C $L . 2>/dev/null
+snap
 ls -la /tmp/res | head -40

@@ -13,7 +13,7 @@ from mobipi_pipeline.demos.dataset import write_dataset
 from mobipi_pipeline.demos.mimicgen import generate_demos
 from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.evaluation.feasibility import fit_feasibility, perturbed_poses
-from mobipi_pipeline.evaluation.rollout import evaluate, write_records
+from mobipi_pipeline.evaluation.rollout import Deferred, evaluate, write_records
 from mobipi_pipeline.policies.checkpoint import CheckpointError, load_policy, save_policy
 from mobipi_pipeline.policies.config import preset, with_steps
 from mobipi_pipeline.policies.data import load_training_data
@@ -96,7 +96,9 @@ def test_evaluator_one_record_per_pose_and_deterministic(trained, scenes, tmp_pa
     spec = scenes("train-0")
     pose = training_base_pose(spec, "close_drawer")
     poses = [pose, pose + [0.05, -0.03, 0.1], pose + [-0.04, 0.02, -0.05]]
-    a = evaluate(path, "close_drawer", spec, poses, [4, 5, 6], workers=2, max_steps=12, progress=False)
+    # the middle pose chosen late (Deferred: while the pool already runs the others), with a note for its record
+    late = [poses[0], Deferred(lambda: (poses[1], {"picked": "late"})), poses[2]]
+    a = evaluate(path, "close_drawer", spec, late, [4, 5, 6], workers=2, max_steps=12, progress=False)
     b = evaluate(path, "close_drawer", spec, poses, [4, 5, 6], workers=1, max_steps=12, progress=False,
                  video_dir=tmp_path / "videos")
     assert [r["episode"] for r in a] == [0, 1, 2] and [r["seed"] for r in a] == [4, 5, 6]
@@ -104,7 +106,7 @@ def test_evaluator_one_record_per_pose_and_deterministic(trained, scenes, tmp_pa
         for k in ("success", "steps", "final_state", "base_x", "base_y", "base_yaw", "start_collision"):
             assert ra[k] == rb[k], k
         assert ra["steps"] == 12 and not ra["success"]
-    assert a[1]["base_x"] == pytest.approx(poses[1][0])
+    assert a[1]["base_x"] == pytest.approx(poses[1][0]) and a[1]["picked"] == "late" and "picked" not in a[0]
     assert all((tmp_path / "videos").glob("*.mp4")) and len(list((tmp_path / "videos").glob("*.mp4"))) == 3
     df = pd.read_parquet(write_records(a, tmp_path / "r.parquet"))
     assert len(df) == 3 and set(["success", "steps", "final_state", "base_x"]) <= set(df.columns)

@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import json
 import time
+from functools import partial
 
 import numpy as np
 
-from mobipi_pipeline.benchmark.methods import BC_NAV_HORIZON, MOBILE_METHODS, MethodContext, choose
-from mobipi_pipeline.errors import InputError
-from mobipi_pipeline.evaluation.rollout import evaluate
+from mobipi_pipeline.benchmark.methods import (BC_NAV_HORIZON, METHODS, MOBILE_METHODS, SEARCH_METHODS,
+                                               MethodContext, choose)
+from mobipi_pipeline.errors import InputError, unknown_choice
+from mobipi_pipeline.evaluation.rollout import Deferred, evaluate
 from mobipi_pipeline.sim.start_poses import sample_start_pose
 
 
@@ -19,31 +21,44 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
                           dino, methods, seeds, episodes: int, search_budget, workers: int = 1, render_size: int = 224,
                           max_steps: int | None = None, progress: bool = True, log=print,
                           mobile_checkpoint=None) -> list[dict]:
+    """Every (seed, episode, method) episode in one rollout pool. The search methods' poses are chosen
+    (``Deferred``) while the pool already rolls out the other methods' episodes."""
     starts, chosen, ep_seeds, extra = [], [], [], []
     cache: dict = {}
+
+    def choice(m, start, seed, e):
+        ctx = MethodContext(task=task, spec=spec, start_pose=start, seed=int(seed) * 1000 + e, occupancy=occupancy,
+                            splat_dir=splat_dir, bank=bank, bank_frames=bank_frames, dino=dino,
+                            policy_checkpoint=checkpoint, search_budget=search_budget, render_size=render_size,
+                            cache=cache)
+        t = time.perf_counter()
+        p = choose(m, ctx)
+        dt = time.perf_counter() - t
+        log(f"{task} {spec.key} seed {seed} episode {e}: {m} -> {np.round(p.pose, 3).tolist()} ({dt:.1f} s)")
+        return p.pose, {"choice_seconds": dt, "choice_score": float(p.info.get("score", np.nan))}
+
     for seed in seeds:
         for e in range(episodes):
             start = sample_start_pose(spec, task, seed=int(seed), episode=e)
             for m in methods:
-                ctx = MethodContext(task=task, spec=spec, start_pose=start, seed=int(seed) * 1000 + e,
-                                    occupancy=occupancy, splat_dir=splat_dir, bank=bank, bank_frames=bank_frames,
-                                    dino=dino, policy_checkpoint=checkpoint, search_budget=search_budget,
-                                    render_size=render_size, cache=cache)
-                t = time.perf_counter()
-                p = choose(m, ctx)
-                dt = time.perf_counter() - t
-                log(f"{task} {spec.key} seed {seed} episode {e}: {m} -> {np.round(p.pose, 3).tolist()} ({dt:.1f} s)")
+                if m not in METHODS:  # before any work
+                    raise unknown_choice("placement method", m, METHODS)
+                more = {}
+                if m in SEARCH_METHODS:
+                    chosen.append(Deferred(partial(choice, m, start, seed, e)))
+                else:
+                    pose, more = choice(m, start, seed, e)
+                    chosen.append(pose)
                 starts.append(start)
-                chosen.append(p.pose)
                 ep_seeds.append(int(seed) * 1000 + e)
-                extra.append({"method": m, "eval_seed": int(seed), "eval_episode": e, "choice_seconds": dt,
-                              "choice_score": float(p.info.get("score", np.nan))})
+                extra.append({"method": m, "eval_seed": int(seed), "eval_episode": e, **more})
     mobile = np.array([x["method"] in MOBILE_METHODS for x in extra], bool)
     if mobile.any() and mobile_checkpoint is None:
         raise InputError(f"methods {sorted({x['method'] for x in extra if x['method'] in MOBILE_METHODS})} need a "
                          "mobile policy checkpoint (bc_with_nav_policy)")
     # one pool for every episode: mobile ones stand at the start pose (no drive) and run their own policy
-    records = evaluate([mobile_checkpoint if m else checkpoint for m in mobile], task, spec, np.asarray(chosen), ep_seeds,
+    records = evaluate([mobile_checkpoint if m else checkpoint for m in mobile], task, spec,
+                       chosen, ep_seeds,
                        workers=workers, max_steps=[(max_steps or BC_NAV_HORIZON) if m else max_steps for m in mobile],
                        extra=extra, progress=progress, start_poses=[None if m else s for m, s in zip(mobile, starts)],
                        occupancy=str(occupancy_path))

@@ -48,6 +48,7 @@ class Placement:
 
 METHODS: dict[str, Callable[[MethodContext], Placement]] = {}
 ABLATIONS = ("mobipi_no_kid", "mobipi_no_kobj", "mobipi_no_kcol", "mobipi_cls", "mobipi_policy_encoder")
+SEARCH_METHODS = ("mobipi",) + ABLATIONS   # their choice is a pose search (seconds): chosen while episodes run
 MOBILE_METHODS = ("bc_with_nav",)  # the policy drives the base itself from the start pose (horizon BC_NAV_HORIZON)
 BC_NAV_HORIZON = 800
 
@@ -206,4 +207,4 @@ def method_names(ablations: bool = True) -> list[str]:
     return base + (list(ABLATIONS) if ablations else [])
 
 
-__all__ = ["METHODS", "ABLATIONS", "MethodContext", "Placement", "choose", "method_names", "register"]
+__all__ = ["METHODS", "ABLATIONS", "SEARCH_METHODS", "MOBILE_METHODS", "MethodContext", "Placement", "choose", "method_names", "register"]

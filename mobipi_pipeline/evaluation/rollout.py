@@ -14,6 +14,7 @@ import multiprocessing as mp
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -21,6 +22,14 @@ from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.parallel import worker_init
 
 _CACHE: dict = {}
+
+
+@dataclass(frozen=True)
+class Deferred:
+    """A base pose chosen only when the evaluation gets to its episode: ``choose()`` returns ``(pose, extra)``
+    (``extra``: a dict merged into the record). ``evaluate`` runs the choices in the main process while the
+    pool's workers roll out the episodes queued before them, so a slow choice (a pose search) overlaps them."""
+    choose: Callable[[], tuple]
 
 
 @dataclass(frozen=True)
@@ -160,43 +169,63 @@ def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, 
     each worker runs the policy (``cpu`` or ``cuda``). With ``start_poses`` (one per episode) and ``occupancy``
     (an occupancy.npz, or a list of them, one per episode) the robot first navigates from the start pose to the
     base pose on the grid, and the policy starts wherever the drive ended (a ``None`` entry: no drive).
-    ``checkpoint`` and ``max_steps`` may also be lists, one per episode (policies of several kinds in one pool)."""
+    ``checkpoint`` and ``max_steps`` may also be lists, one per episode (policies of several kinds in one pool).
+    ``base_poses`` may hold ``Deferred`` entries: their episodes are queued after the others and each pose is
+    chosen when the queue reaches it."""
     from tqdm import tqdm
 
     from mobipi_pipeline.policies.checkpoint import read_policy_meta
     from mobipi_pipeline.scene_registry import load_scene
 
-    poses = np.asarray(base_poses, dtype=float).reshape(-1, 3)
-    ckpts = [str(Path(c).expanduser().resolve()) for c in _per_episode(checkpoint, len(poses), "checkpoints")]
-    steps = _per_episode(max_steps, len(poses), "step limits")
+    entries = list(base_poses) if isinstance(base_poses, (list, tuple)) else []
+    if not any(isinstance(p, Deferred) for p in entries):  # plain poses: an (n, 3) array or one (x, y, yaw)
+        entries = list(np.asarray(base_poses, dtype=float).reshape(-1, 3))
+    deferred = [isinstance(p, Deferred) for p in entries]
+    n = len(entries)
+    ckpts = [str(Path(c).expanduser().resolve()) for c in _per_episode(checkpoint, n, "checkpoints")]
+    steps = _per_episode(max_steps, n, "step limits")
     for c in sorted(set(ckpts)):
         meta = read_policy_meta(c)
         if meta["task"] != task:
             raise InputError(f"checkpoint {c} is a {meta['task']!r} policy, not {task!r}")
-    seeds = np.broadcast_to(np.asarray(seeds, dtype=np.int64), (len(poses),))
-    scenes = _per_episode(scene, len(poses), "scenes")
+    seeds = np.broadcast_to(np.asarray(seeds, dtype=np.int64), (n,))
+    scenes = _per_episode(scene, n, "scenes")
+    extras = _per_episode(extra if extra is not None else {}, n, "extra dicts")
     specs = {}
-    eps = []
-    for i, (p, s, sc) in enumerate(zip(poses, seeds, scenes)):
+
+    def spec_of(i):
+        sc = scenes[i]
         if isinstance(sc, str):
             specs.setdefault(sc, load_scene(sc))
-            spec = specs[sc]
+            return specs[sc]
+        return sc
+
+    def job(i):
+        more = {}
+        if deferred[i]:
+            p, more = entries[i].choose()
         else:
-            spec = sc
+            p = entries[i]
+        p = np.asarray(p, dtype=float).reshape(-1)
+        if p.shape != (3,):
+            raise InputError(f"base pose {i} has shape {p.shape}, expected (x, y, yaw)")
+        spec = spec_of(i)
         start = None if start_poses is None else start_poses[i]
         st = None if start is None else tuple(map(float, np.asarray(start, float)[:3]))
         occ = occupancy[i] if isinstance(occupancy, (list, tuple)) else occupancy
-        eps.append(Episode(i, spec.to_json(), spec.key, tuple(map(float, p)), int(s),
-                           tuple(sorted((extra[i] if extra else {}).items())), st, None if occ is None else str(occ)))
-    jobs = [(ckpts[i], task, e, steps[i], None if video_dir is None else str(video_dir), device) for i, e in enumerate(eps)]
-    bar = tqdm(total=len(jobs), desc=f"eval {task}", unit="ep", disable=not progress)
+        ep = Episode(i, spec.to_json(), spec.key, tuple(map(float, p)), int(seeds[i]),
+                     tuple(sorted({**extras[i], **more}.items())), st, None if occ is None else str(occ))
+        return (ckpts[i], task, ep, steps[i], None if video_dir is None else str(video_dir), device)
+
+    # deferred choices last; grouped by scene so each worker rebuilds its env rarely
+    order = sorted(range(n), key=lambda i: (deferred[i], spec_of(i).key, i))
+    jobs = (job(i) for i in order)  # lazy: Pool.imap's feeder thread makes each job as the queue takes it
+    bar = tqdm(total=n, desc=f"eval {task}", unit="ep", disable=not progress)
     records = []
     if workers > 1:
-        # group by scene so each worker rebuilds its env rarely
-        order = sorted(range(len(jobs)), key=lambda i: (eps[i].scene, i))
         pool = mp.get_context("spawn").Pool(workers, initializer=worker_init)
         try:
-            for rec in pool.imap_unordered(_run, [jobs[i] for i in order], chunksize=1):
+            for rec in pool.imap_unordered(_run, jobs, chunksize=1):
                 records.append(rec)
                 bar.update(1)
                 bar.set_postfix(success=f"{np.mean([r['success'] for r in records]):.0%}")
