@@ -90,6 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     rn = sub.add_parser("run", help="the main job: materialise every asset of a profile through Dagster")
     rn.add_argument("--profile", dest="run_profile", default=None, help="smoke (default), small or paper")
+    rn.add_argument("--jobs", type=int, default=None,
+                    help="steps run at once (default: $MOBIPI_JOBS, else 2 on a machine with 2 or more cores)")
     from mobipi_pipeline.cli_policy import add_policy_parser
 
     add_policy_parser(sub, _Parser)
@@ -312,10 +314,11 @@ def _cmd_run(args) -> int:
     from mobipi_pipeline.main_job import run_profile
 
     print(f"mobipi run: profile {profile.name} ({profile.description}); Dagster instance {os.environ['DAGSTER_HOME']}")
-    out = run_profile(profile.name)
+    out = run_profile(profile.name, jobs=args.jobs)
     from mobipi_pipeline.resources import MlflowTracking
 
-    print(f"done in {out['seconds']:.0f} s: {out['materialised']} materialised, {out['up_to_date']} up to date")
+    print(f"done in {out['seconds']:.0f} s: {out['materialised']} materialised, {out['up_to_date']} up to date "
+          f"({out['jobs']} at a time)")
     print(f"report: {out['report']}")
     print(f"Dagster UI:  DAGSTER_HOME={os.environ['DAGSTER_HOME']} dagster dev -h 127.0.0.1 -p 3000  "
           "(then http://127.0.0.1:3000)")

@@ -15,6 +15,7 @@ import os
 import time
 from dataclasses import dataclass
 
+from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.profiles import get_profile
 
 
@@ -83,52 +84,156 @@ def expected_inputs(step: Step, code_version: str, ledger: Ledger) -> str | None
     return hashlib.sha256("|".join([code_version, *sorted(ups)]).encode()).hexdigest()[:16]
 
 
-def run_profile(profile_name: str | None = None, printer=print) -> dict:
-    import dagster as dg
+class _Materializer:
+    """Materialises one step through the Dagster instance: in this process, or in a worker of the main job's
+    process pool (each worker imports the definitions once)."""
 
-    os.environ["MOBIPI_PROFILE"] = get_profile(profile_name).name
-    from mobipi_pipeline.definitions import defs  # after MOBIPI_PROFILE: code versions and deps follow the profile
+    def __init__(self, profile, instance_ref=None):
+        import dagster as dg
 
-    profile = get_profile(profile_name)
-    from mobipi_pipeline.resources import DataLakeResource
+        os.environ["MOBIPI_PROFILE"] = profile.name
+        from mobipi_pipeline.definitions import defs  # after MOBIPI_PROFILE: code versions and deps follow the profile
 
-    lake = DataLakeResource(profile=profile.name).lake()
-    ledger = Ledger(lake.root / ".main_job")
-    instance = dg.DagsterInstance.get()
-    assets = {a.key.to_user_string(): a for a in defs.assets}
-    checks = {next(iter(c.check_keys)).asset_key.to_user_string(): c for c in (defs.asset_checks or [])}
-    resources = defs.resources
-    steps = plan(profile)
-    t0 = time.perf_counter()
-    done = skipped = 0
-    for i, step in enumerate(steps, 1):
-        a = assets[step.asset]
-        cv = a.code_versions_by_key[a.key] or ""
-        inputs = expected_inputs(step, cv, ledger)
-        entry = ledger.get(step.asset, step.partition)
-        where = lake.path(step.asset, step.partition)
-        label = f"[{i:3d}/{len(steps)}] {step.asset}" + (f" {step.partition}" if step.partition else "")
-        if entry is not None and inputs is not None and entry.get("inputs") == inputs and where.exists():
-            skipped += 1
-            printer(f"{label}: up to date")
-            continue
-        t = time.perf_counter()
-        selection = [a] + ([checks[step.asset]] if step.asset in checks else [])
-        key = step.partition
+        self.profile = profile
+        self.instance = dg.DagsterInstance.from_ref(instance_ref) if instance_ref is not None else dg.DagsterInstance.get()
+        self.assets = {a.key.to_user_string(): a for a in defs.assets}
+        self.checks = {next(iter(c.check_keys)).asset_key.to_user_string(): c for c in (defs.asset_checks or [])}
+        self.resources = defs.resources
+
+    def code_version(self, asset: str) -> str:
+        a = self.assets[asset]
+        return a.code_versions_by_key[a.key] or ""
+
+    def __call__(self, asset: str, partition: str | None) -> tuple[bool, str]:
+        import dagster as dg
+
+        selection = [self.assets[asset]] + ([self.checks[asset]] if asset in self.checks else [])
+        key = partition
         if key is not None and "|" in key:
             scene, task = key.split("|")
             key = dg.MultiPartitionKey({"scene": scene, "task": task})
-        res = dg.materialize(selection, partition_key=key, instance=instance, resources=resources,
-                             tags={"mobipi/profile": profile.name, "mobipi/main_job": "1"},
+        res = dg.materialize(selection, partition_key=key, instance=self.instance, resources=self.resources,
+                             tags={"mobipi/profile": self.profile.name, "mobipi/main_job": "1"},
                              run_config={"loggers": {"console": {"config": {"log_level": "WARNING"}}}})
-        if not res.success:
-            raise RuntimeError(f"{label} failed (run {res.run_id}); see dagster dev")
-        stamp = hashlib.sha256(f"{inputs}|{res.run_id}".encode()).hexdigest()[:16]
-        ledger.put(step.asset, step.partition, {"inputs": inputs, "stamp": stamp, "code_version": cv, "run_id": res.run_id,
-                                                "seconds": round(time.perf_counter() - t, 1)})
+        return res.success, res.run_id
+
+
+_WORKER: _Materializer | None = None
+
+
+def _worker_init(profile, instance_ref, threads: int) -> None:
+    global _WORKER
+    from mobipi_pipeline import profiles
+
+    profiles.PROFILES.setdefault(profile.name, profile)  # a profile registered at run time (tests) travels along
+    import torch
+
+    torch.set_num_threads(threads)
+    _WORKER = _Materializer(profile, instance_ref)
+
+
+def _worker_step(asset: str, partition: str | None) -> tuple[bool, str]:
+    return _WORKER(asset, partition)
+
+
+def default_jobs() -> int:
+    """Steps run at once: ``$MOBIPI_JOBS``, else 2 where there are at least 2 cores. The CPU stages scale
+    poorly over threads (a tiny policy trains only ~1.1x faster on 2 threads than on 1), so two steps at one
+    thread each beat one step at two."""
+    env = os.environ.get("MOBIPI_JOBS")
+    if env:
+        if not env.isdigit() or int(env) < 1:
+            raise InputError(f"MOBIPI_JOBS={env!r}: expected a positive integer")
+        return int(env)
+    return 2 if (os.cpu_count() or 1) >= 2 else 1
+
+
+def run_profile(profile_name: str | None = None, printer=print, jobs: int | None = None) -> dict:
+    """Every step of the profile's plan, as soon as its upstream steps are done, ``jobs`` at a time (default
+    ``default_jobs()``; 1 runs them one after another in this process)."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    profile = get_profile(profile_name)
+    os.environ["MOBIPI_PROFILE"] = profile.name
+    from mobipi_pipeline.resources import DataLakeResource
+
+    jobs = default_jobs() if jobs is None else int(jobs)
+    if jobs < 1:
+        raise InputError(f"--jobs {jobs}: expected at least 1")
+    local = _Materializer(profile)
+    lake = DataLakeResource(profile=profile.name).lake()
+    ledger = Ledger(lake.root / ".main_job")
+    steps = plan(profile)
+    index = {(s.asset, s.partition): i for i, s in enumerate(steps, 1)}
+    t0 = time.perf_counter()
+    done = skipped = 0
+    finished: set = set()
+    pending = list(steps)
+    running: dict = {}   # future -> (step, inputs, started)
+    pool = None
+    if jobs > 1:
+        threads = max(1, (os.cpu_count() or 1) // jobs)
+        pool = cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                                      initargs=(profile, local.instance.get_ref(), threads))
+
+    def label(step):
+        return f"[{index[(step.asset, step.partition)]:3d}/{len(steps)}] {step.asset}" + (
+            f" {step.partition}" if step.partition else "")
+
+    def finish(step, inputs, ok, run_id, started):
+        nonlocal done
+        if not ok:
+            raise RuntimeError(f"{label(step)} failed (run {run_id}); see dagster dev")
+        stamp = hashlib.sha256(f"{inputs}|{run_id}".encode()).hexdigest()[:16]
+        ledger.put(step.asset, step.partition, {"inputs": inputs, "stamp": stamp,
+                                                "code_version": local.code_version(step.asset), "run_id": run_id,
+                                                "seconds": round(time.perf_counter() - started, 1)})
         done += 1
-        printer(f"{label}: materialised in {time.perf_counter() - t:.0f} s (run {res.run_id[:8]}); "
+        finished.add((step.asset, step.partition))
+        printer(f"{label(step)}: materialised in {time.perf_counter() - started:.0f} s (run {run_id[:8]}); "
                 f"{time.perf_counter() - t0:.0f} s elapsed")
+
+    try:
+        while pending or running:
+            launched = True
+            while launched and len(running) < jobs:  # start (or skip) every step whose upstream is finished
+                launched = False
+                for step in pending:
+                    if all(u in finished or u not in index for u in step.upstream):  # upstream in the plan
+                        pending.remove(step)
+                        launched = True
+                        break
+                else:
+                    break
+                inputs = expected_inputs(step, local.code_version(step.asset), ledger)
+                entry = ledger.get(step.asset, step.partition)
+                if entry is not None and inputs is not None and entry.get("inputs") == inputs \
+                        and lake.path(step.asset, step.partition).exists():
+                    skipped += 1
+                    finished.add((step.asset, step.partition))
+                    printer(f"{label(step)}: up to date")
+                    continue
+                started = time.perf_counter()
+                if pool is None:
+                    finish(step, inputs, *local(step.asset, step.partition), started)
+                else:
+                    running[pool.submit(_worker_step, step.asset, step.partition)] = (step, inputs, started)
+            if running:
+                ready, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+                for f in ready:
+                    step, inputs, started = running.pop(f)
+                    finish(step, inputs, *f.result(), started)
+    except BaseException:
+        if pool is not None:
+            for f in running:
+                f.cancel()
+            for proc in list(getattr(pool, "_processes", {}).values()):  # a failed or interrupted run stops now
+                proc.terminate()
+        raise
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     report = lake.path("benchmark_report") / "report.md"
     return {"materialised": done, "up_to_date": skipped, "seconds": time.perf_counter() - t0, "report": report,
-            "lake": lake.root}
+            "lake": lake.root, "jobs": jobs}

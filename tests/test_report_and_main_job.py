@@ -91,9 +91,10 @@ def test_main_job_second_run_materialises_nothing(tmp_path, monkeypatch):
     monkeypatch.setattr(main_job, "plan", lambda p: full[:3])  # scenes + demos: the real steps, not the slow tail
     with dg.instance_for_test() as instance:
         monkeypatch.setattr(dg.DagsterInstance, "get", staticmethod(lambda: instance))
-        first = main_job.run_profile("jobtest", printer=lambda *_: None)
+        # two steps at a time in worker processes (the two scenes at once), then one at a time in this process
+        first = main_job.run_profile("jobtest", printer=lambda *_: None, jobs=2)
         assert first["materialised"] == 3 and first["up_to_date"] == 0
-        second = main_job.run_profile("jobtest", printer=lambda *_: None)
+        second = main_job.run_profile("jobtest", printer=lambda *_: None, jobs=2)
         assert second["materialised"] == 0 and second["up_to_date"] == 3
         runs = instance.get_runs()
         assert len(runs) == 3
@@ -101,5 +102,5 @@ def test_main_job_second_run_materialises_nothing(tmp_path, monkeypatch):
         import shutil
 
         shutil.rmtree(tmp_path / "lake" / "jobtest" / "kitchen_scenes" / "train-0")
-        third = main_job.run_profile("jobtest", printer=lambda *_: None)
+        third = main_job.run_profile("jobtest", printer=lambda *_: None, jobs=1)
         assert third["materialised"] == 2 and third["up_to_date"] == 1
