@@ -104,7 +104,8 @@ class _Materializer:
         a = self.assets[asset]
         return a.code_versions_by_key[a.key] or ""
 
-    def __call__(self, asset: str, partition: str | None) -> tuple[bool, str]:
+    def __call__(self, asset: str, partition: str | None) -> tuple[bool, str, str]:
+        """(success, Dagster run id, the error's text where the step failed)."""
         import dagster as dg
 
         selection = [self.assets[asset]] + ([self.checks[asset]] if asset in self.checks else [])
@@ -114,8 +115,16 @@ class _Materializer:
             key = dg.MultiPartitionKey({"scene": scene, "task": task})
         res = dg.materialize(selection, partition_key=key, instance=self.instance, resources=self.resources,
                              tags={"mobipi/profile": self.profile.name, "mobipi/main_job": "1"},
-                             run_config={"loggers": {"console": {"config": {"log_level": "WARNING"}}}})
-        return res.success, res.run_id
+                             run_config={"loggers": {"console": {"config": {"log_level": "WARNING"}}}},
+                             raise_on_error=False)
+        error = ""
+        if not res.success:
+            failures = [e for e in res.all_events if e.is_step_failure]
+            err = failures[0].step_failure_data.error if failures else None
+            while err is not None and err.cause is not None:  # the asset's own exception, under Dagster's wrapper
+                err = err.cause
+            error = err.message.strip() if err is not None else "the run failed"
+        return res.success, res.run_id, error
 
 
 _WORKER: _Materializer | None = None
@@ -132,7 +141,7 @@ def _worker_init(profile, instance_ref, threads: int) -> None:
     _WORKER = _Materializer(profile, instance_ref)
 
 
-def _worker_step(asset: str, partition: str | None) -> tuple[bool, str]:
+def _worker_step(asset: str, partition: str | None) -> tuple[bool, str, str]:
     return _WORKER(asset, partition)
 
 
@@ -152,6 +161,7 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
     """Every step of the profile's plan, as soon as its upstream steps are done, ``jobs`` at a time (default
     ``default_jobs()``; 1 runs them one after another in this process)."""
     import concurrent.futures as cf
+    from concurrent.futures.process import BrokenProcessPool
     import multiprocessing as mp
 
     profile = get_profile(profile_name)
@@ -181,10 +191,10 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
         return f"[{index[(step.asset, step.partition)]:3d}/{len(steps)}] {step.asset}" + (
             f" {step.partition}" if step.partition else "")
 
-    def finish(step, inputs, ok, run_id, started):
+    def finish(step, inputs, ok, run_id, error, started):
         nonlocal done
         if not ok:
-            raise RuntimeError(f"{label(step)} failed (run {run_id}); see dagster dev")
+            raise RuntimeError(f"{label(step)} failed (run {run_id}): {error}; see dagster dev")
         stamp = hashlib.sha256(f"{inputs}|{run_id}".encode()).hexdigest()[:16]
         ledger.put(step.asset, step.partition, {"inputs": inputs, "stamp": stamp,
                                                 "code_version": local.code_version(step.asset), "run_id": run_id,
@@ -223,7 +233,12 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
                 ready, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
                 for f in ready:
                     step, inputs, started = running.pop(f)
-                    finish(step, inputs, *f.result(), started)
+                    try:
+                        result = f.result()
+                    except BrokenProcessPool as e:
+                        raise RuntimeError(f"{label(step)}: its worker process died ({e}); rerun with --jobs 1 "
+                                           "to see the step fail in this process") from e
+                    finish(step, inputs, *result, started)
     except BaseException:
         if pool is not None:
             for f in running:

@@ -102,5 +102,11 @@ def test_main_job_second_run_materialises_nothing(tmp_path, monkeypatch):
         import shutil
 
         shutil.rmtree(tmp_path / "lake" / "jobtest" / "kitchen_scenes" / "train-0")
+        # a step that fails (its scene is gone) stops the job with the step and the reason, in a worker or here
+        monkeypatch.setattr(main_job, "plan", lambda p: [main_job.Step("scene_scans", "train-0", ())])
+        for jobs in (2, 1):
+            with pytest.raises(RuntimeError, match=r"scene_scans train-0 failed \(run .*kitchen_scenes"):
+                main_job.run_profile("jobtest", printer=lambda *_: None, jobs=jobs)
+        monkeypatch.setattr(main_job, "plan", lambda p: full[:3])
         third = main_job.run_profile("jobtest", printer=lambda *_: None, jobs=1)
         assert third["materialised"] == 2 and third["up_to_date"] == 1
