@@ -47,7 +47,7 @@ sweeps() {  # after training: the manipulation sweeps of PTASKS at once, one poo
   wait $E; stamp "policy eval done"
 }
 # a short lease: the two speed benchmarks and PTASKS' sweeps, no scenes or searches
-[ -z "${SHORT:-}" ] || policy_speed " (GPU idle; CPUs busy with demos)"
+[ -z "${SHORT:-}" ] || { policy_speed " (beside the demos)" & }
 SA=""; SB=""
 if [ -z "${SHORT:-}" ]; then
 ( waitgs; $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
@@ -55,9 +55,11 @@ SA=$!
 ( waitgs; $S --stage scene --scenes test-3 test-4 --out $R/scene_b > $L/scene_b.log 2>&1 ) &
 SB=$!
 fi
-while [ -z "${MOBIPI_DINO_WEIGHTS:-}" ] && [ ! -d $ORIG/.dino/dinov2_small_imgfocus_bf16 ]; do sleep 5; done
-[ -n "${MOBIPI_DINO_WEIGHTS:-}" ] || { cp -r $ORIG/.dino . && export MOBIPI_DINO_WEIGHTS=$PWD/.dino/dinov2_small_imgfocus_bf16; }
-stamp "dino weights here"
+waitdino() {  # .dino arrives with the second call
+  while [ -z "${MOBIPI_DINO_WEIGHTS:-}" ] && [ ! -d $ORIG/.dino/dinov2_small_imgfocus_bf16 ]; do sleep 5; done
+  [ -n "${MOBIPI_DINO_WEIGHTS:-}" ] || { cp -r $ORIG/.dino . && export MOBIPI_DINO_WEIGHTS=$PWD/.dino/dinov2_small_imgfocus_bf16; }
+  stamp "dino weights here"
+}
 search_speed() {  # issue 6's speed benchmarks
   OMP_NUM_THREADS=2 python3 benchmarks/search_speed.py --paper > $R/search_speed_gpu.txt 2> $L/search_speed.log
   stamp "search speed done"
@@ -71,8 +73,9 @@ TR=$!
 sweeps &
 SW=$!
 if [ -n "${SHORT:-}" ]; then
-  wait $SW; waitgs; search_speed; wait; touch /tmp/pipeline.done; exit 0
+  wait $SW; waitgs; waitdino; search_speed; wait; touch /tmp/pipeline.done; exit 0
 fi
+waitdino
 LAKE=$MOBIPI_DATA_LAKE/${NAME:-small}; [ -z "${DEMOS:-}" ] || LAKE=$MOBIPI_DATA_LAKE/${NAME:-small-reduced}
 for b in $ORIG/.banks/*/bank.pt; do
   [ -f "$b" ] || continue; t=$(basename $(dirname $b)); mkdir -p $LAKE/dino_feature_banks/$t; cp $b $LAKE/dino_feature_banks/$t/
