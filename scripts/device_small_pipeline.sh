@@ -31,7 +31,9 @@ print("gsplat CUDA build", round(time.time() - t), "s", _C is not None)
 PY
 GS=$!
 stamp "demos + scans start"
-for t in $PTASKS; do $P --tasks $t --stage demos --workers $DW --out $R/demos_$t > $L/demos_$t.log 2>&1 & done
+[ -n "${BENCH:-}" ] || for t in $PTASKS; do
+  $P --tasks $t --stage demos --workers $DW --out $R/demos_$t > $L/demos_$t.log 2>&1 &
+done
 waitgs() { while kill -0 $GS 2>/dev/null; do sleep 2; done; }
 policy_speed() {
   python3 benchmarks/policy_speed.py --size small --skip-cpu-train --train-steps 30 > $R/policy_speed_gpu.txt 2> $L/policy_speed.log
@@ -49,7 +51,7 @@ sweeps() {  # after training: the manipulation sweeps of PTASKS at once, one poo
 # a short lease: the two speed benchmarks and PTASKS' sweeps, no scenes or searches
 [ -z "${SHORT:-}" ] || { policy_speed " (beside the demos)" & }
 SA=""; SB=""
-if [ -z "${SHORT:-}" ]; then
+if [ -z "${SHORT:-}${BENCH:-}" ]; then
 ( waitgs; $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
 SA=$!
 ( waitgs; $S --stage scene --scenes test-3 test-4 --out $R/scene_b > $L/scene_b.log 2>&1 ) &
@@ -66,6 +68,10 @@ search_speed() {  # issue 6's speed benchmarks
   OMP_NUM_THREADS=4 python3 benchmarks/search_speed.py --bo-only > $R/bo_speed_gpu.txt 2>> $L/search_speed.log
   stamp "BO speed done"
 }
+# BENCH=1, the shortest lease: the benchmarks of issues 4 and 6 alone, one after the other on the GPU
+if [ -n "${BENCH:-}" ]; then
+  policy_speed " (alone on the GPU)"; waitgs; waitdino; search_speed; touch /tmp/pipeline.done; exit 0
+fi
 while pgrep -f "stage demos" > /dev/null; do sleep 5; done
 stamp "demos done"
 $P --tasks $PTASKS --stage train --device cuda --steps $STEPS --out $R/train > $L/train.log 2>&1 &
