@@ -204,18 +204,13 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
         printer(f"{label(step)}: materialised in {time.perf_counter() - started:.0f} s (run {run_id[:8]}); "
                 f"{time.perf_counter() - t0:.0f} s elapsed")
 
+    def next_ready():  # the first pending step whose upstream steps (those in the plan) are finished
+        return next((s for s in pending if all(u in finished or u not in index for u in s.upstream)), None)
+
     try:
         while pending or running:
-            launched = True
-            while launched and len(running) < jobs:  # start (or skip) every step whose upstream is finished
-                launched = False
-                for step in pending:
-                    if all(u in finished or u not in index for u in step.upstream):  # upstream in the plan
-                        pending.remove(step)
-                        launched = True
-                        break
-                else:
-                    break
+            while len(running) < jobs and (step := next_ready()) is not None:  # start (or skip) what is ready
+                pending.remove(step)
                 inputs = expected_inputs(step, local.code_version(step.asset), ledger)
                 entry = ledger.get(step.asset, step.partition)
                 if entry is not None and inputs is not None and entry.get("inputs") == inputs \

@@ -37,12 +37,13 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
         log(f"{task} {spec.key} seed {seed} episode {e}: {m} -> {np.round(p.pose, 3).tolist()} ({dt:.1f} s)")
         return p.pose, {"choice_seconds": dt, "choice_score": float(p.info.get("score", np.nan))}
 
+    for m in methods:  # an unknown name fails before any work (a deferred choice would fail late)
+        if m not in METHODS:
+            raise unknown_choice("placement method", m, METHODS)
     for seed in seeds:
         for e in range(episodes):
             start = sample_start_pose(spec, task, seed=int(seed), episode=e)
             for m in methods:
-                if m not in METHODS:  # before any work
-                    raise unknown_choice("placement method", m, METHODS)
                 more = {}
                 if m in SEARCH_METHODS:
                     chosen.append(Deferred(partial(choice, m, start, seed, e)))
@@ -57,8 +58,7 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
         raise InputError(f"methods {sorted({x['method'] for x in extra if x['method'] in MOBILE_METHODS})} need a "
                          "mobile policy checkpoint (bc_with_nav_policy)")
     # one pool for every episode: mobile ones stand at the start pose (no drive) and run their own policy
-    records = evaluate([mobile_checkpoint if m else checkpoint for m in mobile], task, spec,
-                       chosen, ep_seeds,
+    records = evaluate([mobile_checkpoint if m else checkpoint for m in mobile], task, spec, chosen, ep_seeds,
                        workers=workers, max_steps=[(max_steps or BC_NAV_HORIZON) if m else max_steps for m in mobile],
                        extra=extra, progress=progress, start_poses=[None if m else s for m, s in zip(mobile, starts)],
                        occupancy=str(occupancy_path))
