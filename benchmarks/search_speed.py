@@ -108,6 +108,7 @@ def main() -> None:
         sync()
         dt = time.perf_counter() - t
         print(f"  batch {b:4d}: {reps * b / dt:10.1f} evaluations/s ({seen / (reps * b):.0%} visible, DINO-scored)")
+    stage_split(scorer, near[np.arange(max(a.batches)) % len(near)], sync, gpu)
     prof = get_profile(a.profile)
     budgets = [(f"{prof.name} profile", prof.search_init, prof.search_iterations, prof.search_batch)]
     if a.paper:
@@ -120,6 +121,32 @@ def main() -> None:
         sync()
         print(f"  {label}: {n_init} + {iters} x {batch} = {len(run.result.scores)} evaluations in "
               f"{time.perf_counter() - t:.1f} s")
+
+
+def stage_split(scorer, poses, sync, gpu: bool) -> None:
+    """Where a batch's time goes: the splat render of the target channel, DINO on the rendered views, K_id."""
+    import torch
+
+    from mobipi_pipeline.features.bank import k_id
+
+    reps = 5 if gpu else 1
+    rgb, _ = scorer.renderer.render_target(poses, scorer.target)
+    B, C = rgb.shape[:2]
+    flat = rgb.reshape(B * C, *rgb.shape[2:])
+    tok = scorer.dino.tokens(flat).reshape(B, C, -1, scorer.bank.mean.shape[0])
+    stages = {"splat render (RGB + target label)": lambda: scorer.renderer.render_target(poses, scorer.target),
+              f"DINO on {B * C} views": lambda: scorer.dino.tokens(flat),
+              "K_id against the bank": lambda: k_id(scorer.bank, tok[:, :, 1:], scorer.cfg.top_k)}
+    print(f"  time per stage at batch {B} (each alone, {reps} repetitions):")
+    for name, fn in stages.items():
+        sync()
+        t = time.perf_counter()
+        with torch.no_grad():
+            for _ in range(reps):
+                fn()
+        sync()
+        dt = (time.perf_counter() - t) / reps
+        print(f"    {name:36s} {dt * 1e3:9.1f} ms  ({B / dt:9.1f} poses/s)")
 
 
 def bo_only(iterations: int) -> None:

@@ -62,6 +62,9 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     the initial design (its best eighth and a seeded random rest, chosen once); None = all. The acquisition's
     cost grows with the square of the conditioning set: at the paper's 2,500 initial poses the 256 raw samples
     alone took 0.6 s of each iteration's 0.9 s on a 2-core CPU.
+    The acquisition is BoTorch's qUCB (128 Sobol samples), evaluated by ``CachedQUCB`` from a once-per-iteration
+    cache of the GP's training side (same values and gradients; the BO loop at the paper's budget on a 2-core
+    CPU took 47 s with BoTorch's generic path and 27 s with the cache).
     ``gp_device``: where the GP and the acquisition run (default: CUDA when present, else the CPU).
     ``refine``: rounds of local refinement after the BO iterations (an extension; 0 = the paper's method):
     each round scores ``batch`` Gaussian perturbations of the best pose so far (0.15 m, 0.15 m, 12 deg at
@@ -71,13 +74,13 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     cone and footprint checks) instead of the whole box (an extension; None = the paper's uniform design).
     Measured on the H100 (small profile, test-4): 79-87 % of a uniform design fell outside the view cone.
     """
-    from botorch.acquisition import qUpperConfidenceBound
     from botorch.fit import fit_gpytorch_mll
     from botorch.models import SingleTaskGP
     from botorch.models.transforms import Standardize
     from botorch.optim import optimize_acqf
-    from botorch.sampling import SobolQMCNormalSampler
     from gpytorch.mlls import ExactMarginalLogLikelihood
+
+    from mobipi_pipeline.search.cached_qucb import CachedQUCB
 
     if refit_every < 1:
         raise ValueError(f"refit_every must be >= 1, got {refit_every}")
@@ -116,7 +119,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
         gp = SingleTaskGP(Xt, Yt, outcome_transform=Standardize(m=1))
         gp.load_state_dict(hyper, strict=False)
         gp.eval()
-        acq = qUpperConfidenceBound(gp, beta=kappa**2, sampler=SobolQMCNormalSampler(torch.Size([128]), seed=int(seed) + it))
+        # BoTorch's qUCB with a 128-sample Sobol sampler, evaluated from a cache of the GP's training side
+        acq = CachedQUCB(gp, beta=kappa**2, q=batch, samples=128, seed=int(seed) + it)
         cand, _ = optimize_acqf(acq, bounds=torch.tensor([[0.0] * d, [1.0] * d], dtype=torch.float64, device=dev), q=batch,
                                 num_restarts=4, raw_samples=256, options={"seed": int(seed) + it})
         _score_batch(score_fn, lo, hi, cand.detach().cpu().numpy().clip(0, 1), it, hist, exclusions, exclusion_radius)

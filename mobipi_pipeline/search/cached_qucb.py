@@ -1,0 +1,104 @@
+"""BoTorch's MC batch UCB (``qUpperConfidenceBound`` with a ``SobolQMCNormalSampler``) for an exact GP with
+fixed hyperparameters, evaluated from a cache of the training side.
+
+The search conditions the GP once per iteration and then evaluates the acquisition some 40-60 times in
+L-BFGS-B plus 256 raw samples. BoTorch's generic path rebuilds gpytorch's lazy prediction objects on every
+call: ~6.4 ms per forward+backward of 4 restarts x q = 5 on a 2-core CPU at 1,524 training points, and on a
+GPU mostly kernel-launch and Python overhead (the whole BO loop was slower on an H100 than on its host's
+CPU). Here the training side (Cholesky factor L of K + noise I, L^-1 and alpha = (K + noise I)^-1 (y - m))
+is computed once, and each call is a few dense tensor operations:
+
+    mu    = m(X) + K(X, Xt) alpha                 Sigma = K(X, X) - V V^T,  V = K(X, Xt) L^-T
+    f_s   = mu + chol(Sigma) z_s                  (z_s: the sampler's Sobol normal base samples)
+    value = mean_s max_q [ mean_s' f_s' + sqrt(beta pi / 2) |f_s - mean_s' f_s'| ]   (then the outcome
+            transform's affine untransform)
+
+which is BoTorch's definition term by term (``tests/test_cached_qucb.py`` checks the values and gradients
+against ``qUpperConfidenceBound`` on the same model and base samples). It is a BoTorch ``AcquisitionFunction``,
+so ``optimize_acqf`` drives it unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from botorch.acquisition import AcquisitionFunction
+from botorch.utils.sampling import draw_sobol_normal_samples
+from botorch.utils.transforms import t_batch_mode_transform
+
+# Cholesky jitter tried in turn for candidate batches whose posterior covariance is numerically singular (two
+# nearly equal points in one q-batch); the first value matches linear_operator's default for float64
+_JITTER = (1e-8, 1e-7, 1e-6, 1e-5, 1e-4)
+
+
+def _safe_cholesky(S: torch.Tensor) -> torch.Tensor:
+    """Cholesky factors of a batch of PSD matrices; only the batches that fail get jitter on the diagonal.
+
+    The jitter of each batch is found without gradients, then one factorisation of the jittered matrices is
+    differentiated (a failed factorisation inside the graph would poison the gradient with NaN even where it
+    is masked out).
+    """
+    L, info = torch.linalg.cholesky_ex(S)
+    if not bool((info > 0).any()):
+        return L
+    with torch.no_grad():
+        eye = torch.eye(S.shape[-1], dtype=S.dtype, device=S.device)
+        jitter = torch.zeros(S.shape[:-2], dtype=S.dtype, device=S.device)
+        for jit in _JITTER:
+            bad = info > 0
+            jitter = torch.where(bad, torch.full_like(jitter, jit), jitter)
+            info = torch.where(bad, torch.linalg.cholesky_ex(S + jitter[..., None, None] * eye).info, info)
+            if not bool((info > 0).any()):
+                break
+        else:
+            raise RuntimeError(f"posterior covariance of a candidate batch is not positive definite even with "
+                               f"jitter {_JITTER[-1]:g} (shape {tuple(S.shape)})")
+    return torch.linalg.cholesky(S + jitter[..., None, None] * eye)
+
+
+class CachedQUCB(AcquisitionFunction):
+    """``qUpperConfidenceBound(model, beta, SobolQMCNormalSampler(samples, seed))`` for a single-output exact GP
+    (``SingleTaskGP``, optionally with a ``Standardize`` outcome transform) whose hyperparameters stay fixed."""
+
+    def __init__(self, model, beta: float, q: int, samples: int = 128, seed: int | None = None):
+        super().__init__(model)
+        if q < 1 or samples < 1:
+            raise ValueError(f"q and samples must be >= 1, got q={q}, samples={samples}")
+        self.q = int(q)
+        self.beta_prime = math.sqrt(beta * math.pi / 2)
+        Xt = model.train_inputs[0]
+        y = model.train_targets
+        with torch.no_grad():
+            self._mean_t = model.mean_module(Xt)
+            K = model.covar_module.forward(Xt, Xt)
+            K = K + model.likelihood.noise.reshape(-1)[0] * torch.eye(len(Xt), dtype=Xt.dtype, device=Xt.device)
+            L = _safe_cholesky(K)
+            self._alpha = torch.cholesky_solve((y - self._mean_t)[:, None], L)[:, 0]
+            eye = torch.eye(len(Xt), dtype=Xt.dtype, device=Xt.device)
+            self._Linv_t = torch.linalg.solve_triangular(L, eye, upper=False).T.contiguous()  # L^-T
+        self._Xt = Xt
+        tf = getattr(model, "outcome_transform", None)
+        if tf is not None and not (hasattr(tf, "means") and hasattr(tf, "stdvs")):
+            raise TypeError(f"CachedQUCB handles a Standardize outcome transform or none, got {type(tf).__name__}")
+        self._y_mean = tf.means.reshape(-1)[0] if tf is not None else None
+        self._y_std = tf.stdvs.reshape(-1)[0] if tf is not None else None
+        # the base samples BoTorch's SobolQMCNormalSampler draws for a q-batch (shared by all t-batches)
+        self._z = draw_sobol_normal_samples(d=self.q, n=samples, device=Xt.device, dtype=Xt.dtype, seed=seed)
+
+    @t_batch_mode_transform()
+    def forward(self, X: torch.Tensor) -> torch.Tensor:
+        """``X``: (b, q, d) candidate batches -> (b,) acquisition values."""
+        if X.shape[-2] != self.q:
+            raise ValueError(f"CachedQUCB was built for q={self.q}, got candidate batches of q={X.shape[-2]}")
+        cov = self.model.covar_module
+        Kx = cov.forward(X, self._Xt)                                     # (b, q, n)
+        mu = self.model.mean_module(X) + Kx @ self._alpha                 # (b, q)
+        V = Kx @ self._Linv_t                                             # (b, q, n)
+        S = cov.forward(X, X) - V @ V.transpose(-1, -2)                   # (b, q, q)
+        f = mu + torch.einsum("bij,sj->sbi", _safe_cholesky(S), self._z)  # (samples, b, q)
+        m = f.mean(0)
+        val = (m + self.beta_prime * (f - m).abs()).amax(-1).mean(0)      # (b,)
+        if self._y_std is not None:
+            val = val * self._y_std + self._y_mean
+        return val
