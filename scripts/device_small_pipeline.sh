@@ -6,6 +6,7 @@
 # mobile evaluation (issue 7).
 set -u
 L=/tmp/logs; R=/tmp/res
+# NOSWEEP=1 skips the manipulation sweeps (the policies are still trained for the mobile evaluation).
 # DEMOS=N (with NAME, default small-reduced) runs a reduced copy of the small profile in its own lake folder
 P="python3 scripts/policy_experiment.py --profile small --algo bet"
 S="python3 scripts/scene_experiment.py --profile small"
@@ -41,6 +42,7 @@ policy_speed() {
 }
 sweeps() {  # after training: the manipulation sweeps of PTASKS at once, one pool each (run in the background)
   while kill -0 $TR 2>/dev/null; do sleep 5; done; stamp "training done"; cp $R/train/*.json $R/ 2>/dev/null
+  [ -z "${NOSWEEP:-}" ] || return 0   # NOSWEEP=1: issue 4's sweeps are done; train only (the evaluation needs the policies)
   local E=""
   for t in $PTASKS; do
     $P --tasks $t --stage eval --workers $EW --eval-device cuda --out $R/eval_$t > $L/eval_$t.log 2>&1 &
@@ -102,7 +104,7 @@ done
 wait $Q; stamp "fidelity searches done"
 wait $SW
 search_speed
-policy_speed ""
+[ -n "${NOSWEEP:-}" ] || policy_speed ""
 V=""
 for k in 0 1 2 3 4; do
   OMP_NUM_THREADS=2 $S --stage evaluate --tasks $PTASKS --scenes test-$k --seeds 2 --episodes 2 --workers 3 \
