@@ -3,7 +3,7 @@
 # /tmp/res, logs to /tmp/logs; each stage's timing is echoed here. Order = priority (a lease can end early):
 # demos -> training -> the manipulation sweeps (issue 4) while the scans and splats train; the fidelity
 # searches (issue 6); the search-speed benchmarks, once the GPU is otherwise nearly idle; policy speed; the
-# mobile evaluation (issue 7).
+# mobile evaluation (issue 7). With NOSWEEP=1 the mobile evaluation comes before the search-speed benchmarks.
 set -u
 L=/tmp/logs; R=/tmp/res
 # NOSWEEP=1 skips the manipulation sweeps (the policies are still trained for the mobile evaluation).
@@ -70,6 +70,17 @@ search_speed() {  # issue 6's speed benchmarks
   OMP_NUM_THREADS=4 python3 benchmarks/search_speed.py --bo-only > $R/bo_speed_gpu.txt 2>> $L/search_speed.log
   stamp "BO speed done"
 }
+mobile_eval() {  # issue 7: the five methods in the five test scenes, then the report
+  local V=""
+  for k in 0 1 2 3 4; do
+    OMP_NUM_THREADS=2 $S --stage evaluate --tasks $PTASKS --scenes test-$k --seeds 2 --episodes 2 --workers 3 \
+       --methods mobipi policy_default policy_perturb_5cm nav_to_object random_valid --out $R/evaluate_test-$k > $L/evaluate_test-$k.log 2>&1 &
+    V="$V $!"
+  done
+  wait $V; stamp "mobile evaluation done"
+  $S --stage report --out $R/report > $L/report.log 2>&1
+  stamp "report done"
+}
 # BENCH=1, the shortest lease: the benchmarks of issues 4 and 6 alone, one after the other on the GPU
 if [ -n "${BENCH:-}" ]; then
   policy_speed " (alone on the GPU)"; waitgs; waitdino; search_speed; touch /tmp/pipeline.done; exit 0
@@ -103,15 +114,5 @@ for k in 0 1 2 3 4; do
 done
 wait $Q; stamp "fidelity searches done"
 wait $SW
-search_speed
-[ -n "${NOSWEEP:-}" ] || policy_speed ""
-V=""
-for k in 0 1 2 3 4; do
-  OMP_NUM_THREADS=2 $S --stage evaluate --tasks $PTASKS --scenes test-$k --seeds 2 --episodes 2 --workers 3 \
-     --methods mobipi policy_default policy_perturb_5cm nav_to_object random_valid --out $R/evaluate_test-$k > $L/evaluate_test-$k.log 2>&1 &
-  V="$V $!"
-done
-wait $V; stamp "mobile evaluation done"
-$S --stage report --out $R/report > $L/report.log 2>&1
-stamp "report done"
+if [ -n "${NOSWEEP:-}" ]; then mobile_eval; search_speed; else search_speed; policy_speed ""; mobile_eval; fi
 touch /tmp/pipeline.done
