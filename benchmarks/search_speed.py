@@ -108,7 +108,8 @@ def main() -> None:
         sync()
         dt = time.perf_counter() - t
         print(f"  batch {b:4d}: {reps * b / dt:10.1f} evaluations/s ({seen / (reps * b):.0%} visible, DINO-scored)")
-    stage_split(scorer, near[np.arange(max(a.batches)) % len(near)], sync, gpu)
+    split = max(a.batches) if gpu else min(max(a.batches), 64)  # the CPU rasteriser takes ~0.4 s a pose
+    stage_split(scorer, near[np.arange(split) % len(near)], sync, gpu)
     prof = get_profile(a.profile)
     budgets = [(f"{prof.name} profile", prof.search_init, prof.search_iterations, prof.search_batch)]
     if a.paper:
@@ -120,7 +121,12 @@ def main() -> None:
                          plots=False)
         sync()
         print(f"  {label}: {n_init} + {iters} x {batch} = {len(run.result.scores)} evaluations in "
-              f"{time.perf_counter() - t:.1f} s")
+              f"{time.perf_counter() - t:.1f} s ({_parts(run.result)})")
+
+
+def _parts(result) -> str:
+    """The search's seconds by part, as ``bayes_opt_search`` counts them."""
+    return ", ".join(f"{k.removeprefix('seconds_')} {v:.1f} s" for k, v in result.extra.items() if k.startswith("seconds_"))
 
 
 def stage_split(scorer, poses, sync, gpu: bool) -> None:
@@ -172,7 +178,7 @@ def bo_only(iterations: int) -> None:
         r = bayes_opt_search(score, bounds, 2500, iterations, 5, 0, gp_device=dev)
         if dev == "cuda":
             torch.cuda.synchronize()
-        print(f"  GP on {dev:4s}: {time.perf_counter() - t:6.1f} s, best score {r.best_score:.4f}")
+        print(f"  GP on {dev:4s}: {time.perf_counter() - t:6.1f} s, best score {r.best_score:.4f} ({_parts(r)})")
 
 
 if __name__ == "__main__":

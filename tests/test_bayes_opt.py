@@ -32,3 +32,11 @@ def test_a_conditioning_subset_is_seeded_and_still_finds_the_peak():
     assert not np.array_equal(full.poses[80:], r.poses[80:])  # the subset really changed the GP
     # conditioned on half the design (its best 5 + 35 random), BO's own picks still beat the design's best
     assert r.scores[80:].max() > r.scores[:80].max() + 0.05
+
+
+def test_the_search_reports_its_seconds_by_part():
+    r = bayes_opt_search(_peak, BOUNDS, n_init=30, iterations=2, batch=3, seed=0, refine=1)
+    parts = {k: v for k, v in r.extra.items() if k.startswith("seconds_")}
+    assert set(parts) == {"seconds_score", "seconds_fit", "seconds_acquisition"}
+    assert all(v >= 0 for v in parts.values()) and parts["seconds_fit"] > 0 and parts["seconds_acquisition"] > 0
+    assert sum(parts.values()) <= r.seconds + 1e-3

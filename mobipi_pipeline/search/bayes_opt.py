@@ -1,7 +1,8 @@
 """Bayesian optimisation of the base pose: uniform initial poses, then iterations of batch qUCB (kappa = 1.96)
 on a float64 GP over inputs normalised to [0, 1]^d. Bounds: the floor rectangle in x, y and yaw = start
 heading +- pi/2 (optionally a 4th dimension, e.g. camera height). Returns the best observed pose and the full
-history (poses, scores, codes). Same seed -> same result.
+history (poses, scores, codes), with the seconds spent scoring, fitting the GP and optimising the acquisition
+in ``extra``. Same seed -> same result.
 """
 
 from __future__ import annotations
@@ -92,8 +93,11 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     lo, hi = bounds[:, 0], bounds[:, 1]
     d = len(bounds)
     hist = ([], [], [], [])  # normalised poses, scores, codes, iteration index: one array per scored batch
+    spent = {"score": 0.0, "fit": 0.0, "acquisition": 0.0}  # seconds by part, in SearchResult.extra
+    t = time.perf_counter()
     _score_batch(score_fn, lo, hi, _initial_design(rng, n_init, d, lo, hi, feasible), 0, hist, exclusions,
                  exclusion_radius)
+    spent["score"] += time.perf_counter() - t
     xs, ys = hist[0], hist[1]
     keep = _fit_subset(ys[0], condition_points, np.random.default_rng([int(seed), 0xC0D])) \
         if condition_points is not None else np.arange(len(ys[0]))
@@ -107,6 +111,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
             X_all, Y_all = X_all[idx], Y_all[idx]
         Xt = torch.tensor(X_all, dtype=torch.float64, device=dev)
         Yt = torch.tensor(Y_all, dtype=torch.float64, device=dev)[:, None]
+        t = time.perf_counter()
         if hyper is None or ((it - 1) % refit_every == 0 and n_obs >= (1.0 + refit_growth) * n_fit):
             n_fit = n_obs
             sub = _fit_subset(Y_all, fit_points, fit_rng)
@@ -116,6 +121,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
             fit_gpytorch_mll(ExactMarginalLogLikelihood(fit_gp.likelihood, fit_gp))
             hyper = {k: v.detach().clone() for k, v in fit_gp.state_dict().items()
                      if not k.startswith("outcome_transform")}
+        spent["fit"] += time.perf_counter() - t
+        t = time.perf_counter()
         gp = SingleTaskGP(Xt, Yt, outcome_transform=Standardize(m=1))
         gp.load_state_dict(hyper, strict=False)
         gp.eval()
@@ -123,17 +130,24 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
         acq = CachedQUCB(gp, beta=kappa**2, q=batch, samples=128, seed=int(seed) + it)
         cand, _ = optimize_acqf(acq, bounds=torch.tensor([[0.0] * d, [1.0] * d], dtype=torch.float64, device=dev), q=batch,
                                 num_restarts=4, raw_samples=256, options={"seed": int(seed) + it})
-        _score_batch(score_fn, lo, hi, cand.detach().cpu().numpy().clip(0, 1), it, hist, exclusions, exclusion_radius)
+        cand = cand.detach().cpu().numpy().clip(0, 1)
+        spent["acquisition"] += time.perf_counter() - t
+        t = time.perf_counter()
+        _score_batch(score_fn, lo, hi, cand, it, hist, exclusions, exclusion_radius)
+        spent["score"] += time.perf_counter() - t
         if progress:
             progress(it, float(np.concatenate(ys).max()))
     if refine:
+        t = time.perf_counter()
         _refine(score_fn, lo, hi, hist, refine, batch, rng, iterations, exclusions, exclusion_radius)
+        spent["score"] += time.perf_counter() - t
     X_all, S, C, I = (np.concatenate(h) for h in hist)
     P_all = lo + X_all * (hi - lo)
     best = int(np.argmax(S))
     return SearchResult(best_pose=P_all[best], best_score=float(S[best]), poses=P_all, scores=S, codes=C,
                         iteration=I, seconds=time.perf_counter() - t0,
-                        method="bo_qucb" + ("+refine" if refine else ""))
+                        method="bo_qucb" + ("+refine" if refine else ""),
+                        extra={f"seconds_{k}": round(v, 3) for k, v in spent.items()})
 
 
 def _fit_subset(y: np.ndarray, m: int, rng) -> np.ndarray:
