@@ -65,7 +65,13 @@ def test_only_the_singular_batches_get_jitter():
     assert torch.isfinite(L).all() and 0 < float((rebuilt - S[0]).diagonal().max()) <= 1e-4
 
 
-def test_a_wrong_batch_size_is_named():
+def test_a_wrong_batch_size_or_an_unhandled_model_is_named():
     gp = _gp()
     with pytest.raises(ValueError, match="q=5.*q=2"):
         CachedQUCB(gp, beta=4.0, q=5)(torch.rand(4, 2, 3, dtype=torch.float64))
+    from botorch.models.transforms import Normalize
+
+    X = torch.rand(10, 3, dtype=torch.float64)
+    warped = SingleTaskGP(X, X.sum(-1, keepdim=True), input_transform=Normalize(d=3)).eval()
+    with pytest.raises(TypeError, match="input transform"):
+        CachedQUCB(warped, beta=4.0, q=2)

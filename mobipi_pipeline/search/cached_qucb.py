@@ -65,6 +65,8 @@ class CachedQUCB(AcquisitionFunction):
         super().__init__(model)
         if q < 1 or samples < 1:
             raise ValueError(f"q and samples must be >= 1, got q={q}, samples={samples}")
+        if getattr(model, "input_transform", None) is not None:
+            raise TypeError("CachedQUCB evaluates the GP on raw inputs; a model with an input transform is not handled")
         self.q = int(q)
         self.beta_prime = math.sqrt(beta * math.pi / 2)
         Xt = model.train_inputs[0]
