@@ -138,10 +138,9 @@ def stage_split(scorer, poses, sync, gpu: bool) -> None:
     reps = 5 if gpu else 1
     rgb, _ = scorer.renderer.render_target(poses, scorer.target)
     B, C = rgb.shape[:2]
-    flat = rgb.reshape(B * C, *rgb.shape[2:])
-    tok = scorer.dino.tokens(flat).reshape(B, C, -1, scorer.bank.mean.shape[0])
+    tok = scorer.descriptors(rgb)
     stages = {"splat render (RGB + target label)": lambda: scorer.renderer.render_target(poses, scorer.target),
-              f"DINO on {B * C} views": lambda: scorer.dino.tokens(flat),
+              f"DINO on {B * C} views": lambda: scorer.descriptors(rgb),
               "K_id against the bank": lambda: k_id(scorer.bank, tok[:, :, 1:], scorer.cfg.top_k)}
     print(f"  time per stage at batch {B} (each alone, {reps} repetitions):")
     for name, fn in stages.items():

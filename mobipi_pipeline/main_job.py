@@ -165,7 +165,6 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
     import multiprocessing as mp
 
     profile = get_profile(profile_name)
-    os.environ["MOBIPI_PROFILE"] = profile.name
     from mobipi_pipeline.resources import DataLakeResource
 
     jobs = default_jobs() if jobs is None else int(jobs)

@@ -3,10 +3,11 @@
 # /tmp/res, logs to /tmp/logs; each stage's timing is echoed here. Order = priority (a lease can end early):
 # demos -> training -> the manipulation sweeps (issue 4) while the scans and splats train; the fidelity
 # searches (issue 6); the search-speed benchmarks, once the GPU is otherwise nearly idle; policy speed; the
-# mobile evaluation (issue 7). With NOSWEEP=1 the mobile evaluation comes before the search-speed benchmarks.
+# mobile evaluation (issue 7).
 set -u
 L=/tmp/logs; R=/tmp/res
-# NOSWEEP=1 skips the manipulation sweeps (the policies are still trained for the mobile evaluation).
+# NOSWEEP=1 skips the manipulation sweeps and the policy-speed benchmark (the policies are still trained for the
+# mobile evaluation), and runs the mobile evaluation before the search-speed benchmarks.
 # DEMOS=N (with NAME, default small-reduced) runs a reduced copy of the small profile in its own lake folder
 P="python3 scripts/policy_experiment.py --profile small --algo bet"
 S="python3 scripts/scene_experiment.py --profile small"

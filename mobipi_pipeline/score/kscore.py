@@ -68,6 +68,11 @@ class PoseScorer:
             codes[(codes == 0) & ~free] = CODE_COLLISION
         return codes
 
+    def descriptors(self, rgb) -> torch.Tensor:
+        """Rendered views (n, cams, H, W, 3) -> DINO tokens (n, cams, 1 + patches, bank dim): CLS first."""
+        B, C = rgb.shape[:2]
+        return self.dino.tokens(rgb.reshape(B * C, *rgb.shape[2:])).reshape(B, C, -1, self.bank.mean.shape[0])
+
     def __call__(self, poses) -> ScoreResult:
         poses = np.asarray(poses, dtype=float).reshape(-1, 3)
         n = len(poses)
@@ -88,8 +93,7 @@ class PoseScorer:
                 rgb, _ = self.renderer.render(poses[todo], labels=False)
             if len(todo):
                 if self.cfg.use_kid:
-                    B, C = rgb.shape[:2]
-                    tok = self.dino.tokens(rgb.reshape(B * C, *rgb.shape[2:])).reshape(B, C, -1, self.bank.mean.shape[0])
+                    tok = self.descriptors(rgb)
                     if self.cfg.descriptor == "cls":
                         s = k_id_cls(self.bank, tok[:, :, 0], self.cfg.top_k)
                     else:

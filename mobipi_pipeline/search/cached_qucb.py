@@ -72,12 +72,9 @@ class CachedQUCB(AcquisitionFunction):
         Xt = model.train_inputs[0]
         y = model.train_targets
         with torch.no_grad():
-            self._mean_t = model.mean_module(Xt)
-            K = model.covar_module.forward(Xt, Xt)
-            K = K + model.likelihood.noise.reshape(-1)[0] * torch.eye(len(Xt), dtype=Xt.dtype, device=Xt.device)
-            L = _safe_cholesky(K)
-            self._alpha = torch.cholesky_solve((y - self._mean_t)[:, None], L)[:, 0]
             eye = torch.eye(len(Xt), dtype=Xt.dtype, device=Xt.device)
+            L = _safe_cholesky(model.covar_module.forward(Xt, Xt) + model.likelihood.noise.reshape(-1)[0] * eye)
+            self._alpha = torch.cholesky_solve((y - model.mean_module(Xt))[:, None], L)[:, 0]
             self._Linv_t = torch.linalg.solve_triangular(L, eye, upper=False).T.contiguous()  # L^-T
         self._Xt = Xt
         tf = getattr(model, "outcome_transform", None)
