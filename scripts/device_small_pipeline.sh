@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # The stages of the small-profile GPU run with their dependencies (see device_small_run.sh). Results go to
 # /tmp/res, logs to /tmp/logs; each stage's timing is echoed here. Order = priority (a lease can end early):
-# demos -> training -> the manipulation sweeps (issue 4) while the scans and splats train; the fidelity
-# searches (issue 6); the search-speed benchmarks, once the GPU is otherwise nearly idle; policy speed; the
-# mobile evaluation (issue 7).
+# demos -> training -> the manipulation sweeps (issue 4), while one scan + splat job per test scene trains;
+# per scene, as soon as its splat is there, its fidelity searches (issue 6) and its mobile evaluation
+# (issue 7); the report; then the speed benchmarks, once the GPU is otherwise idle.
 set -u
 L=/tmp/logs; R=/tmp/res
 # NOSWEEP=1 skips the manipulation sweeps and the policy-speed benchmark (the policies are still trained for the
-# mobile evaluation), and runs the mobile evaluation before the search-speed benchmarks.
+# mobile evaluation) and runs each scene's evaluation beside its searches (with the sweeps: after them).
 # DEMOS=N (with NAME, default small-reduced) runs a reduced copy of the small profile in its own lake folder
 P="python3 scripts/policy_experiment.py --profile small --algo bet"
 S="python3 scripts/scene_experiment.py --profile small"
@@ -53,13 +53,15 @@ sweeps() {  # after training: the manipulation sweeps of PTASKS at once, one poo
 }
 # a short lease: the two speed benchmarks and PTASKS' sweeps, no scenes or searches
 [ -z "${SHORT:-}" ] || { policy_speed " (beside the demos)" & }
-SA=""; SB=""
+# one scene job per test scene (the splat trainings are launch-bound; five share the GPU better than two)
+SC=()
 if [ -z "${SHORT:-}${BENCH:-}" ]; then
-( waitgs; $S --stage scene --scenes test-0 test-1 test-2 --out $R/scene_a > $L/scene_a.log 2>&1 ) &
-SA=$!
-( waitgs; $S --stage scene --scenes test-3 test-4 --out $R/scene_b > $L/scene_b.log 2>&1 ) &
-SB=$!
+  for k in 0 1 2 3 4; do
+    ( waitgs; $S --stage scene --scenes test-$k --out $R/scene_$k > $L/scene_$k.log 2>&1 ) &
+    SC[$k]=$!
+  done
 fi
+alive() { kill -0 "$1" 2>/dev/null; }
 waitdino() {  # .dino arrives with the second call
   while [ -z "${MOBIPI_DINO_WEIGHTS:-}" ] && [ ! -d $ORIG/.dino/dinov2_small_imgfocus_bf16 ]; do sleep 5; done
   [ -n "${MOBIPI_DINO_WEIGHTS:-}" ] || { cp -r $ORIG/.dino . && export MOBIPI_DINO_WEIGHTS=$PWD/.dino/dinov2_small_imgfocus_bf16; }
@@ -70,17 +72,6 @@ search_speed() {  # issue 6's speed benchmarks
   stamp "search speed done"
   OMP_NUM_THREADS=4 python3 benchmarks/search_speed.py --bo-only > $R/bo_speed_gpu.txt 2>> $L/search_speed.log
   stamp "BO speed done"
-}
-mobile_eval() {  # issue 7: the five methods in the five test scenes, then the report
-  local V=""
-  for k in 0 1 2 3 4; do
-    OMP_NUM_THREADS=2 $S --stage evaluate --tasks $PTASKS --scenes test-$k --seeds 2 --episodes 2 --workers 3 \
-       --methods mobipi policy_default policy_perturb_5cm nav_to_object random_valid --out $R/evaluate_test-$k > $L/evaluate_test-$k.log 2>&1 &
-    V="$V $!"
-  done
-  wait $V; stamp "mobile evaluation done"
-  $S --stage report --out $R/report > $L/report.log 2>&1
-  stamp "report done"
 }
 # BENCH=1, the shortest lease: the benchmarks of issues 4 and 6 alone, one after the other on the GPU
 if [ -n "${BENCH:-}" ]; then
@@ -107,13 +98,34 @@ for t in close_drawer turn_on_stove; do
   [ -f $LAKE/dino_feature_banks/$t/bank.pt ] && STASKS="$STASKS $t"
 done
 stamp "banks done:$STASKS"
-wait $SA $SB; stamp "scenes done"
-Q=""
-for k in 0 1 2 3 4; do
-  OMP_NUM_THREADS=2 $S --stage search --tasks $STASKS --scenes test-$k --search-seeds 2 --out $R/search_test-$k > $L/search_test-$k.log 2>&1 &
-  Q="$Q $!"
-done
-wait $Q; stamp "fidelity searches done"
+# per test scene, once its splat is there: its fidelity searches (issue 6) and, once the policies are trained,
+# its mobile evaluation (issue 7), side by side with the other scenes' splat training
+scene_work() {
+  local k=$1
+  while alive ${SC[$k]}; do sleep 5; done; stamp "scene test-$k done"
+  OMP_NUM_THREADS=2 $S --stage search --tasks $STASKS --scenes test-$k --search-seeds 2 --out $R/search_test-$k \
+    > $L/search_test-$k.log 2>&1 &
+  local Q=$!
+  [ -n "${NOSWEEP:-}" ] || wait $Q   # with the sweeps on, the CPUs are theirs: searches first
+  while alive $TR; do sleep 5; done
+  OMP_NUM_THREADS=2 $S --stage evaluate --tasks $PTASKS --scenes test-$k --seeds 2 --episodes 2 --workers 3 \
+     --methods mobipi policy_default policy_perturb_5cm nav_to_object random_valid --out $R/evaluate_test-$k \
+     > $L/evaluate_test-$k.log 2>&1
+  stamp "evaluation test-$k done"
+  wait $Q; stamp "searches test-$k done"
+  keep evaluation_runs/test-$k; keep pose_optimisation_runs/test-$k
+}
+keep() {  # a lake folder's records, summaries and plots into the results (they come back with every snapshot)
+  (cd $LAKE && find "$1" \( -name "*.json" -o -name "*.parquet" -o -name "*.png" -o -name "*.md" \) \
+     -exec cp --parents {} $R/lake/ \;) 2>/dev/null
+}
+mkdir -p $R/lake
+W=""
+for k in 0 1 2 3 4; do scene_work $k & W="$W $!"; done
+wait $W; stamp "fidelity searches and mobile evaluation done"
+$S --stage report --out $R/report > $L/report.log 2>&1
+stamp "report done"; keep benchmark_report
 wait $SW
-if [ -n "${NOSWEEP:-}" ]; then mobile_eval; search_speed; else search_speed; policy_speed ""; mobile_eval; fi
+search_speed
+[ -n "${NOSWEEP:-}" ] || policy_speed ""
 touch /tmp/pipeline.done
