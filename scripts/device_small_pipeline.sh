@@ -15,6 +15,9 @@ if [ -n "${DEMOS:-}" ]; then
   P="$P --demos $DEMOS --name ${NAME:-small-reduced}"; S="$S --name ${NAME:-small-reduced}"
 fi
 STEPS=${STEPS:-3000}
+# SCENES: the test scenes (indices) scanned, splatted, searched and evaluated here (default all five);
+# NOBO=1 skips the BO-only speed benchmark (the paper-budget search and the evals/s still run)
+SCENES=${SCENES:-0 1 2 3 4}
 # PTASKS: the tasks whose demos, policy and sweeps run here (default both); the searches use both banks, and a
 # bank carried in .banks/<task>/bank.pt (built elsewhere from the same demos) is used instead of building one
 PTASKS=${PTASKS:-close_drawer turn_on_stove}
@@ -56,7 +59,7 @@ sweeps() {  # after training: the manipulation sweeps of PTASKS at once, one poo
 # one scene job per test scene (the splat trainings are launch-bound; five share the GPU better than two)
 SC=()
 if [ -z "${SHORT:-}${BENCH:-}" ]; then
-  for k in 0 1 2 3 4; do
+  for k in $SCENES; do
     ( waitgs; $S --stage scene --scenes test-$k --out $R/scene_$k > $L/scene_$k.log 2>&1 ) &
     SC[$k]=$!
   done
@@ -70,6 +73,7 @@ waitdino() {  # .dino arrives with the second call
 search_speed() {  # issue 6's speed benchmarks
   OMP_NUM_THREADS=2 python3 benchmarks/search_speed.py --paper > $R/search_speed_gpu.txt 2> $L/search_speed.log
   stamp "search speed done"
+  [ -z "${NOBO:-}" ] || return 0
   OMP_NUM_THREADS=4 python3 benchmarks/search_speed.py --bo-only > $R/bo_speed_gpu.txt 2>> $L/search_speed.log
   stamp "BO speed done"
 }
@@ -121,7 +125,7 @@ keep() {  # a lake folder's records, summaries and plots into the results (they 
 }
 mkdir -p $R/lake
 W=""
-for k in 0 1 2 3 4; do scene_work $k & W="$W $!"; done
+for k in $SCENES; do scene_work $k & W="$W $!"; done
 wait $W; stamp "fidelity searches and mobile evaluation done"
 $S --stage report --out $R/report > $L/report.log 2>&1
 stamp "report done"; keep benchmark_report
