@@ -124,7 +124,7 @@ def test_search_lands_closer_than_random_valid_poses(setup):
 
 def test_search_run_summary_and_plots(setup, tmp_path):
     """The run wrapper: summary, history and the three plots (PNG)."""
-    from mobipi_pipeline.search.pipeline import random_valid_distances, run_search
+    from mobipi_pipeline.search.pipeline import random_valid_distances, random_valid_poses, run_search
 
     spec, scorer, start, floor = setup
     run = run_search(scorer, spec, TASK, seed=3, n_init=24, iterations=2, batch=3)
@@ -137,3 +137,6 @@ def test_search_run_summary_and_plots(setup, tmp_path):
     assert abs(s["distance_cm"] - 100 * np.linalg.norm(run.result.best_pose[:2] - run.training_pose[:2])) < 0.06
     rand = random_valid_distances(scorer, spec, TASK, n=10, seed=0)
     assert len(rand) == 10 and (rand > 0).all()
+    poses = random_valid_poses(scorer, spec, TASK, n=10, seed=0)  # the baseline's poses: valid, seeded
+    assert poses.shape == (10, 3) and (scorer(poses).codes >= 0).all()
+    np.testing.assert_allclose(np.linalg.norm(poses[:, :2] - run.training_pose[:2], axis=1), rand)

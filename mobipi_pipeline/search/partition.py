@@ -11,7 +11,9 @@ from typing import Callable
 
 import numpy as np
 
-from mobipi_pipeline.search.pipeline import SearchBudget, SearchRun, make_scorer, random_valid_distances, run_budget
+from mobipi_pipeline.search.pipeline import SearchBudget, SearchRun, make_scorer, random_valid_poses, run_budget
+from mobipi_pipeline.search.plots import pose_distance
+from mobipi_pipeline.sim.tasks import training_base_pose
 from mobipi_pipeline.sim.start_poses import sample_start_pose
 
 
@@ -20,7 +22,7 @@ def search_partition(spec, task: str, splat_dir, occupancy, bank, seeds, budget:
                      on_run: Callable[[SearchRun, dict], None] | None = None) -> list[dict]:
     """One search per seed; writes ``history_seed<K>.npz``, the plots and ``runs.json`` into ``out_dir`` and
     returns the summaries. ``random_baseline`` > 0 adds the median distance of that many random valid poses
-    (``random_valid_median_cm``, ``random_valid_n``) to each summary."""
+    (``random_valid_median_cm``, ``random_valid_median_yaw_deg``, ``random_valid_n``) to each summary."""
     out_dir = Path(out_dir)
     runs = []
     for seed in seeds:
@@ -29,9 +31,11 @@ def search_partition(spec, task: str, splat_dir, occupancy, bank, seeds, budget:
         run = run_budget(scorer, spec, task, seed, budget)
         s = run.summary()
         if random_baseline:
-            rnd = random_valid_distances(scorer, spec, task, random_baseline, seed)
-            s["random_valid_median_cm"] = round(100 * float(np.median(rnd)), 1) if len(rnd) else None
-            s["random_valid_n"] = int(len(rnd))
+            pos, yaw = pose_distance(random_valid_poses(scorer, spec, task, random_baseline, seed),
+                                     training_base_pose(spec, task))
+            s["random_valid_median_cm"] = round(100 * float(np.median(pos)), 1) if len(pos) else None
+            s["random_valid_median_yaw_deg"] = round(float(np.degrees(np.median(yaw))), 1) if len(yaw) else None
+            s["random_valid_n"] = int(len(pos))
         run.save(out_dir)
         if on_run is not None:
             on_run(run, s)

@@ -128,22 +128,26 @@ def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo
     return run
 
 
-def random_valid_distances(scorer: PoseScorer, spec, task: str, n: int, seed: int) -> np.ndarray:
-    """Distances (m) to the training-relative pose of ``n`` random poses that pass the cone and collision
-    checks and see the target: the baseline the search must beat."""
-    from mobipi_pipeline.sim.tasks import training_base_pose
-
+def random_valid_poses(scorer: PoseScorer, spec, task: str, n: int, seed: int) -> np.ndarray:
+    """Up to ``n`` seeded random poses (n, 3) that pass the cone and collision checks and see the target: the
+    baseline the search must beat."""
     rng = np.random.default_rng([int(seed), 0x7A1])
     bounds = pose_bounds(scorer.floor, float(scorer.start[2]))
     lo, hi = bounds[:, 0], bounds[:, 1]
-    goal = training_base_pose(spec, task)
     out = []
     for _ in range(50):
         P = lo + rng.uniform(0, 1, (256, len(bounds))) * (hi - lo)
         P = P[scorer.cheap_codes(P) == 0]
         if len(P):
             r = scorer(P)
-            out.extend(pose_distance(P[r.codes >= 0], goal)[0])
+            out.extend(P[r.codes >= 0])
         if len(out) >= n:
             break
-    return np.asarray(out[:n])
+    return np.asarray(out[:n], float).reshape(-1, len(bounds))
+
+
+def random_valid_distances(scorer: PoseScorer, spec, task: str, n: int, seed: int) -> np.ndarray:
+    """Distances (m) to the training-relative pose of ``random_valid_poses``."""
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    return pose_distance(random_valid_poses(scorer, spec, task, n, seed), training_base_pose(spec, task))[0]

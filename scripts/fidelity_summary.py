@@ -1,0 +1,78 @@
+"""Issue 6's fidelity figure from a device run's search records: per task, the median distance of the chosen pose
+to the training-relative pose over test scenes x seeds (cm, deg), beside the median of the random valid poses'
+per-search medians.
+
+    python scripts/fidelity_summary.py RESULTS_DIR [--out FILE.md]
+
+RESULTS_DIR holds ``search_test-*/search.json`` (``scene_experiment.py --stage search``) or the lake's
+``pose_optimisation_runs/<scene>/<task>/runs.json``; the first found for a (scene, task) is used."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+
+def load_runs(root: Path) -> dict[str, list[dict]]:
+    by_task: dict[str, dict[tuple, dict]] = defaultdict(dict)
+    for f in sorted(root.glob("search_test-*/search.json")):
+        for r in json.loads(f.read_text()):
+            by_task[r["task"]].setdefault((r["scene"], r["seed"]), r)
+    for f in sorted(root.glob("**/pose_optimisation_runs/*/*/runs.json")):
+        scene, task = f.parent.parent.name, f.parent.name
+        for r in json.loads(f.read_text()):
+            by_task[task].setdefault((scene, r["seed"]), {**r, "task": task, "scene": scene})
+    return {t: list(v.values()) for t, v in by_task.items()}
+
+
+def med(rows, key):
+    vals = [r[key] for r in rows if r.get(key) is not None]
+    return (round(float(np.median(vals)), 1) if vals else None), len(vals)
+
+
+def table(by_task: dict[str, list[dict]]) -> str:
+    lines = ["| task | searches (scenes x seeds) | chosen: median cm | chosen: median deg | random valid: median cm "
+             "| random valid: median deg | median best K |", "|---|---|---|---|---|---|---|"]
+    for task, rows in sorted(by_task.items()):
+        scenes = sorted({r["scene"] for r in rows})
+        cm, n = med(rows, "distance_cm")
+        deg, _ = med(rows, "yaw_error_deg")
+        rcm, _ = med(rows, "random_valid_median_cm")
+        rdeg, _ = med(rows, "random_valid_median_yaw_deg")
+        k, _ = med(rows, "best_score")
+        lines.append(f"| {task} | {n} ({len(scenes)} x {n // max(len(scenes), 1)}) | {cm} | {deg} | {rcm} | {rdeg} "
+                     f"| {k} |")
+    lines += ["", "| task | scene | seed | chosen cm | chosen deg | random valid median cm | best K | evals | s |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for task, rows in sorted(by_task.items()):
+        for r in sorted(rows, key=lambda r: (r["scene"], r["seed"])):
+            lines.append(f"| {task} | {r['scene']} | {r['seed']} | {r['distance_cm']} | {r['yaw_error_deg']} "
+                         f"| {r.get('random_valid_median_cm')} | {round(r['best_score'], 3)} | {r['evaluations']} "
+                         f"| {r['seconds']} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("results", type=Path)
+    ap.add_argument("--out", type=Path, default=None)
+    a = ap.parse_args(argv)
+    if not a.results.is_dir():
+        sys.exit(f"results: {a.results} is not a folder")
+    by_task = load_runs(a.results)
+    if not by_task:
+        sys.exit(f"results: no search records under {a.results} (search_test-*/search.json or "
+                 "pose_optimisation_runs/<scene>/<task>/runs.json)")
+    md = table(by_task)
+    print(md)
+    if a.out:
+        a.out.write_text(md)
+
+
+if __name__ == "__main__":
+    main()
