@@ -9,6 +9,7 @@ from mobipi_pipeline.scans.nerfstudio_format import read_scan
 from mobipi_pipeline.scans.occupancy import build_occupancy
 from mobipi_pipeline.scans.scan import capture_scan
 from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+from mobipi_pipeline.sim.observations import eef_in_base
 from mobipi_pipeline.sim.start_poses import sample_start_pose
 from mobipi_pipeline.sim.tasks import training_base_pose
 
@@ -27,8 +28,13 @@ def world(scenes, tmp_path_factory):
 
 
 def test_reaches_a_reachable_goal_within_tolerance(world):
+    """The base reaches the goal, and the arm arrives tucked as a reset at the goal leaves it (the policy starts
+    from there: a drive that moved the arm put every mobile episode outside the demos)."""
     spec, occ, env = world
     goal = training_base_pose(spec, TASK)
+    arm = env.robots[0]._ref_joint_pos_indexes
+    env.reset_episode(0, base_pose=goal)
+    arm_at_reset, eef_at_reset = env.sim.data.qpos[arm].copy(), eef_in_base(env)[:3].copy()
     for ep in range(2):
         start = sample_start_pose(spec, TASK, seed=1, episode=ep)
         plan = plan_path(occ, start, goal)
@@ -40,6 +46,8 @@ def test_reaches_a_reachable_goal_within_tolerance(world):
         assert r.position_error < 0.02 and r.yaw_error < np.radians(1.5), (r.position_error, r.yaw_error)
         assert not r.collided, r.contacts
         assert np.linalg.norm(env.base_pose()[:2] - goal[:2]) < 0.02
+        np.testing.assert_allclose(env.sim.data.qpos[arm], arm_at_reset, atol=0.01)
+        np.testing.assert_allclose(eef_in_base(env)[:3], eef_at_reset, atol=0.005)
 
 
 def test_unreachable_goals_are_reported(world):

@@ -192,6 +192,18 @@ class KitchenTaskEnv(ManipulationEnv):
         self.set_base_pose(pose, forward=False)
         self.sim.forward()
         self._update_indicators()
+        self._clear_arm_goals()
+
+    def _clear_arm_goals(self):
+        """robosuite's controller reset leaves each OSC arm goal in world coordinates, but this arm takes its
+        goals in the base frame, and in base mode the goal is kept as it is ("desired"): the first drive after a
+        reset tore the tucked arm up and out (the gripper 0.65 m higher), so every navigated episode started far
+        outside the demos. Cleared, the next step sets the goal from the achieved pose in the base frame (arm
+        steps alone are unaffected: they always start from the achieved pose)."""
+        robot = self.robots[0]
+        for arm in robot.arms:
+            ctrl = robot.composite_controller.part_controllers[arm]
+            ctrl.goal_pos = ctrl.goal_ori = None
 
     def reset_episode(self, seed: int = 0, base_pose=None):
         """Reset with an episode seed (initial fixture state, stove knob) and an optional base pose."""
