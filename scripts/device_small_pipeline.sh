@@ -92,7 +92,8 @@ if [ -n "${SHORT:-}" ]; then
 fi
 waitdino
 LAKE=$MOBIPI_DATA_LAKE/${NAME:-small}; [ -z "${DEMOS:-}" ] || LAKE=$MOBIPI_DATA_LAKE/${NAME:-small-reduced}
-for b in $ORIG/.banks/*/bank.pt; do
+# the start call's copy: a later call's sync removes the paths that only the first call carried
+for b in $PWD/.banks/*/bank.pt; do
   [ -f "$b" ] || continue; t=$(basename $(dirname $b)); mkdir -p $LAKE/dino_feature_banks/$t; cp $b $LAKE/dino_feature_banks/$t/
   stamp "bank of $t carried"
 done

@@ -68,6 +68,18 @@ def test_every_code_is_produced(setup):
     assert CODE_COLLISION in r2.codes and CODE_NOT_VISIBLE in r2.codes and r2.scores[3] > 0
 
 
+def test_training_pose_passes_the_cheap_checks_on_the_scanned_floor(setup):
+    """As the pipeline scores (floor rectangle = the floor the scan saw, which ends at the counter front): the
+    training-relative pose, 0.20 m in front of the counter in test-1, is inside the cone, free and in the floor."""
+    spec, scorer, start, _ = setup
+    goal = training_base_pose(spec, TASK)
+    facing = np.r_[goal[:2] - 1.5 * np.array([np.cos(goal[2]), np.sin(goal[2])]), goal[2]]
+    sc = PoseScorer(scorer.bank, scorer.renderer, scorer.dino, scorer.occ, facing, spec.targets[TASK],
+                    floor_rect=scorer.occ.floor)
+    assert scorer.occ.floor[3] - goal[1] < 0.5  # the case the old 0.5 m pose margin rejected
+    assert sc.cheap_codes(goal[None])[0] == 0
+
+
 def test_batched_equals_single(setup):
     spec, scorer, start, floor = setup
     goal = training_base_pose(spec, TASK)
