@@ -1,0 +1,102 @@
+"""Fidelity of the pose search on the CPU, with simulator renders in place of the splats: for each test scene
+and seed, the seeded start pose, a scan -> occupancy grid, K(p) on MuJoCo renders of the base cameras, the BO
+search under a budget, and random valid poses; then the fidelity table (``scripts/fidelity_summary.py``).
+A proxy for the GPU figure (splat renders, small budget), for comparing score settings where no GPU is.
+
+    python scripts/fidelity_sim.py --bank FILE.pt --task close_drawer --scenes test-0 test-1 --seeds 2 \
+        [--budget 64 4 5 3] [--floor-margin M] [--render-size 112] [--out FILE.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from fidelity_summary import table  # noqa: E402
+
+
+def main(argv=None):
+    from mobipi_pipeline.errors import InputError
+    from mobipi_pipeline.features.bank import FeatureBank
+    from mobipi_pipeline.features.dense import DenseDino
+    from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.scans.nerfstudio_format import read_scan
+    from mobipi_pipeline.scans.occupancy import build_occupancy
+    from mobipi_pipeline.scans.scan import capture_scan
+    from mobipi_pipeline.scene_registry import load_scene
+    from mobipi_pipeline.score.kscore import PoseScorer, ScoreConfig
+    from mobipi_pipeline.score.renderers import SimRenderer
+    from mobipi_pipeline.search.pipeline import SearchBudget, random_valid_poses, run_budget
+    from mobipi_pipeline.search.plots import pose_distance
+    from mobipi_pipeline.seeds import search_seeds
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+    from mobipi_pipeline.sim.start_poses import sample_start_pose
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bank", type=Path, required=True)
+    ap.add_argument("--task", required=True)
+    ap.add_argument("--scenes", nargs="+", default=[f"test-{i}" for i in range(5)])
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--budget", type=int, nargs="+", default=[64, 4, 5, 3], help="init iterations batch [refine]")
+    ap.add_argument("--floor-margin", type=float, default=None, help="override ScoreConfig.floor_margin")
+    ap.add_argument("--render-size", type=int, default=112)
+    ap.add_argument("--random", type=int, default=100, help="random valid poses per search")
+    ap.add_argument("--out", type=Path, default=None)
+    a = ap.parse_args(argv)
+    if not a.bank.is_file():
+        sys.exit(f"--bank: {a.bank} is not a file")
+    if not 3 <= len(a.budget) <= 4:
+        sys.exit(f"--budget: expected init iterations batch [refine], got {a.budget}")
+    try:
+        bank = FeatureBank.load(a.bank)
+    except Exception as e:  # a file that is not a bank
+        sys.exit(f"--bank: {a.bank} is not a feature bank ({e})")
+    if bank.task != a.task:
+        sys.exit(f"--bank: {a.bank} is a {bank.task!r} bank, not {a.task!r}")
+    cfg = ScoreConfig() if a.floor_margin is None else dataclasses.replace(ScoreConfig(), floor_margin=a.floor_margin)
+    budget = SearchBudget(*a.budget, feasible_init=True)
+    dino = DenseDino(load_dinov2())
+    rows = []
+    for key in a.scenes:
+        try:
+            spec = load_scene(key)
+        except InputError as e:
+            sys.exit(f"--scenes: {e}")
+        with tempfile.TemporaryDirectory() as d:
+            capture_scan(spec, Path(d) / "scan", positions=40, size=96, seed=0)
+            occ = build_occupancy(read_scan(Path(d) / "scan"))
+        env = KitchenTaskEnv(spec, a.task, camera_names=[])
+        env.reset_episode(0)
+        renderer = SimRenderer(env, size=a.render_size)
+        goal = training_base_pose(spec, a.task)
+        for seed in search_seeds(a.task, key, a.seeds):
+            t = time.perf_counter()
+            start = sample_start_pose(spec, a.task, seed=seed, episode=0)
+            scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], config=cfg,
+                                floor_rect=occ.floor)
+            s = run_budget(scorer, spec, a.task, seed, budget, plots=False).summary()
+            pos, yaw = pose_distance(random_valid_poses(scorer, spec, a.task, a.random, seed), goal)
+            s.update(random_valid_median_cm=round(100 * float(np.median(pos)), 1) if len(pos) else None,
+                     random_valid_median_yaw_deg=round(float(np.degrees(np.median(yaw))), 1) if len(yaw) else None,
+                     training_pose_code=int(scorer.cheap_codes(goal[None])[0]))
+            rows.append(s)
+            print(f"{a.task} {key} seed {seed}: {s['distance_cm']} cm, {s['yaw_error_deg']} deg (random valid "
+                  f"{s['random_valid_median_cm']} cm), training pose code {s['training_pose_code']}, "
+                  f"{time.perf_counter() - t:.0f} s", flush=True)
+        env.close()
+    md = table({a.task: rows})
+    print(md)
+    if a.out:
+        a.out.write_text(md)
+
+
+if __name__ == "__main__":
+    main()
