@@ -16,8 +16,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fidelity_summary import table  # noqa: E402
 
@@ -33,8 +31,7 @@ def main(argv=None):
     from mobipi_pipeline.scene_registry import load_scene
     from mobipi_pipeline.score.kscore import PoseScorer, ScoreConfig
     from mobipi_pipeline.score.renderers import SimRenderer
-    from mobipi_pipeline.search.pipeline import SearchBudget, random_valid_poses, run_budget
-    from mobipi_pipeline.search.plots import pose_distance
+    from mobipi_pipeline.search.pipeline import SearchBudget, random_valid_summary, run_budget
     from mobipi_pipeline.seeds import search_seeds
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
     from mobipi_pipeline.sim.start_poses import sample_start_pose
@@ -83,9 +80,7 @@ def main(argv=None):
             scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], config=cfg,
                                 floor_rect=occ.floor)
             s = run_budget(scorer, spec, a.task, seed, budget, plots=False).summary()
-            pos, yaw = pose_distance(random_valid_poses(scorer, spec, a.task, a.random, seed), goal)
-            s.update(random_valid_median_cm=round(100 * float(np.median(pos)), 1) if len(pos) else None,
-                     random_valid_median_yaw_deg=round(float(np.degrees(np.median(yaw))), 1) if len(yaw) else None,
+            s.update(random_valid_summary(scorer, spec, a.task, a.random, seed),
                      training_pose_code=int(scorer.cheap_codes(goal[None])[0]))
             rows.append(s)
             print(f"{a.task} {key} seed {seed}: {s['distance_cm']} cm, {s['yaw_error_deg']} deg (random valid "

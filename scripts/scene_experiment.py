@@ -99,7 +99,8 @@ def search(lake, profile, task, key, seeds, dino, out: Path):
 
     def show(run, s):
         print(f"{task} {key} seed {run.seed}: K {s['best_score']:.3f}, {s['distance_cm']} cm, {s['yaw_error_deg']} deg "
-              f"(random valid median {s['random_valid_median_cm']} cm, {s['random_valid_median_yaw_deg']} deg), {s['evaluations']} evals, {s['seconds']} s",
+              f"(random valid median {s['random_valid_median_cm']} cm, {s['random_valid_median_yaw_deg']} deg), "
+              f"{s['evaluations']} evals, {s['seconds']} s",
               flush=True)
 
     occ, _, splat_dir = _scene_inputs(lake, key)

@@ -136,7 +136,8 @@ def test_search_lands_closer_than_random_valid_poses(setup):
 
 def test_search_run_summary_and_plots(setup, tmp_path):
     """The run wrapper: summary, history and the three plots (PNG)."""
-    from mobipi_pipeline.search.pipeline import random_valid_distances, random_valid_poses, run_search
+    from mobipi_pipeline.search.pipeline import (random_valid_distances, random_valid_poses, random_valid_summary,
+                                                 run_search)
 
     spec, scorer, start, floor = setup
     run = run_search(scorer, spec, TASK, seed=3, n_init=24, iterations=2, batch=3)
@@ -152,3 +153,7 @@ def test_search_run_summary_and_plots(setup, tmp_path):
     poses = random_valid_poses(scorer, spec, TASK, n=10, seed=0)  # the baseline's poses: valid, seeded
     assert poses.shape == (10, 3) and (scorer(poses).codes >= 0).all()
     np.testing.assert_allclose(np.linalg.norm(poses[:, :2] - run.training_pose[:2], axis=1), rand)
+    base = random_valid_summary(scorer, spec, TASK, n=10, seed=0)  # what the search partitions record beside it
+    assert base["random_valid_n"] == 10 and base["random_valid_median_cm"] == round(100 * float(np.median(rand)), 1)
+    yaw = np.abs((poses[:, 2] - run.training_pose[2] + np.pi) % (2 * np.pi) - np.pi)
+    assert base["random_valid_median_yaw_deg"] == round(float(np.degrees(np.median(yaw))), 1)

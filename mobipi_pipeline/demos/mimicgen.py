@@ -268,10 +268,8 @@ def _navigate_recorded(env, spec, task, seed, attempt, occupancy_npz, states, ac
     start = sample_start_pose(spec, task, seed=int(seed), episode=int(attempt))
     env.set_base_pose(start)
     states[0] = env.sim.get_state().flatten()
-    recorded = [0]
 
     def record(full):
-        recorded[0] += 1
         actions.append(np.r_[np.zeros(7), env.base_part(full)].astype(np.float32))
         targets.append(eef_pose_world(env))
         eefs.append(eef_pose_world(env))
@@ -281,7 +279,7 @@ def _navigate_recorded(env, spec, task, seed, attempt, occupancy_npz, states, ac
     if nav.unreachable:
         return {"unreachable": True, "start": start, "steps": 0, "position_error": float("nan")}
     r = nav.drive
-    return {"unreachable": False, "start": start, "steps": recorded[0], "position_error": r.position_error,
+    return {"unreachable": False, "start": start, "steps": r.steps + 5, "position_error": r.position_error,
             "collided": r.collided}
 
 

@@ -9,11 +9,7 @@ import json
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
-from mobipi_pipeline.search.pipeline import SearchBudget, SearchRun, make_scorer, random_valid_poses, run_budget
-from mobipi_pipeline.search.plots import pose_distance
-from mobipi_pipeline.sim.tasks import training_base_pose
+from mobipi_pipeline.search.pipeline import SearchBudget, SearchRun, make_scorer, random_valid_summary, run_budget
 from mobipi_pipeline.sim.start_poses import sample_start_pose
 
 
@@ -31,11 +27,7 @@ def search_partition(spec, task: str, splat_dir, occupancy, bank, seeds, budget:
         run = run_budget(scorer, spec, task, seed, budget)
         s = run.summary()
         if random_baseline:
-            pos, yaw = pose_distance(random_valid_poses(scorer, spec, task, random_baseline, seed),
-                                     training_base_pose(spec, task))
-            s["random_valid_median_cm"] = round(100 * float(np.median(pos)), 1) if len(pos) else None
-            s["random_valid_median_yaw_deg"] = round(float(np.degrees(np.median(yaw))), 1) if len(yaw) else None
-            s["random_valid_n"] = int(len(pos))
+            s.update(random_valid_summary(scorer, spec, task, random_baseline, seed))
         run.save(out_dir)
         if on_run is not None:
             on_run(run, s)

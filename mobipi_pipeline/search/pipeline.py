@@ -146,6 +146,17 @@ def random_valid_poses(scorer: PoseScorer, spec, task: str, n: int, seed: int) -
     return np.asarray(out[:n], float).reshape(-1, len(bounds))
 
 
+def random_valid_summary(scorer: PoseScorer, spec, task: str, n: int, seed: int) -> dict:
+    """The baseline beside a search's summary: median position (cm) and yaw (deg) error of
+    ``random_valid_poses`` to the training-relative pose, and how many there were."""
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    pos, yaw = pose_distance(random_valid_poses(scorer, spec, task, n, seed), training_base_pose(spec, task))
+    return {"random_valid_median_cm": round(100 * float(np.median(pos)), 1) if len(pos) else None,
+            "random_valid_median_yaw_deg": round(float(np.degrees(np.median(yaw))), 1) if len(yaw) else None,
+            "random_valid_n": int(len(pos))}
+
+
 def random_valid_distances(scorer: PoseScorer, spec, task: str, n: int, seed: int) -> np.ndarray:
     """Distances (m) to the training-relative pose of ``random_valid_poses``."""
     from mobipi_pipeline.sim.tasks import training_base_pose
