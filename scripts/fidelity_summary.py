@@ -37,7 +37,8 @@ def med(rows, key):
 
 def table(by_task: dict[str, list[dict]]) -> str:
     lines = ["| task | searches (scenes x seeds) | chosen: median cm | chosen: median deg | random valid: median cm "
-             "| random valid: median deg | median best K |", "|---|---|---|---|---|---|---|"]
+             "| random valid: median deg | median best K | best K below K(training pose) |",
+             "|---|---|---|---|---|---|---|---|"]
     for task, rows in sorted(by_task.items()):
         scenes = sorted({r["scene"] for r in rows})
         cm, n = med(rows, "distance_cm")
@@ -45,16 +46,28 @@ def table(by_task: dict[str, list[dict]]) -> str:
         rcm, _ = med(rows, "random_valid_median_cm")
         rdeg, _ = med(rows, "random_valid_median_yaw_deg")
         k, _ = med(rows, "best_score")
+        known = [r for r in rows if r.get("training_pose_score") is not None]
+        below = sum(r["best_score"] < r["training_pose_score"] for r in known)
         lines.append(f"| {task} | {n} ({len(scenes)} x {n // max(len(scenes), 1)}) | {cm} | {deg} | {rcm} | {rdeg} "
-                     f"| {k} |")
-    lines += ["", "| task | scene | seed | chosen cm | chosen deg | random valid median cm | best K | evals | s |",
-              "|---|---|---|---|---|---|---|---|---|"]
+                     f"| {k} | {f'{below} of {len(known)}' if known else '—'} |")
+    lines += ["", "A search whose best K is below K at the training pose missed a better pose (the search's shortfall);",
+              "one at or above it found the score's optimum elsewhere (the score's shortfall).", "",
+              "| task | scene | seed | chosen cm | chosen deg | random valid median cm | best K | K(training pose) "
+              "| evals | s |", "|---|---|---|---|---|---|---|---|---|---|"]
     for task, rows in sorted(by_task.items()):
         for r in sorted(rows, key=lambda r: (r["scene"], r["seed"])):
             lines.append(f"| {task} | {r['scene']} | {r['seed']} | {r['distance_cm']} | {r['yaw_error_deg']} "
-                         f"| {r.get('random_valid_median_cm')} | {round(r['best_score'], 3)} | {r['evaluations']} "
+                         f"| {r.get('random_valid_median_cm')} | {round(r['best_score'], 3)} "
+                         f"| {_train_k(r)} | {r['evaluations']} "
                          f"| {r['seconds']} |")
     return "\n".join(lines) + "\n"
+
+
+def _train_k(r: dict) -> str:
+    """K at the training-relative pose, or the code that rejected it (older records: '—')."""
+    if r.get("training_pose_score") is None:
+        return "—"
+    return f"{r['training_pose_score']:.3f}" if not r.get("training_pose_code") else f"code {r['training_pose_code']}"
 
 
 def main(argv=None):

@@ -148,6 +148,8 @@ def test_search_run_summary_and_plots(setup, tmp_path):
     assert s["evaluations"] == 30 and s["best_score"] == run.result.best_score > 0 and len(s["chosen_pose"]) == 3
     assert sum(s["codes"].values()) == int((run.result.codes < 0).sum())
     assert abs(s["distance_cm"] - 100 * np.linalg.norm(run.result.best_pose[:2] - run.training_pose[:2])) < 0.06
+    at_train = scorer(run.training_pose[None])  # the diagnostic beside the choice: K at the training pose
+    assert s["training_pose_code"] == 0 and s["training_pose_score"] == round(float(at_train.scores[0]), 4) > 0
     rand = random_valid_distances(scorer, spec, TASK, n=10, seed=0)
     assert len(rand) == 10 and (rand > 0).all()
     poses = random_valid_poses(scorer, spec, TASK, n=10, seed=0)  # the baseline's poses: valid, seeded

@@ -55,6 +55,8 @@ class SearchRun:
     training_pose: np.ndarray
     result: SearchResult
     plots: dict[str, bytes] = field(default_factory=dict)
+    training_score: float | None = None  # K(p) at the training-relative pose (not counted as an evaluation)
+    training_code: int | None = None     # its rejection code (0 = passed every check)
 
     @property
     def distance(self) -> tuple[float, float]:
@@ -78,7 +80,11 @@ class SearchRun:
                 "evaluations": int(len(r.scores)), "seconds": round(r.seconds, 2),
                 "start_pose": [round(float(v), 4) for v in self.start_pose],
                 "training_pose": [round(float(v), 4) for v in self.training_pose],
-                "codes": {str(c): int((r.codes == c).sum()) for c in (-3, -2, -1)}}
+                "codes": {str(c): int((r.codes == c).sum()) for c in (-3, -2, -1)},
+                # a miss with best_score >= training_score is the score's (its optimum lies elsewhere); one below
+                # it is the search's (a better pose was there to find)
+                "training_pose_score": None if self.training_score is None else round(self.training_score, 4),
+                "training_pose_code": self.training_code}
 
 
 def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=None, render_size: int = 224,
@@ -117,7 +123,11 @@ def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo
         res = random_search(scorer, bounds, budget, seed)
     else:
         res = cma_search(scorer, bounds, budget, seed)
-    run = SearchRun(task, spec.key, int(seed), start, training_base_pose(spec, task), res)
+    train = training_base_pose(spec, task)
+    at_train = scorer(train[None])
+    code = float(at_train.codes[0])
+    run = SearchRun(task, spec.key, int(seed), start, train, res, training_score=float(at_train.scores[0]),
+                    training_code=int(code) if code < 0 else 0)
     if plots:
         run.plots = {
             "topdown": topdown_map(scorer.occ, res.poses, res.codes, run.training_pose, start, res.best_pose,
