@@ -35,7 +35,6 @@ def main(argv=None):
     from mobipi_pipeline.seeds import search_seeds
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
     from mobipi_pipeline.sim.start_poses import sample_start_pose
-    from mobipi_pipeline.sim.tasks import training_base_pose
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--bank", type=Path, required=True)
@@ -73,19 +72,18 @@ def main(argv=None):
         env = KitchenTaskEnv(spec, a.task, camera_names=[])
         env.reset_episode(0)
         renderer = SimRenderer(env, size=a.render_size)
-        goal = training_base_pose(spec, a.task)
         for seed in search_seeds(a.task, key, a.seeds):
             t = time.perf_counter()
             start = sample_start_pose(spec, a.task, seed=seed, episode=0)
             scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], config=cfg,
                                 floor_rect=occ.floor)
             s = run_budget(scorer, spec, a.task, seed, budget, plots=False).summary()
-            s.update(random_valid_summary(scorer, spec, a.task, a.random, seed),
-                     training_pose_code=int(scorer.cheap_codes(goal[None])[0]))
+            s.update(random_valid_summary(scorer, spec, a.task, a.random, seed))
             rows.append(s)
-            print(f"{a.task} {key} seed {seed}: {s['distance_cm']} cm, {s['yaw_error_deg']} deg (random valid "
-                  f"{s['random_valid_median_cm']} cm), training pose code {s['training_pose_code']}, "
-                  f"{time.perf_counter() - t:.0f} s", flush=True)
+            print(f"{a.task} {key} seed {seed}: {s['distance_cm']} cm, {s['yaw_error_deg']} deg, best K "
+                  f"{s['best_score']:.3f} (random valid {s['random_valid_median_cm']} cm); at the training pose "
+                  f"K {s['training_pose_score']}, code {s['training_pose_code']}; {time.perf_counter() - t:.0f} s",
+                  flush=True)
         env.close()
     md = table({a.task: rows})
     print(md)
