@@ -35,6 +35,8 @@ def main() -> None:
     ap.add_argument("--scan-size", type=int, default=128)
     ap.add_argument("--bank", type=int, default=300)
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 512])
+    ap.add_argument("--render-sizes", type=int, nargs="+", default=[224],
+                    help="splat render sides to time (DINO still reads 224^2); whole searches use the first")
     ap.add_argument("--profile", default="smoke", help="profile whose search budget is timed")
     ap.add_argument("--paper", action="store_true", help="also time one paper-budget search (2,500 + 100 x 5)")
     ap.add_argument("--bo-only", action="store_true", help="time the BO loop alone with a closed-form score")
@@ -81,35 +83,40 @@ def main() -> None:
     dino = DenseDino(load_dinov2())
     frames = {f"{c}_image": np.repeat(v[c].rgb[None], a.bank, 0) for c in ("agentview_left", "agentview_right")}
     bank = build_bank(frames, dino, a.task, "bench", dim=128)
-    renderer = SplatRenderer(params, scan.label_names, size=224)
     start = sample_start_pose(spec, a.task, seed=0, episode=0)
-    scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], floor_rect=occ.floor)
     goal = training_base_pose(spec, a.task)
-    rng = np.random.default_rng(0)
 
     def sync():
         if gpu:
             torch.cuda.synchronize()
 
-    print(f"\nK(p) evaluations/s (render 224^2 x 2 cameras, bank {a.bank} x 2 cameras, backend {renderer.device}),")
-    print("every pose passing the cheap checks (so every one is rendered; the DINO share is the visible one):")
-    near = goal + rng.normal(0, [0.3, 0.3, 0.3], size=(16 * max(a.batches), 3))
-    near = near[scorer.cheap_codes(near) == 0]
-    for b in a.batches:
-        poses = near[np.arange(b) % len(near)]
-        scorer(poses[: min(b, 4)])
-        sync()
-        reps = max(1, min(20, 2048 // b)) if gpu else max(1, min(3, 64 // b))
-        t = time.perf_counter()
-        seen = 0
-        for _ in range(reps):
-            r = scorer(poses)
-            seen += int((r.codes >= 0).sum())
-        sync()
-        dt = time.perf_counter() - t
-        print(f"  batch {b:4d}: {reps * b / dt:10.1f} evaluations/s ({seen / (reps * b):.0%} visible, DINO-scored)")
-    split = max(a.batches) if gpu else min(max(a.batches), 64)  # the CPU rasteriser takes ~0.4 s a pose
-    stage_split(scorer, near[np.arange(split) % len(near)], sync, gpu)
+    scorers = []
+    for size in a.render_sizes:
+        renderer = SplatRenderer(params, scan.label_names, size=size)
+        scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], floor_rect=occ.floor)
+        scorers.append(scorer)
+        rng = np.random.default_rng(0)  # the same poses for every size
+        print(f"\nK(p) evaluations/s (render {size}^2 x 2 cameras, bank {a.bank} x 2 cameras, backend "
+              f"{renderer.device}),")
+        print("every pose passing the cheap checks (so every one is rendered; the DINO share is the visible one):")
+        near = goal + rng.normal(0, [0.3, 0.3, 0.3], size=(16 * max(a.batches), 3))
+        near = near[scorer.cheap_codes(near) == 0]
+        for b in a.batches:
+            poses = near[np.arange(b) % len(near)]
+            scorer(poses[: min(b, 4)])
+            sync()
+            reps = max(1, min(20, 2048 // b)) if gpu else max(1, min(3, 64 // b))
+            t = time.perf_counter()
+            seen = 0
+            for _ in range(reps):
+                r = scorer(poses)
+                seen += int((r.codes >= 0).sum())
+            sync()
+            dt = time.perf_counter() - t
+            print(f"  batch {b:4d}: {reps * b / dt:10.1f} evaluations/s ({seen / (reps * b):.0%} visible, DINO-scored)")
+        split = max(a.batches) if gpu else min(max(a.batches), 64)  # the CPU rasteriser takes ~0.4 s a pose
+        stage_split(scorer, near[np.arange(split) % len(near)], sync, gpu)
+    scorer = scorers[0]
     prof = get_profile(a.profile)
     budgets = [(f"{prof.name} profile", prof.search_init, prof.search_iterations, prof.search_batch)]
     if a.paper:
