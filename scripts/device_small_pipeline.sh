@@ -78,8 +78,10 @@ search_speed() {  # issue 6's speed benchmarks
   stamp "BO speed done"
 }
 # BENCH=1, the shortest lease: the benchmarks of issues 4 and 6 alone, one after the other on the GPU
+# (NOPOLSPEED=1: issue 6's alone)
 if [ -n "${BENCH:-}" ]; then
-  policy_speed " (alone on the GPU)"; waitgs; waitdino; search_speed; touch /tmp/pipeline.done; exit 0
+  [ -n "${NOPOLSPEED:-}" ] || policy_speed " (alone on the GPU)"
+  waitgs; waitdino; search_speed; touch /tmp/pipeline.done; exit 0
 fi
 while pgrep -f "stage demos" > /dev/null; do sleep 5; done
 stamp "demos done"
