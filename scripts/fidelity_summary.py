@@ -30,9 +30,9 @@ def load_runs(root: Path) -> dict[str, list[dict]]:
     return {t: list(v.values()) for t, v in by_task.items()}
 
 
-def med(rows, key):
+def med(rows, key, digits: int = 1):
     vals = [r[key] for r in rows if r.get(key) is not None]
-    return (round(float(np.median(vals)), 1) if vals else None), len(vals)
+    return (round(float(np.median(vals)), digits) if vals else None), len(vals)
 
 
 def table(by_task: dict[str, list[dict]]) -> str:
@@ -45,7 +45,7 @@ def table(by_task: dict[str, list[dict]]) -> str:
         deg, _ = med(rows, "yaw_error_deg")
         rcm, _ = med(rows, "random_valid_median_cm")
         rdeg, _ = med(rows, "random_valid_median_yaw_deg")
-        k, _ = med(rows, "best_score")
+        k, _ = med(rows, "best_score", 3)
         known = [r for r in rows if r.get("training_pose_score") is not None]
         below = sum(r["best_score"] < r["training_pose_score"] for r in known)
         lines.append(f"| {task} | {n} ({len(scenes)} x {n // max(len(scenes), 1)}) | {cm} | {deg} | {rcm} | {rdeg} "

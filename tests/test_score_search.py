@@ -78,6 +78,13 @@ def test_training_pose_passes_the_cheap_checks_on_the_scanned_floor(setup):
                     floor_rect=scorer.occ.floor)
     assert scorer.occ.floor[3] - goal[1] < 0.5  # the case the old 0.5 m pose margin rejected
     assert sc.cheap_codes(goal[None])[0] == 0
+    # every task's training pose is collision-free on the grid; with the arm band from 1.0 m the microwave
+    # tasks' were not (the microwave's top, under the tucked gripper, counted as an arm obstacle)
+    from mobipi_pipeline.sim.tasks import TASKS
+
+    poses = np.stack([training_base_pose(spec, t) for t in TASKS])
+    free = scorer.occ.is_free(poses[:, 0], poses[:, 1], poses[:, 2], margin=scorer.cfg.collision_margin)
+    assert free.all(), dict(zip(TASKS, free))
 
 
 def test_batched_equals_single(setup):

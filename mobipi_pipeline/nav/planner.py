@@ -83,7 +83,7 @@ def _shortcut(occ, pts, yaw, margin):
 def plan_path(occ, start, goal, margin: float = -0.05, cell: float = 0.05) -> Plan:
     """A collision-free plan from ``start`` to ``goal`` (x, y, yaw) on the occupancy grid, or ``Unreachable``."""
     start, goal = np.asarray(start, float)[:3], np.asarray(goal, float)[:3]
-    # The final straight approach checks the base box only: the grid's arm box (tucked arm, 1.0-1.6 m band) is
+    # The final straight approach checks the base box only: the grid's arm box (tucked arm, ARM_Z_MIN-1.6 m) is
     # conservative next to countertop appliances, and the simulator records any real contact anyway.
     if not occ.is_free(goal[0], goal[1], goal[2], margin=margin, arm=False):
         raise Unreachable(f"goal pose {np.round(goal, 3).tolist()} collides on the occupancy grid")

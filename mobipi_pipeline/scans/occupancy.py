@@ -2,8 +2,8 @@
 
 Obstacles are points between 0.05 m and 1.0 m above the floor (the reference's collision band) for the base
 box; the tucked arm, which reaches ahead of the base above counter height, is checked against a second grid of
-points between 1.0 m and 1.6 m (walls, tall appliances). The floor's extent is the rectangle covered by floor
-points. ``is_free(x, y, yaw)`` takes arrays.
+points between ``ARM_Z_MIN`` (1.245 m, just under the tucked gripper) and 1.6 m (walls, wall cabinets, tall
+appliances). The floor's extent is the rectangle covered by floor points. ``is_free(x, y, yaw)`` takes arrays.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 
 from mobipi_pipeline.scans.nerfstudio_format import Scan
 from mobipi_pipeline.scans.pointcloud import backproject
-from mobipi_pipeline.sim.footprint import ARM_FRONT, FOOTPRINT_HALF, FOOTPRINT_OFFSET
+from mobipi_pipeline.sim.footprint import ARM_FRONT, ARM_Z_MIN, FOOTPRINT_HALF, FOOTPRINT_OFFSET
 
 Z_MIN, Z_MAX = 0.05, 1.0
 ARM_Z_MAX = 1.6
@@ -30,7 +30,7 @@ class OccupancyGrid:
     origin: np.ndarray         # world xy of cell (0, 0)'s corner
     resolution: float
     floor: np.ndarray          # [xmin, ymin, xmax, ymax] of the floor
-    occupied_high: np.ndarray  # (H, W) bool: obstacles 1.0-1.6 m (for the arm)
+    occupied_high: np.ndarray  # (H, W) bool: obstacles ARM_Z_MIN-1.6 m (for the arm)
 
     def to_npz(self, path: Path) -> None:
         np.savez_compressed(path, occupied=self.occupied, occupied_high=self.occupied_high, origin=self.origin,
@@ -48,7 +48,7 @@ class OccupancyGrid:
 
     def is_free(self, x, y, yaw, margin: float = 0.0, floor_margin: float = 0.0, arm: bool = True) -> np.ndarray:
         """Vectorised footprint check: arrays x, y, yaw (broadcast) -> bool array. ``arm=False`` checks the
-        base box only (not the tucked arm's box in the 1.0-1.6 m band)."""
+        base box only (not the tucked arm's box in the ARM_Z_MIN-1.6 m band)."""
         x, y, yaw = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float), np.asarray(yaw, float))
         shape = x.shape
         x, y, yaw = x.reshape(-1), y.reshape(-1), yaw.reshape(-1)
@@ -108,7 +108,8 @@ def scan_points(scan: Scan, stride: int = 1) -> np.ndarray:
     return np.concatenate(pts)
 
 
-def build_occupancy(scan: Scan, resolution: float = 0.025, z_min: float = Z_MIN, z_max: float = Z_MAX) -> OccupancyGrid:
+def build_occupancy(scan: Scan, resolution: float = 0.025, z_min: float = Z_MIN, z_max: float = Z_MAX,
+                    arm_z_min: float = ARM_Z_MIN) -> OccupancyGrid:
     pts = scan_points(scan)
     floor_pts = pts[np.abs(pts[:, 2]) < 0.02]
     if len(floor_pts) < 100:
@@ -118,7 +119,7 @@ def build_occupancy(scan: Scan, resolution: float = 0.025, z_min: float = Z_MIN,
     origin = lo - 0.25
     shape = np.ceil((hi + 0.25 - origin) / resolution).astype(int)
     grids = []
-    for a, b in ((z_min, z_max), (z_max, ARM_Z_MAX)):
+    for a, b in ((z_min, z_max), (arm_z_min, ARM_Z_MAX)):
         occ = np.zeros((shape[1], shape[0]), bool)
         obs = pts[(pts[:, 2] >= a) & (pts[:, 2] <= b)]
         ij = np.floor((obs[:, :2] - origin) / resolution).astype(np.int64)

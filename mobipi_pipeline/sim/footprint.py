@@ -19,6 +19,10 @@ FOOTPRINT_HALF = (0.35, 0.25)
 # The tucked arm reaches ARM_FRONT ahead of the base point (above counter height): the floor check uses the
 # footprint stretched to it, so the arm never ends up in a wall.
 ARM_FRONT = 0.45
+# The tucked arm's lowest collision geom ahead of the base box (the gripper fingers, 1.266 m above the floor at
+# every reset) less 2 cm: what stands lower there (a countertop microwave's top at 1.19-1.22 m) passes under
+# it. tests/test_occupancy.py checks both figures against the MuJoCo model.
+ARM_Z_MIN = 1.245
 BASE_KINDS = ("counter", "door_cabinet", "drawer_cabinet", "sink", "stove")
 COUNTER_OVERHANG = 0.03
 DOOR_THICKNESS = 0.02
