@@ -61,7 +61,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
                                     "batch": budget.batch, "refine": budget.refine,
                                     "feasible_init": budget.feasible_init, "method": run.result.method})
                     mlf.log_metrics({k: s[k] for k in ("best_score", "distance_cm", "yaw_error_deg", "evaluations",
-                                                       "seconds")})
+                                                       "seconds", "training_pose_score") if s.get(k) is not None})
                     for name in run.plots:
                         mlf.log_artifact(str(tmp / f"{name}_seed{seed}.png"))
 
@@ -76,6 +76,9 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
         "median_distance_cm": float(np.median([r["distance_cm"] for r in runs])),
         "median_yaw_error_deg": float(np.median([r["yaw_error_deg"] for r in runs])),
         "best_score": float(max(r["best_score"] for r in runs)),
+        # K at the training-relative pose per seed (0 where the seed's view cone or K_col rejects it): a best
+        # score at or above it means the score's optimum, not the search, kept the choice from that pose
+        "training_pose_scores": dg.MetadataValue.json({str(r["seed"]): r["training_pose_score"] for r in runs}),
         "evaluations": int(sum(r["evaluations"] for r in runs)),
         "wall_seconds": float(round(sum(r["seconds"] for r in runs), 2)), "mlflow_run": url,
         "plots": md_images({f"top-down map (seed {first})": (out / f"topdown_seed{first}.png").read_bytes(),
