@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -25,9 +24,7 @@ def main(argv=None):
     from mobipi_pipeline.features.bank import FeatureBank
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
-    from mobipi_pipeline.scans.nerfstudio_format import read_scan
-    from mobipi_pipeline.scans.occupancy import build_occupancy
-    from mobipi_pipeline.scans.scan import capture_scan
+    from mobipi_pipeline.scans.quick_occupancy import quick_occupancy
     from mobipi_pipeline.scene_registry import load_scene
     from mobipi_pipeline.score.kscore import PoseScorer, ScoreConfig
     from mobipi_pipeline.score.renderers import SimRenderer
@@ -66,9 +63,7 @@ def main(argv=None):
             spec = load_scene(key)
         except InputError as e:
             sys.exit(f"--scenes: {e}")
-        with tempfile.TemporaryDirectory() as d:
-            capture_scan(spec, Path(d) / "scan", positions=40, size=96, seed=0)
-            occ = build_occupancy(read_scan(Path(d) / "scan"))
+        occ = quick_occupancy(spec)[0]
         env = KitchenTaskEnv(spec, a.task, camera_names=[])
         env.reset_episode(0)
         renderer = SimRenderer(env, size=a.render_size)

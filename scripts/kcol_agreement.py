@@ -5,7 +5,7 @@ whether every task's training-relative pose passes K_col (as the scorer checks i
     MUJOCO_GL=egl .venv/bin/python scripts/kcol_agreement.py [--scenes train-0 test-0 ...] \
         [--arm-z-min 1.0 1.245] [--poses 600] [--out FILE.md]
 
-Each scene is scanned as ``scripts/fidelity_sim.py`` scans it (40 positions, 96^2), with the fixtures in their
+Each scene is scanned as ``scripts/fidelity_sim.py`` scans it (``quick_occupancy``: 40 positions, 96^2), with the fixtures in their
 scanned (closed) state; the ground truth is ``KitchenTaskEnv.base_pose_collides`` at the reset arm pose.
 """
 
@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -24,9 +23,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 def main(argv=None) -> None:
     from mobipi_pipeline.errors import InputError
-    from mobipi_pipeline.scans.nerfstudio_format import read_scan
-    from mobipi_pipeline.scans.occupancy import build_occupancy
-    from mobipi_pipeline.scans.scan import capture_scan
+    from mobipi_pipeline.scans.quick_occupancy import quick_occupancy
     from mobipi_pipeline.scene_registry import load_scene
     from mobipi_pipeline.score.kscore import ScoreConfig
     from mobipi_pipeline.sim.footprint import ARM_Z_MIN, inside_floor
@@ -52,10 +49,7 @@ def main(argv=None) -> None:
             spec = load_scene(key)
         except InputError as e:
             sys.exit(f"--scenes: {e}")
-        with tempfile.TemporaryDirectory() as d:
-            capture_scan(spec, Path(d) / "scan", positions=40, size=96, seed=0)
-            scan = read_scan(Path(d) / "scan")
-            grids = {b: build_occupancy(scan, arm_z_min=b) for b in bands}
+        grids = dict(zip(bands, quick_occupancy(spec, arm_z_mins=tuple(bands))))
         env = KitchenTaskEnv(spec, "close_door", camera_names=[], has_offscreen_renderer=False)
         env.reset_episode(0)
         env.set_fixture_state({j.name: j.closed for f in spec.fixtures for j in f.joints})  # the scanned state

@@ -59,3 +59,12 @@ def test_arm_band_lies_under_the_tucked_arm(scenes):
         assert len(low) >= 4, (key, low)  # the fingers, hand and wrist links
         assert ARM_Z_MIN + 0.015 <= min(low) <= ARM_Z_MIN + 0.05, (key, min(low))  # under the arm, and close
         assert max(reach) <= ARM_FRONT, (key, max(reach))
+
+
+def test_quick_occupancy_one_scan_several_arm_bands(scenes):
+    """One throw-away scan, one grid per arm band: the base band is the same, a lower arm band flags more."""
+    from mobipi_pipeline.scans.quick_occupancy import quick_occupancy
+
+    low, high = quick_occupancy(scenes("test-0"), positions=12, size=64, arm_z_mins=(1.0, 1.245))
+    np.testing.assert_array_equal(low.occupied, high.occupied)
+    assert (high.occupied_high <= low.occupied_high).all() and low.occupied_high.sum() > high.occupied_high.sum()
