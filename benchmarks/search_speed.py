@@ -90,11 +90,11 @@ def main() -> None:
         if gpu:
             torch.cuda.synchronize()
 
-    scorers = []
+    first = None  # the whole searches run on the first render size's scorer
     for size in a.render_sizes:
         renderer = SplatRenderer(params, scan.label_names, size=size)
         scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], floor_rect=occ.floor)
-        scorers.append(scorer)
+        first = first or scorer
         rng = np.random.default_rng(0)  # the same poses for every size
         print(f"\nK(p) evaluations/s (render {size}^2 x 2 cameras, bank {a.bank} x 2 cameras, backend "
               f"{renderer.device}),")
@@ -116,7 +116,7 @@ def main() -> None:
             print(f"  batch {b:4d}: {reps * b / dt:10.1f} evaluations/s ({seen / (reps * b):.0%} visible, DINO-scored)")
         split = max(a.batches) if gpu else min(max(a.batches), 64)  # the CPU rasteriser takes ~0.4 s a pose
         stage_split(scorer, near[np.arange(split) % len(near)], sync, gpu)
-    scorer = scorers[0]
+    scorer = first
     prof = get_profile(a.profile)
     budgets = [(f"{prof.name} profile", prof.search_init, prof.search_iterations, prof.search_batch)]
     if a.paper:
@@ -125,7 +125,7 @@ def main() -> None:
     for label, n_init, iters, batch in budgets:
         t = time.perf_counter()
         run = run_search(scorer, spec, a.task, seed=0, method="bo", n_init=n_init, iterations=iters, batch=batch,
-                         plots=False)
+                         plots=False, score_training_pose=False)
         sync()
         print(f"  {label}: {n_init} + {iters} x {batch} = {len(run.result.scores)} evaluations in "
               f"{time.perf_counter() - t:.1f} s ({_parts(run.result)})")

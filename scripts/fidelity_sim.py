@@ -24,6 +24,7 @@ def main(argv=None):
     from mobipi_pipeline.features.bank import FeatureBank
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.io.data_lake import atomic_write_bytes
     from mobipi_pipeline.scans.quick_occupancy import quick_occupancy
     from mobipi_pipeline.scene_registry import load_scene
     from mobipi_pipeline.score.kscore import PoseScorer, ScoreConfig
@@ -57,12 +58,12 @@ def main(argv=None):
     cfg = ScoreConfig() if a.floor_margin is None else dataclasses.replace(ScoreConfig(), floor_margin=a.floor_margin)
     budget = SearchBudget(*a.budget, feasible_init=True)
     dino = DenseDino(load_dinov2())
+    try:
+        specs = [load_scene(k) for k in a.scenes]  # every key checked before the first scan
+    except InputError as e:
+        sys.exit(f"--scenes: {e}")
     rows = []
-    for key in a.scenes:
-        try:
-            spec = load_scene(key)
-        except InputError as e:
-            sys.exit(f"--scenes: {e}")
+    for key, spec in zip(a.scenes, specs):
         occ = quick_occupancy(spec)[0]
         env = KitchenTaskEnv(spec, a.task, camera_names=[])
         env.reset_episode(0)
@@ -83,7 +84,7 @@ def main(argv=None):
     md = table({a.task: rows})
     print(md)
     if a.out:
-        a.out.write_text(md)
+        atomic_write_bytes(a.out, md.encode())
 
 
 if __name__ == "__main__":

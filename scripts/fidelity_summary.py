@@ -84,7 +84,9 @@ def main(argv=None):
     md = table(by_task)
     print(md)
     if a.out:
-        a.out.write_text(md)
+        from mobipi_pipeline.io.data_lake import atomic_write_bytes
+
+        atomic_write_bytes(a.out, md.encode())
 
 
 if __name__ == "__main__":

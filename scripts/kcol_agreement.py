@@ -23,6 +23,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 def main(argv=None) -> None:
     from mobipi_pipeline.errors import InputError
+    from mobipi_pipeline.io.data_lake import atomic_write_bytes
     from mobipi_pipeline.scans.quick_occupancy import quick_occupancy
     from mobipi_pipeline.scene_registry import load_scene
     from mobipi_pipeline.score.kscore import ScoreConfig
@@ -43,12 +44,12 @@ def main(argv=None) -> None:
     bands = list(dict.fromkeys(a.arm_z_min))
     counts = {b: np.zeros(3, int) for b in bands}      # agree, free on the grid but colliding, flagged but free
     passed = {b: np.zeros(len(TASKS), int) for b in bands}
+    try:
+        specs = [load_scene(k) for k in a.scenes]  # every key checked before the first scan
+    except InputError as e:
+        sys.exit(f"--scenes: {e}")
     lines = []
-    for key in a.scenes:
-        try:
-            spec = load_scene(key)
-        except InputError as e:
-            sys.exit(f"--scenes: {e}")
+    for key, spec in zip(a.scenes, specs):
         grids = dict(zip(bands, quick_occupancy(spec, arm_z_mins=tuple(bands))))
         env = KitchenTaskEnv(spec, "close_door", camera_names=[], has_offscreen_renderer=False)
         env.reset_episode(0)
@@ -81,9 +82,7 @@ def main(argv=None) -> None:
     text = "\n".join(md) + "\n\n" + "\n".join(f"- {ln}" for ln in lines) + "\n"
     print("\n" + text)
     if a.out:
-        tmp = a.out.with_suffix(a.out.suffix + ".tmp")
-        tmp.write_text(text)
-        tmp.replace(a.out)
+        atomic_write_bytes(a.out, text.encode())
 
 
 if __name__ == "__main__":

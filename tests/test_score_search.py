@@ -157,6 +157,9 @@ def test_search_run_summary_and_plots(setup, tmp_path):
     assert abs(s["distance_cm"] - 100 * np.linalg.norm(run.result.best_pose[:2] - run.training_pose[:2])) < 0.06
     at_train = scorer(run.training_pose[None])  # the diagnostic beside the choice: K at the training pose
     assert s["training_pose_code"] == 0 and s["training_pose_score"] == round(float(at_train.scores[0]), 4) > 0
+    quick = run_search(scorer, spec, TASK, seed=3, method="random", n_init=4, iterations=0, batch=1, plots=False,
+                       score_training_pose=False)  # the placement methods' path: no extra render
+    assert quick.summary()["training_pose_score"] is None and len(quick.result.scores) == 4
     rand = random_valid_distances(scorer, spec, TASK, n=10, seed=0)
     assert len(rand) == 10 and (rand > 0).all()
     poses = random_valid_poses(scorer, spec, TASK, n=10, seed=0)  # the baseline's poses: valid, seeded

@@ -84,7 +84,8 @@ def _search(ctx: MethodContext, config: ScoreConfig, dino=None, bank=None) -> Pl
     renderer = _renderer(ctx)
     scorer = PoseScorer(bank or ctx.bank, renderer, dino or ctx.dino, ctx.occupancy, ctx.start_pose,
                         ctx.spec.targets[ctx.task], config=config, floor_rect=ctx.occupancy.floor)
-    run = run_budget(scorer, ctx.spec, ctx.task, ctx.seed, ctx.search_budget, plots=False)
+    run = run_budget(scorer, ctx.spec, ctx.task, ctx.seed, ctx.search_budget, plots=False,
+                     score_training_pose=False)  # the placement needs the chosen pose only
     return Placement(np.asarray(run.result.best_pose[:3]), {"score": run.result.best_score,
                                                             "evaluations": int(len(run.result.scores)),
                                                             "search_seconds": run.result.seconds})

@@ -39,11 +39,11 @@ class SearchBudget:
 
 
 def run_budget(scorer: PoseScorer, spec, task: str, seed: int, budget: SearchBudget, plots: bool = True,
-               progress=None) -> "SearchRun":
+               progress=None, score_training_pose: bool = True) -> "SearchRun":
     """``run_search`` with BO under ``budget``."""
     b = SearchBudget.coerce(budget)
     return run_search(scorer, spec, task, seed, "bo", b.init, b.iterations, b.batch, plots=plots, progress=progress,
-                      refine=b.refine, feasible_init=b.feasible_init)
+                      refine=b.refine, feasible_init=b.feasible_init, score_training_pose=score_training_pose)
 
 
 @dataclass
@@ -107,7 +107,9 @@ def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=No
 
 def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo", n_init: int = 64,
                iterations: int = 4, batch: int = 5, start_pose=None, plots: bool = True, progress=None,
-               refine: int = 0, feasible_init: bool = False) -> SearchRun:
+               refine: int = 0, feasible_init: bool = False, score_training_pose: bool = True) -> SearchRun:
+    """One search and its record. ``score_training_pose``: also score the training-relative pose for the summary's
+    diagnostic (one more render; callers that use only the chosen pose, or time the search, turn it off)."""
     from mobipi_pipeline.sim.tasks import training_base_pose
 
     if method not in METHODS:
@@ -123,11 +125,11 @@ def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo
         res = random_search(scorer, bounds, budget, seed)
     else:
         res = cma_search(scorer, bounds, budget, seed)
-    train = training_base_pose(spec, task)
-    at_train = scorer(train[None])
-    code = float(at_train.codes[0])
-    run = SearchRun(task, spec.key, int(seed), start, train, res, training_score=float(at_train.scores[0]),
-                    training_code=int(code) if code < 0 else 0)
+    run = SearchRun(task, spec.key, int(seed), start, training_base_pose(spec, task), res)
+    if score_training_pose:
+        at_train = scorer(run.training_pose[None])
+        code = float(at_train.codes[0])
+        run.training_score, run.training_code = float(at_train.scores[0]), int(code) if code < 0 else 0
     if plots:
         run.plots = {
             "topdown": topdown_map(scorer.occ, res.poses, res.codes, run.training_pose, start, res.best_pose,
