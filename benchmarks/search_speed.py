@@ -39,6 +39,7 @@ def main() -> None:
                     help="splat render sides to time (DINO still reads 224^2); whole searches use the first")
     ap.add_argument("--profile", default="smoke", help="profile whose search budget is timed")
     ap.add_argument("--paper", action="store_true", help="also time one paper-budget search (2,500 + 100 x 5)")
+    ap.add_argument("--no-compile", action="store_true", help="on CUDA, skip timing the torch.compile'd DINO")
     ap.add_argument("--bo-only", action="store_true", help="time the BO loop alone with a closed-form score")
     ap.add_argument("--bo-iters", type=int, default=100)
     a = ap.parse_args()
@@ -117,6 +118,8 @@ def main() -> None:
         split = max(a.batches) if gpu else min(max(a.batches), 64)  # the CPU rasteriser takes ~0.4 s a pose
         stage_split(scorer, near[np.arange(split) % len(near)], sync, gpu)
     scorer = first
+    if gpu and not a.no_compile:
+        dino_compiled(scorer, near[np.arange(max(a.batches)) % len(near)], sync)
     prof = get_profile(a.profile)
     budgets = [(f"{prof.name} profile", prof.search_init, prof.search_iterations, prof.search_batch)]
     if a.paper:
@@ -134,6 +137,41 @@ def main() -> None:
 def _parts(result) -> str:
     """The search's seconds by part, as ``bayes_opt_search`` counts them."""
     return ", ".join(f"{k.removeprefix('seconds_')} {v:.1f} s" for k, v in result.extra.items() if k.startswith("seconds_"))
+
+
+def dino_compiled(scorer, poses, sync) -> None:
+    """DINO through ``torch.compile`` (``DenseDino(compile=True)``) against the eager model on the same views:
+    the compile's own seconds, the time per batch after it, and the largest token difference."""
+    import torch
+
+    from mobipi_pipeline.features.dense import DenseDino
+
+    rgb, _ = scorer.renderer.render_target(poses, scorer.target)
+    views = rgb.reshape(-1, *rgb.shape[2:])
+    eager = scorer.dino
+    comp = DenseDino(eager.model, device=eager.device, batch_size=eager.batch_size, compile=True)
+    print(f"  DINO on {len(views)} views, eager against torch.compile (inductor, dynamic batch):")
+    sync()
+    t = time.perf_counter()
+    try:
+        out_c = comp.tokens(views)
+        comp.tokens(views[:6])  # a second batch size: must not recompile from scratch
+    except Exception as e:  # noqa: BLE001 - a benchmark row, not a result: say why and go on
+        print(f"    torch.compile failed: {type(e).__name__}: {str(e).splitlines()[0][:200]}")
+        return
+    sync()
+    print(f"    compile (first two calls)            {time.perf_counter() - t:9.1f} s")
+    out_e = eager.tokens(views)
+    for name, d in (("eager", eager), ("compiled", comp)):
+        sync()
+        t = time.perf_counter()
+        for _ in range(5):
+            d.tokens(views)
+        sync()
+        dt = (time.perf_counter() - t) / 5
+        print(f"    {name:36s} {dt * 1e3:9.1f} ms  ({len(views) / dt:9.1f} views/s)")
+    diff = (out_c - out_e).abs().max().item() / max(out_e.abs().max().item(), 1e-12)
+    print(f"    largest token difference, relative to the largest token: {diff:.2e}")
 
 
 def stage_split(scorer, poses, sync, gpu: bool) -> None:
