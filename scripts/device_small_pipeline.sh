@@ -94,13 +94,17 @@ if [ -n "${SHORT:-}" ]; then
 fi
 waitdino
 LAKE=$MOBIPI_DATA_LAKE/${NAME:-small}; [ -z "${DEMOS:-}" ] || LAKE=$MOBIPI_DATA_LAKE/${NAME:-small-reduced}
-# the start call's copy: a later call's sync removes the paths that only the first call carried
-for b in $PWD/.banks/*/bank.pt; do
-  [ -f "$b" ] || continue; t=$(basename $(dirname $b)); mkdir -p $LAKE/dino_feature_banks/$t; cp $b $LAKE/dino_feature_banks/$t/
+# banks carried by the start call (its copy, here: a later call's sync removes the paths that only the first
+# call carried) or by the call that brings .dino (the synced tree)
+for b in $PWD/.banks/*/bank.pt $ORIG/.banks/*/bank.pt; do
+  [ -f "$b" ] || continue; t=$(basename $(dirname $b))
+  [ -f $LAKE/dino_feature_banks/$t/bank.pt ] && continue
+  mkdir -p $LAKE/dino_feature_banks/$t; cp $b $LAKE/dino_feature_banks/$t/
   stamp "bank of $t carried"
 done
-STASKS=""   # the tasks with a bank (carried, or built here from this run's demos)
-for t in close_drawer turn_on_stove; do
+STASKS=""   # the tasks with a bank (carried, or built here from this run's demos for PTASKS)
+for t in close_door close_drawer turn_on_stove; do
+  [ -f $LAKE/dino_feature_banks/$t/bank.pt ] || [[ " $PTASKS " == *" $t "* ]] || continue
   [ -f $LAKE/dino_feature_banks/$t/bank.pt ] || $S --stage bank --tasks $t --out $R/bank_$t >> $L/bank.log 2>&1
   [ -f $LAKE/dino_feature_banks/$t/bank.pt ] && STASKS="$STASKS $t"
 done
