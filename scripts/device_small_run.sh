@@ -15,6 +15,11 @@ if [ "$1" = start ] && [ ! -f /tmp/pipeline.started ]; then
   rm -rf /tmp/repo && cp -r "$PWD" /tmp/repo
   (cd /tmp/repo && ORIG="$OLDPWD" setsid nohup bash scripts/device_small_pipeline.sh > $L/pipeline.log 2>&1 < /dev/null &)
 fi
+# a bank carried by a later call (the carry limit is 64 MiB a call: the bundle, two banks and the DINO weights
+# do not fit in two calls) joins the start-time copy, where the pipeline reads banks once the weights are here
+if [ -d .banks ] && [ -d /tmp/repo ] && [ "$PWD" != /tmp/repo ]; then
+  mkdir -p /tmp/repo/.banks && cp -r .banks/. /tmp/repo/.banks/ && echo "banks here: $(ls /tmp/repo/.banks | tr '\n' ' ')"
+fi
 end=$(( $(date +%s) + ${2:-540} ))
 # results into $OUT every minute too: a call cut off at the lease's end still brings back what was there
 snap() { (cd /tmp/res && tar czf "$OUT/.results.tgz" . 2>/dev/null && mv "$OUT/.results.tgz" "$OUT/results.tgz")
