@@ -118,8 +118,6 @@ def main() -> None:
         split = max(a.batches) if gpu else min(max(a.batches), 64)  # the CPU rasteriser takes ~0.4 s a pose
         stage_split(scorer, near[np.arange(split) % len(near)], sync, gpu)
     scorer = first
-    if gpu and not a.no_compile:
-        dino_compiled(scorer, near[np.arange(max(a.batches)) % len(near)], sync)
     prof = get_profile(a.profile)
     budgets = [(f"{prof.name} profile", prof.search_init, prof.search_iterations, prof.search_batch)]
     if a.paper:
@@ -132,6 +130,8 @@ def main() -> None:
         sync()
         print(f"  {label}: {n_init} + {iters} x {batch} = {len(run.result.scores)} evaluations in "
               f"{time.perf_counter() - t:.1f} s ({_parts(run.result)})")
+    if gpu and not a.no_compile:  # last: the compile takes the better part of a minute
+        dino_compiled(scorer, near[np.arange(max(a.batches)) % len(near)], sync)
 
 
 def _parts(result) -> str:
