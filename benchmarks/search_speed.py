@@ -42,12 +42,14 @@ def main() -> None:
     ap.add_argument("--no-compile", action="store_true", help="on CUDA, skip timing the torch.compile'd DINO")
     ap.add_argument("--bo-only", action="store_true", help="time the BO loop alone with a closed-form score")
     ap.add_argument("--bo-iters", type=int, default=100)
+    ap.add_argument("--bo-devices", nargs="+", choices=["cuda", "cpu"], default=None,
+                    help="where --bo-only runs the GP (default: cuda when present, then cpu)")
     a = ap.parse_args()
     import numpy as np
     import torch
 
     if a.bo_only:
-        return bo_only(a.bo_iters)
+        return bo_only(a.bo_iters, a.bo_devices)
 
     from mobipi_pipeline.features.bank import build_bank
     from mobipi_pipeline.features.dense import DenseDino
@@ -199,7 +201,7 @@ def stage_split(scorer, poses, sync, gpu: bool) -> None:
         print(f"    {name:36s} {dt * 1e3:9.1f} ms  ({B / dt:9.1f} poses/s)")
 
 
-def bo_only(iterations: int) -> None:
+def bo_only(iterations: int, devices: list[str] | None = None) -> None:
     from types import SimpleNamespace
 
     import numpy as np
@@ -217,9 +219,16 @@ def bo_only(iterations: int) -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, torch threads "
           f"{torch.get_num_threads()}, GPU: {gpu or 'none'}")
     print(f"BO loop alone (closed-form score), 2500 + {iterations} x 5, seed 0:")
-    for dev in (["cuda"] if gpu else []) + ["cpu"]:
+    if devices and "cuda" in devices and not gpu:
+        raise SystemExit("--bo-devices cuda: no CUDA device here")
+    for dev in devices or (["cuda"] if gpu else []) + ["cpu"]:
         t = time.perf_counter()
-        r = bayes_opt_search(score, bounds, 2500, iterations, 5, 0, gp_device=dev)
+
+        def progress(it, best, t=t, dev=dev):  # a cut-off run still shows how far it got
+            if it % 20 == 0:
+                print(f"    {dev}: iteration {it} at {time.perf_counter() - t:.1f} s", flush=True)
+
+        r = bayes_opt_search(score, bounds, 2500, iterations, 5, 0, gp_device=dev, progress=progress)
         if dev == "cuda":
             torch.cuda.synchronize()
         print(f"  GP on {dev:4s}: {time.perf_counter() - t:6.1f} s, best score {r.best_score:.4f} ({_parts(r)})")
