@@ -4,7 +4,7 @@ search under a budget, and random valid poses; then the fidelity table (``script
 A proxy for the GPU figure (splat renders, small budget), for comparing score settings where no GPU is.
 
     python scripts/fidelity_sim.py --bank FILE.pt --task close_drawer --scenes test-0 test-1 --seeds 2 \
-        [--budget 64 4 5 3] [--floor-margin M] [--render-size 112] [--out FILE.md]
+        [--budget 64 4 5 3] [--floor-margin M] [--cameras max|mean] [--render-size 112] [--out FILE.md]
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ def main(argv=None):
     ap.add_argument("--budget", type=int, nargs="+", default=[64, 4, 5, 3], help="init iterations batch [refine]")
     ap.add_argument("--floor-margin", type=float, default=None, help="override ScoreConfig.floor_margin")
     ap.add_argument("--render-size", type=int, default=112)
+    ap.add_argument("--cameras", choices=["max", "mean"], default=None, help="override ScoreConfig.cameras")
     ap.add_argument("--random", type=int, default=100, help="random valid poses per search")
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args(argv)
@@ -55,7 +56,11 @@ def main(argv=None):
         sys.exit(f"--bank: {a.bank} is not a feature bank ({e})")
     if bank.task != a.task:
         sys.exit(f"--bank: {a.bank} is a {bank.task!r} bank, not {a.task!r}")
-    cfg = ScoreConfig() if a.floor_margin is None else dataclasses.replace(ScoreConfig(), floor_margin=a.floor_margin)
+    cfg = ScoreConfig()
+    if a.floor_margin is not None:
+        cfg = dataclasses.replace(cfg, floor_margin=a.floor_margin)
+    if a.cameras is not None:
+        cfg = dataclasses.replace(cfg, cameras=a.cameras)
     budget = SearchBudget(*a.budget, feasible_init=True)
     dino = DenseDino(load_dinov2())
     try:

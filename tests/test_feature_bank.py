@@ -66,3 +66,20 @@ def test_k_id_peaks_at_training_relative_pose_in_unseen_scene(bank_and_dino, sce
     torch.testing.assert_close(single, scores)
     cls_scores = k_id_cls(bank, tok[:, :, 0])
     assert cls_scores.shape == (len(cands),) and bool((cls_scores >= 0).all())
+
+
+def test_k_id_camera_reduction_max_against_mean():
+    """A view that matches a bank image in one base camera only: "max" (the reference) counts it as a full
+    match, "mean" (the extension) as half of one; a view matching in both cameras scores 1 either way."""
+    D, P = 4, 3
+    eye = torch.eye(D)
+    a, b = eye[0].expand(P, D), eye[1].expand(P, D)           # two patch patterns, orthogonal
+    dense = torch.stack([a, a])[None]                          # (M=1, cams=2, P, D): the bank image sees a, a
+    bank = FeatureBank("t", torch.zeros(D), eye, dense, torch.zeros(D), torch.zeros(1, 2, D), ["p"], ["d"])
+    one_cam = torch.stack([a, b])[None]                        # left matches, right does not
+    both = torch.stack([a, a])[None]
+    assert k_id(bank, one_cam, top_k=1).item() == pytest.approx(1.0)
+    assert k_id(bank, one_cam, top_k=1, cameras="mean").item() == pytest.approx(0.5)
+    assert k_id(bank, both, top_k=1, cameras="mean").item() == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="cameras must be one of"):
+        k_id(bank, both, cameras="min")

@@ -88,12 +88,20 @@ def build_bank(first_frames: dict[str, np.ndarray], dino, task: str, phrase: str
     return bank
 
 
-def k_id(bank: FeatureBank, view_patches: torch.Tensor, top_k: int = 5) -> torch.Tensor:
+CAMERA_REDUCTIONS = ("max", "mean")
+
+
+def k_id(bank: FeatureBank, view_patches: torch.Tensor, top_k: int = 5, cameras: str = "max") -> torch.Tensor:
     """K_id for candidate views (B, cams, P, D) raw descriptors -> (B,): per bank image the mean over patch
-    positions of same-position cosine similarity, max over cameras, mean of the top-k bank images, clipped at 0."""
+    positions of same-position cosine similarity, max over cameras, mean of the top-k bank images, clipped at 0.
+
+    ``cameras="mean"`` (an extension; "max" is the reference's) averages the cameras instead: a pose then has
+    to match a bank image in every base camera, not just in one of them."""
+    if cameras not in CAMERA_REDUCTIONS:
+        raise ValueError(f"cameras must be one of {CAMERA_REDUCTIONS}, got {cameras!r}")
     v = bank.project(view_patches)                       # (B, cams, P, d)
     sim = torch.einsum("bcpd,mcpd->bcm", v, bank.dense.to(v.device)) / v.shape[2]  # (B, cams, M)
-    best = sim.max(1).values                             # (B, M)
+    best = sim.max(1).values if cameras == "max" else sim.mean(1)  # (B, M)
     k = min(top_k, best.shape[1])
     return best.topk(k, dim=1).values.mean(1).clamp(min=0.0)
 

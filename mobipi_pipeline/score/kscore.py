@@ -38,6 +38,7 @@ class ScoreConfig:
     use_kobj: bool = True
     use_kcol: bool = True
     descriptor: str = "dense"          # "dense" | "cls"
+    cameras: str = "max"               # K_id over the base cameras: "max" (the reference) | "mean" (an extension)
 
 
 @dataclass
@@ -102,7 +103,7 @@ class PoseScorer:
                     if self.cfg.descriptor == "cls":
                         s = k_id_cls(self.bank, tok[:, :, 0], self.cfg.top_k)
                     else:
-                        s = k_id(self.bank, tok[:, :, 1:], self.cfg.top_k)
+                        s = k_id(self.bank, tok[:, :, 1:], self.cfg.top_k, self.cfg.cameras)
                     kid[todo] = s.cpu().numpy()
                 else:
                     kid[todo] = 1.0
