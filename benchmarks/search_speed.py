@@ -142,8 +142,8 @@ def _parts(result) -> str:
 
 
 def dino_compiled(scorer, poses, sync) -> None:
-    """DINO through ``torch.compile`` (``DenseDino(compile=True)``) against the eager model on the same views:
-    the compile's own seconds, the time per batch after it, and the largest token difference."""
+    """DINO through ``torch.compile`` (``DenseDino(torch_compile=True)``) against the eager model on the same
+    views: the compile's own seconds, the time per batch after it, and the largest token difference."""
     import torch
 
     from mobipi_pipeline.features.dense import DenseDino
@@ -151,7 +151,7 @@ def dino_compiled(scorer, poses, sync) -> None:
     rgb, _ = scorer.renderer.render_target(poses, scorer.target)
     views = rgb.reshape(-1, *rgb.shape[2:])
     eager = scorer.dino
-    comp = DenseDino(eager.model, device=eager.device, batch_size=eager.batch_size, compile=True)
+    comp = DenseDino(eager.model, device=eager.device, batch_size=eager.batch_size, torch_compile=True)
     print(f"  DINO on {len(views)} views, eager against torch.compile (inductor, dynamic batch):")
     sync()
     t = time.perf_counter()

@@ -7,8 +7,9 @@ the asset's output but not that string, so a lake built before the fix keeps its
 found four such assets.
 
 For every module in ``mobipi_pipeline/assets/`` this records its code-version expressions and a fingerprint of
-every ``mobipi_pipeline`` module it imports, directly or through other modules. A fingerprint is the module's token stream without comments,
-docstrings or layout, so rewording a docstring or re-wrapping lines does not count as a change.
+every ``mobipi_pipeline`` module it imports, directly or through other modules. A fingerprint is the module's
+token stream without comments, docstrings or layout, so rewording a docstring or re-wrapping lines does not
+count as a change.
 
     python -m mobipi_pipeline.code_versions            # lists what changed since the lock (exit 1 if anything)
     python -m mobipi_pipeline.code_versions --update   # rewrites the lock, after bumping what needed a bump
@@ -48,7 +49,8 @@ def _docstring_lines(tree: ast.AST) -> set[int]:
     for node in ast.walk(tree):
         if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
             first = node.body[0]
-            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str):
+            value = first.value if isinstance(first, ast.Expr) else None
+            if isinstance(value, ast.Constant) and isinstance(value.value, str):
                 lines.update(range(first.lineno, first.end_lineno + 1))
     return lines
 

@@ -59,7 +59,8 @@ def main(argv=None):
             print(f"\nrender {size}^2, {name}: " + " ".join(f"{o:>6}" for o in offsets))
             for cams in ("max", "mean"):
                 vals = k_id(bank, tok[:, :, 1:], cameras=cams).numpy()
-                print(f"  K_id, {cams:4s} over cameras" + " " * max(0, len(name) - 15) + " ".join(f"{v:6.3f}" for v in vals))
+                pad = " " * max(0, len(name) - 15)
+                print(f"  K_id, {cams:4s} over cameras{pad}" + " ".join(f"{v:6.3f}" for v in vals))
     env.close()
 
 

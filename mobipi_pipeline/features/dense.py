@@ -15,10 +15,11 @@ class DenseDino:
     """Wraps a ``Dinov2Model``: ``patches(images)`` -> (B, 256, 384) last-layer patch tokens (CLS dropped),
     ``cls(images)`` -> (B, 384)."""
 
-    def __init__(self, model, device: str | None = None, batch_size: int | None = None, compile: bool = False):
+    def __init__(self, model, device: str | None = None, batch_size: int | None = None,
+                 torch_compile: bool = False):
         """``batch_size``: images per forward pass (default 256 on CUDA, 64 on the CPU).
 
-        ``compile``: run the model through ``torch.compile`` (inductor, batch dimension dynamic, so the varying
+        ``torch_compile``: run the model through ``torch.compile`` (inductor, batch dimension dynamic, so the varying
         number of views that pass the cheap checks does not recompile). The first call then compiles (tens of
         seconds); ``benchmarks/search_speed.py`` times it beside the eager model and prints their difference.
         Off by default: not measured on the GPU yet.
@@ -26,7 +27,7 @@ class DenseDino:
         self.device = device or ("cuda" if torch.cuda.is_available() else "cpu")
         self.dtype = torch.bfloat16 if self.device == "cuda" else torch.float32
         self.model = model.to(self.device, self.dtype).eval()
-        self._forward = torch.compile(self.model, dynamic=True) if compile else self.model
+        self._forward = torch.compile(self.model, dynamic=True) if torch_compile else self.model
         self.batch_size = batch_size or (256 if self.device == "cuda" else 64)
         self.mean = torch.tensor(IMAGENET_MEAN, device=self.device).view(1, 3, 1, 1)
         self.std = torch.tensor(IMAGENET_STD, device=self.device).view(1, 3, 1, 1)
