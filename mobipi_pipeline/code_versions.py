@@ -9,7 +9,8 @@ found four such assets.
 For every module in ``mobipi_pipeline/assets/`` this records its code-version expressions and a fingerprint of
 every ``mobipi_pipeline`` module it imports, directly or through other modules. A fingerprint is the module's
 token stream without comments, docstrings or layout, so rewording a docstring or re-wrapping lines does not
-count as a change.
+count as a change. Fingerprints hold for one Python minor version (3.12 splits f-strings into several tokens);
+the project pins 3.11.
 
     python -m mobipi_pipeline.code_versions            # lists what changed since the lock (exit 1 if anything)
     python -m mobipi_pipeline.code_versions --update   # rewrites the lock, after bumping what needed a bump
