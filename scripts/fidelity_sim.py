@@ -17,16 +17,14 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fidelity_summary import table  # noqa: E402
+from script_inputs import bank_or_exit, scenes_or_exit  # noqa: E402
 
 
 def main(argv=None):
-    from mobipi_pipeline.errors import InputError
-    from mobipi_pipeline.features.bank import FeatureBank
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
     from mobipi_pipeline.io.data_lake import atomic_write_bytes
     from mobipi_pipeline.scans.quick_occupancy import quick_occupancy
-    from mobipi_pipeline.scene_registry import load_scene
     from mobipi_pipeline.score.kscore import PoseScorer, ScoreConfig
     from mobipi_pipeline.score.renderers import SimRenderer
     from mobipi_pipeline.search.pipeline import SearchBudget, random_valid_summary, run_budget
@@ -46,16 +44,9 @@ def main(argv=None):
     ap.add_argument("--random", type=int, default=100, help="random valid poses per search")
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args(argv)
-    if not a.bank.is_file():
-        sys.exit(f"--bank: {a.bank} is not a file")
     if not 3 <= len(a.budget) <= 4:
         sys.exit(f"--budget: expected init iterations batch [refine], got {a.budget}")
-    try:
-        bank = FeatureBank.load(a.bank)
-    except Exception as e:  # a file that is not a bank
-        sys.exit(f"--bank: {a.bank} is not a feature bank ({e})")
-    if bank.task != a.task:
-        sys.exit(f"--bank: {a.bank} is a {bank.task!r} bank, not {a.task!r}")
+    bank = bank_or_exit(a.bank, a.task)
     cfg = ScoreConfig()
     if a.floor_margin is not None:
         cfg = dataclasses.replace(cfg, floor_margin=a.floor_margin)
@@ -63,10 +54,7 @@ def main(argv=None):
         cfg = dataclasses.replace(cfg, cameras=a.cameras)
     budget = SearchBudget(*a.budget, feasible_init=True)
     dino = DenseDino(load_dinov2())
-    try:
-        specs = [load_scene(k) for k in a.scenes]  # every key checked before the first scan
-    except InputError as e:
-        sys.exit(f"--scenes: {e}")
+    specs = scenes_or_exit(a.scenes)  # every key checked before the first scan
     rows = []
     for key, spec in zip(a.scenes, specs):
         occ = quick_occupancy(spec)[0]

@@ -18,14 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from script_inputs import scenes_or_exit  # noqa: E402
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def main(argv=None) -> None:
-    from mobipi_pipeline.errors import InputError
     from mobipi_pipeline.io.data_lake import atomic_write_bytes
     from mobipi_pipeline.scans.quick_occupancy import quick_occupancy
-    from mobipi_pipeline.scene_registry import load_scene
     from mobipi_pipeline.score.kscore import ScoreConfig
     from mobipi_pipeline.sim.footprint import ARM_Z_MIN, inside_floor
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
@@ -44,10 +45,7 @@ def main(argv=None) -> None:
     bands = list(dict.fromkeys(a.arm_z_min))
     counts = {b: np.zeros(3, int) for b in bands}      # agree, free on the grid but colliding, flagged but free
     passed = {b: np.zeros(len(TASKS), int) for b in bands}
-    try:
-        specs = [load_scene(k) for k in a.scenes]  # every key checked before the first scan
-    except InputError as e:
-        sys.exit(f"--scenes: {e}")
+    specs = scenes_or_exit(a.scenes)  # every key checked before the first scan
     lines = []
     for key, spec in zip(a.scenes, specs):
         grids = dict(zip(bands, quick_occupancy(spec, arm_z_mins=tuple(bands))))

@@ -10,19 +10,21 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from script_inputs import bank_or_exit, scenes_or_exit  # noqa: E402
 
 YAW_DEG = (-90, -60, -30, -15, 0, 15, 30, 60, 90)
 SIDE_M = (-0.5, -0.25, 0.0, 0.25, 0.5)
 
 
 def main(argv=None):
-    from mobipi_pipeline.errors import InputError
-    from mobipi_pipeline.features.bank import FeatureBank, k_id
+    from mobipi_pipeline.features.bank import k_id
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
-    from mobipi_pipeline.scene_registry import load_scene
     from mobipi_pipeline.score.renderers import SimRenderer
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
     from mobipi_pipeline.sim.tasks import training_base_pose
@@ -33,16 +35,8 @@ def main(argv=None):
     ap.add_argument("--scene", required=True)
     ap.add_argument("--render-sizes", type=int, nargs="+", default=[112, 224])
     a = ap.parse_args(argv)
-    try:
-        bank = FeatureBank.load(a.bank)
-    except Exception as e:  # a missing file or one that is not a bank
-        sys.exit(f"--bank: {a.bank} could not be read as a feature bank ({e})")
-    if bank.task != a.task:
-        sys.exit(f"--bank: {a.bank} is a {bank.task!r} bank, not {a.task!r}")
-    try:
-        spec = load_scene(a.scene)
-    except InputError as e:
-        sys.exit(f"--scene: {e}")
+    bank = bank_or_exit(a.bank, a.task)
+    (spec,) = scenes_or_exit([a.scene], "--scene")
     dino = DenseDino(load_dinov2())
     env = KitchenTaskEnv(spec, a.task, camera_names=[])
     env.reset_episode(0)
