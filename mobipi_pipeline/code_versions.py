@@ -143,9 +143,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     now = current()
     if a.update:
-        tmp = LOCK.with_suffix(".tmp")
-        tmp.write_text(json.dumps(now, indent=1, sort_keys=True) + "\n")
-        tmp.replace(LOCK)
+        from mobipi_pipeline.io.data_lake import atomic_write_bytes
+
+        atomic_write_bytes(LOCK, (json.dumps(now, indent=1, sort_keys=True) + "\n").encode())
         print(f"wrote {LOCK} ({len(now)} asset modules)")
         return 0
     lock = json.loads(LOCK.read_text()) if LOCK.is_file() else {}
