@@ -54,6 +54,7 @@ def main() -> None:
     from mobipi_pipeline.features.bank import build_bank
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.features.target_masks import PLACEMENT_GRID, coverage_grid
     from mobipi_pipeline.profiles import get_profile
     from mobipi_pipeline.scans.nerfstudio_format import read_scan
     from mobipi_pipeline.scans.occupancy import build_occupancy
@@ -81,11 +82,13 @@ def main() -> None:
           f"({time.perf_counter() - t:.0f} s)")
     env = KitchenTaskEnv(spec, a.task, camera_names=[])
     env.reset_episode(0)
-    v = env.render_views(["agentview_left", "agentview_right"], 128, depth=False, segmentation=False)
+    cams = ("agentview_left", "agentview_right")
+    v = env.render_views(list(cams), 128, depth=False, segmentation=True)
+    target_masks = coverage_grid(np.stack([v[c].labels == env.target_label() for c in cams]), PLACEMENT_GRID)
     env.close()
     dino = DenseDino(load_dinov2())
-    frames = {f"{c}_image": np.repeat(v[c].rgb[None], a.bank, 0) for c in ("agentview_left", "agentview_right")}
-    bank = build_bank(frames, dino, a.task, "bench", dim=128)
+    frames = {f"{c}_image": np.repeat(v[c].rgb[None], a.bank, 0) for c in cams}
+    bank = build_bank(frames, dino, a.task, "bench", dim=128, target_masks=target_masks.expand(a.bank, -1, -1, -1))
     start = sample_start_pose(spec, a.task, seed=0, episode=0)
     goal = training_base_pose(spec, a.task)
 
@@ -148,7 +151,7 @@ def dino_compiled(scorer, poses, sync) -> None:
 
     from mobipi_pipeline.features.dense import DenseDino
 
-    rgb, _ = scorer.renderer.render_target(poses, scorer.target)
+    rgb, _, _ = scorer.renderer.render_target(poses, scorer.target)
     views = rgb.reshape(-1, *rgb.shape[2:])
     eager = scorer.dino
     comp = DenseDino(eager.model, device=eager.device, batch_size=eager.batch_size, torch_compile=True)
@@ -183,10 +186,11 @@ def stage_split(scorer, poses, sync, gpu: bool) -> None:
     from mobipi_pipeline.features.bank import k_id
 
     reps = 5 if gpu else 1
-    rgb, _ = scorer.renderer.render_target(poses, scorer.target)
+    rgb, _, _ = scorer.renderer.render_target(poses, scorer.target)
     B, C = rgb.shape[:2]
     tok = scorer.descriptors(rgb)
-    stages = {"splat render (RGB + target label)": lambda: scorer.renderer.render_target(poses, scorer.target),
+    grid = scorer.place_ref.shape[-1] if scorer.placing else None
+    stages = {"splat render (RGB + target label)": lambda: scorer.renderer.render_target(poses, scorer.target, grid),
               f"DINO on {B * C} views": lambda: scorer.descriptors(rgb),
               "K_id against the bank": lambda: k_id(scorer.bank, tok[:, :, 1:], scorer.cfg.top_k)}
     print(f"  time per stage at batch {B} (each alone, {reps} repetitions):")

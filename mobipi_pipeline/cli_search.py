@@ -29,6 +29,9 @@ def add_search_parsers(sub, parser_class) -> None:
                    help="local refinement rounds after BO, --batch poses each (default: the profile's; 0 = the paper's search)")
     s.add_argument("--method", default="bo", help="bo (qUCB), random or cma")
     s.add_argument("--size", type=int, default=224, help="render size of the scored views")
+    s.add_argument("--kobj", choices=("placement", "visible"), default="placement",
+                   help="K_obj: placement (default: the target where the demos' first frames show it; needs a bank "
+                        "built with target masks) or visible (the paper's: the target anywhere in view)")
     s.add_argument("--map", default=None, help="top-down map PNG (default: search_<task>_<scene>_seed<K>.png)")
 
 
@@ -48,8 +51,9 @@ def cmd_bank(args) -> int:
     task, names = bank.task, bank.demo_names
     out.resolve().parent.mkdir(parents=True, exist_ok=True)
     bank.save(out.resolve())
+    cover = ", ".join(f"{float(c):.1%}" for c in bank.target_masks.mean((0, 2, 3)))
     print(f"wrote bank of {task}: {len(names)} demos x {len(CAMERA_KEYS)} cameras, {bank.dense.shape[2]} patches, "
-          f"PCA {bank.basis.shape[1]} -> {out}")
+          f"PCA {bank.basis.shape[1]}, target coverage per camera {cover} -> {out}")
     return 0
 
 
@@ -59,6 +63,7 @@ def cmd_search(args) -> int:
     from mobipi_pipeline.io.data_lake import atomic_write_bytes
     from mobipi_pipeline.profiles import get_profile
     from mobipi_pipeline.scans.occupancy import OccupancyGrid
+    from mobipi_pipeline.score.kscore import ScoreConfig
     from mobipi_pipeline.search.pipeline import METHODS, make_scorer, run_search
     from mobipi_pipeline.sim.start_poses import sample_start_pose
     from mobipi_pipeline.sim.tasks import TASKS
@@ -84,9 +89,13 @@ def cmd_search(args) -> int:
         raise InputError(f"--map {str(map_path)!r} must be a .png file")
     spec = scene_registry.load_scene(args.scene)
     bank = FeatureBank.load(Path(args.bank))
+    if args.kobj == "placement" and bank.target_masks is None:
+        raise InputError(f"--bank {args.bank!r} has no target masks, which --kobj placement needs: rebuild it with "
+                         "`mobipi bank build`, or pass --kobj visible")
     occ = OccupancyGrid.from_npz(Path(args.occupancy) / "occupancy.npz")
     start = sample_start_pose(spec, args.task, seed=args.seed, episode=0)
-    scorer = make_scorer(spec, args.task, args.splat, occ, bank, start, render_size=args.size)
+    scorer = make_scorer(spec, args.task, args.splat, occ, bank, start, render_size=args.size,
+                         config=ScoreConfig(kobj=args.kobj))
     run = run_search(scorer, spec, args.task, args.seed, args.method, n_init, iters, batch, refine=refine,
                      feasible_init=prof.search_feasible_init)
     atomic_write_bytes(map_path.resolve(), run.plots["topdown"])

@@ -114,8 +114,11 @@ stamp "banks done:$STASKS"
 scene_work() {
   local k=$1
   while alive ${SC[$k]}; do sleep 5; done; stamp "scene test-$k done"
-  OMP_NUM_THREADS=2 $S --stage search --tasks $STASKS --scenes test-$k --search-seeds 2 --out $R/search_test-$k \
-    > $L/search_test-$k.log 2>&1 &
+  # the default score (K_obj by placement), then the reference's K_obj (in view only) for the comparison
+  ( OMP_NUM_THREADS=2 $S --stage search --tasks $STASKS --scenes test-$k --search-seeds 2 --out $R/search_test-$k \
+      > $L/search_test-$k.log 2>&1
+    OMP_NUM_THREADS=2 $S --stage search --kobj visible --tasks $STASKS --scenes test-$k --search-seeds 2 \
+      --out $R/search_visible_test-$k > $L/search_visible_test-$k.log 2>&1 ) &
   local Q=$!
   [ -n "${NOSWEEP:-}" ] || wait $Q   # with the sweeps on, the CPUs are theirs: searches first
   while alive $TR; do sleep 5; done
@@ -124,7 +127,7 @@ scene_work() {
      > $L/evaluate_test-$k.log 2>&1
   stamp "evaluation test-$k done"
   wait $Q; stamp "searches test-$k done"
-  keep evaluation_runs/test-$k; keep pose_optimisation_runs/test-$k
+  keep evaluation_runs/test-$k; keep pose_optimisation_runs/test-$k; keep pose_optimisation_runs_kobj-visible/test-$k
 }
 keep() {  # a lake folder's records, summaries and plots into the results (they come back with every snapshot)
   (cd $LAKE && find "$1" \( -name "*.json" -o -name "*.parquet" -o -name "*.png" -o -name "*.md" \) \

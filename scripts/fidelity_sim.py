@@ -4,7 +4,7 @@ search under a budget, and random valid poses; then the fidelity table (``script
 A proxy for the GPU figure (splat renders, small budget), for comparing score settings where no GPU is.
 
     python scripts/fidelity_sim.py --bank FILE.pt --task close_drawer --scenes test-0 test-1 --seeds 2 \
-        [--budget 64 4 5 3] [--floor-margin M] [--cameras max|mean] [--render-size 112] [--out FILE.md]
+        [--budget 64 4 5 3] [--floor-margin M] [--cameras max|mean] [--kobj visible|placement] [--render-size 112] [--out FILE.md]
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ def main(argv=None):
     ap.add_argument("--floor-margin", type=float, default=None, help="override ScoreConfig.floor_margin")
     ap.add_argument("--render-size", type=int, default=112)
     ap.add_argument("--cameras", choices=["max", "mean"], default=None, help="override ScoreConfig.cameras")
+    ap.add_argument("--kobj", choices=["visible", "placement"], default=None, help="override ScoreConfig.kobj")
     ap.add_argument("--random", type=int, default=100, help="random valid poses per search")
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args(argv)
@@ -52,6 +53,8 @@ def main(argv=None):
         cfg = dataclasses.replace(cfg, floor_margin=a.floor_margin)
     if a.cameras is not None:
         cfg = dataclasses.replace(cfg, cameras=a.cameras)
+    if a.kobj is not None:
+        cfg = dataclasses.replace(cfg, kobj=a.kobj)
     budget = SearchBudget(*a.budget, feasible_init=True)
     dino = DenseDino(load_dinov2())
     specs = scenes_or_exit(a.scenes)  # every key checked before the first scan

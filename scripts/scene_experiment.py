@@ -91,9 +91,12 @@ def _scene_inputs(lake, key):
     return OccupancyGrid.from_npz(occ_path), occ_path, lake.require("scene_splats", key, "splat.json").parent
 
 
-def search(lake, profile, task, key, seeds, dino, out: Path):
-    """The ``pose_optimisation_runs`` searches of (task, scene), plus random valid poses as the baseline."""
+def search(lake, profile, task, key, seeds, dino, out: Path, kobj: str | None = None):
+    """The ``pose_optimisation_runs`` searches of (task, scene), plus random valid poses as the baseline.
+    ``kobj`` overrides ``ScoreConfig.kobj``; its searches go to ``pose_optimisation_runs_kobj-<kobj>``, beside the
+    default's."""
     from mobipi_pipeline.features.bank import FeatureBank
+    from mobipi_pipeline.score.kscore import ScoreConfig
     from mobipi_pipeline.search.partition import search_partition
     from mobipi_pipeline.search.pipeline import SearchBudget
 
@@ -106,13 +109,15 @@ def search(lake, profile, task, key, seeds, dino, out: Path):
     occ, _, splat_dir = _scene_inputs(lake, key)
     b = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
     part = f"{key}|{task}"
-    with lake.writing("pose_optimisation_runs", part) as tmp:
+    asset = "pose_optimisation_runs" + (f"_kobj-{kobj}" if kobj else "")
+    cfg = ScoreConfig() if kobj is None else dataclasses.replace(ScoreConfig(), kobj=kobj)
+    with lake.writing(asset, part) as tmp:
         runs = search_partition(scene_for_key(key), task, splat_dir, occ, b, search_seeds(task, key, seeds),
                                 SearchBudget.of(profile), tmp, dino=dino, render_size=profile.score_render_size,
-                                random_baseline=200, on_run=show)
+                                random_baseline=200, on_run=show, config=cfg)
     out.mkdir(parents=True, exist_ok=True)
     first = runs[0]["seed"]
-    png = lake.path("pose_optimisation_runs", part) / f"topdown_seed{first}.png"
+    png = lake.path(asset, part) / f"topdown_seed{first}.png"
     (out / f"topdown_{task}_{key}.png").write_bytes(png.read_bytes())
     return runs
 
@@ -139,6 +144,8 @@ def main():
     ap.add_argument("--scenes", nargs="+", default=None)
     ap.add_argument("--methods", nargs="+", default=None, help="placement methods (default: every registered one)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--kobj", choices=["visible", "placement"], default=None,
+                    help="search stage: override ScoreConfig.kobj (its searches go to their own lake folder)")
     ap.add_argument("--search-seeds", type=int, default=None, help="searches per (task, scene); default eval_seeds")
     ap.add_argument("--episodes", type=int, default=None, help="override: evaluation episodes per seed")
     ap.add_argument("--seeds", type=int, default=None, help="override: evaluation seeds")
@@ -161,7 +168,7 @@ def main():
     elif a.stage == "search":
         dino = _dino()
         res = [r for t in tasks for k in scenes for r in search(lake, profile, t, k, a.search_seeds or profile.eval_seeds,
-                                                                dino, out)]
+                                                                dino, out, a.kobj)]
     elif a.stage == "evaluate":
         from mobipi_pipeline.benchmark.methods import method_names
 

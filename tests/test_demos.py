@@ -13,6 +13,8 @@ from mobipi_pipeline.demos.dataset import DatasetError, DemoDataset, write_datas
 from mobipi_pipeline.demos.lerobot_export import export_lerobot
 from mobipi_pipeline.demos.mimicgen import generate_demos
 from mobipi_pipeline.demos.replay import replay_demo
+from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.features.target_masks import demo_target_masks
 from mobipi_pipeline.sim.geometry import world_to_local_xy
 from mobipi_pipeline.sim.scene_spec import SceneSpec
 from mobipi_pipeline.sim.style import DEMO_STYLE_RANGE, TEST_STYLE_BASE
@@ -136,6 +138,20 @@ def test_corruptions_are_caught(generated, tmp_path):
         DemoDataset(nan)
     assert main(["demos", "validate", str(nan)]) == 2
     assert main(["demos", "validate", str(path)]) == 0
+
+
+def test_first_frame_target_masks_re_render_from_the_recorded_states(generated, tmp_path):
+    """The target's coverage of the first frames, re-rendered from each demo's ``states[0]`` (the recorded RGB
+    comes back exactly); a demo whose state no longer gives its recorded frame is an error naming it."""
+    _, path = generated["turn_on_stove"]
+    m = demo_target_masks(path, grid=4, progress=False)
+    assert m.shape == (2, 2, 4, 4) and float(m.min()) >= 0 and float(m.max()) <= 1
+    assert bool((m.mean((-1, -2)).amax(1) > 0.005).all())  # every demo sees the stove in a base camera
+    moved = _copy(path, tmp_path, "moved.hdf5")
+    with h5py.File(moved, "a") as f:
+        f["data/demo_1/states"][0, 1:] += 0.2
+    with pytest.raises(InputError, match="demo_1's first agentview_left frame does not re-render"):
+        demo_target_masks(moved, grid=4, progress=False)
 
 
 def test_lerobot_export_matches_episodes(generated, tmp_path):

@@ -56,7 +56,8 @@ def test_gsplat_and_torch_rasterisers_agree():
 @cuda
 def test_score_renders_agree_across_backends():
     """What the score sees: ``SplatRenderer.render_target`` through gsplat and through the torch rasteriser (RGB
-    within 2 uint8 levels on average, visible fractions within 1 % of the image)."""
+    within 2 uint8 levels on average, visible fractions within 1 % of the image, the target's coverage of each
+    cell of an 8 x 8 grid within 5 %)."""
     from mobipi_pipeline.score.renderers import SplatRenderer
 
     g = torch.Generator().manual_seed(1)
@@ -70,12 +71,14 @@ def test_score_renders_agree_across_backends():
               "colors": torch.randn(n, 3, generator=g), "labels": labels}
     poses = np.array([[0.0, 0.0, 0.0], [0.2, -0.1, 0.15], [-0.1, 0.2, -0.2]])
     names = ["a", "b", "c"]
-    rgb_g, frac_g = SplatRenderer(params, names, size=96, backend="gsplat").render_target(poses, 1)
-    rgb_t, frac_t = SplatRenderer(params, names, size=96, backend="torch").render_target(poses, 1)
+    rgb_g, frac_g, cover_g = SplatRenderer(params, names, size=96, backend="gsplat").render_target(poses, 1, grid=8)
+    rgb_t, frac_t, cover_t = SplatRenderer(params, names, size=96, backend="torch").render_target(poses, 1, grid=8)
     d = (rgb_g.cpu().float() - rgb_t.float()).abs()
     print(f"score render: rgb mean {d.mean():.2f} max {d.max():.0f} levels; fractions {frac_g} vs {frac_t}")
     assert float(d.mean()) < 2.0 and frac_g.min() > 0.01
     np.testing.assert_allclose(frac_g, frac_t, atol=0.01)
+    assert cover_g.shape == cover_t.shape == (3, 2, 8, 8) and float(cover_g.max()) > 0.5
+    np.testing.assert_allclose(cover_g.cpu().numpy(), cover_t.numpy(), atol=0.05)
 
 
 if __name__ == "__main__":  # the GPU machine may lack pytest

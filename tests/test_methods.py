@@ -19,6 +19,7 @@ def ctx(scenes, tmp_path_factory):
     from mobipi_pipeline.features.bank import CAMERA_KEYS, build_bank
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.features.target_masks import PLACEMENT_GRID, demo_target_masks
     from mobipi_pipeline.policies.config import preset, with_steps
     from mobipi_pipeline.policies.data import load_training_data
     from mobipi_pipeline.policies.pipeline import train_and_save
@@ -42,7 +43,8 @@ def ctx(scenes, tmp_path_factory):
     with DemoDataset(demos) as ds:
         frames = {k: np.stack(list(ds.first_frames(k).values())) for k in CAMERA_KEYS}
     dino = DenseDino(load_dinov2())
-    bank = build_bank(frames, dino, TASK, "open drawer", dim=32)
+    bank = build_bank(frames, dino, TASK, "open drawer", dim=32,
+                      target_masks=demo_target_masks(demos, PLACEMENT_GRID, progress=False))
     cfg = with_steps(preset("bet", "tiny"), 5)
     train_and_save(cfg, load_training_data(demos, cfg.encoder.cameras), root / "policy", device="cpu", progress=False)
     start = sample_start_pose(spec, TASK, seed=0, episode=0)
@@ -104,3 +106,15 @@ def test_cli_bank_build_and_search(ctx, tmp_path, capsys):
     assert not (tmp_path / "map2.png").exists()
     assert main(["bank", "build", "--demos", str(tmp_path / "missing.hdf5"), "--out", str(tmp_path / "b.pt")]) == 2
     assert main(["search", *args[1:3], "--method", "grid", *args[3:]]) == 2
+    # a bank without target masks (built before they existed): K_obj by placement says so; the paper's K_obj runs
+    from mobipi_pipeline.features.bank import FeatureBank
+
+    bare = FeatureBank.load(tmp_path / "bank.pt")
+    assert bare.target_masks is not None
+    bare.target_masks = None
+    bare.save(tmp_path / "bare.pt")
+    old = list(args)
+    old[old.index("--bank") + 1] = str(tmp_path / "bare.pt")
+    capsys.readouterr()
+    assert main(old) == 2 and "has no target masks, which --kobj placement needs" in capsys.readouterr().err
+    assert main([*old, "--kobj", "visible"]) == 0

@@ -145,9 +145,13 @@ def test_score_render_of_the_target_channel_agrees_with_the_full_label_render(tr
     pose = training_base_pose(spec, "turn_on_stove")
     poses = pose + np.random.default_rng(0).normal(0, [0.2, 0.2, 0.3], (6, 3))
     rgb, labels = r.render(poses)
-    rgb_t, frac = r.render_target(poses, target)
-    assert rgb_t.shape == rgb.shape and frac.shape == (6,)
+    rgb_t, frac, cover = r.render_target(poses, target, grid=6)
+    assert rgb_t.shape == rgb.shape and frac.shape == (6,) and cover.shape == (6, 2, 6, 6)
     assert np.abs(rgb_t.numpy().astype(int) - rgb.astype(int)).max() <= 1
     frac_argmax = (labels == target).mean(axis=(2, 3)).max(1)
     assert frac_argmax[0] > 0.02  # the stove is in view from its training pose
     assert np.abs(frac - frac_argmax).max() < 0.01, (frac, frac_argmax)
+    from mobipi_pipeline.features.target_masks import coverage_grid
+
+    cover_argmax = coverage_grid(labels == target, 6).numpy()
+    assert np.abs(cover.numpy() - cover_argmax).max() < 0.1

@@ -26,6 +26,9 @@ class FeatureBank:
     cls: torch.Tensor           # (M, cams, D) centred, normalised
     phrases: list[str] = field(default_factory=list)
     demo_names: list[str] = field(default_factory=list)
+    # (M, cams, g, g): the fraction of each of g x g image cells the target covers in each first frame
+    # (``target_masks.py``); None in banks built without them (before they existed, or from bare frames)
+    target_masks: torch.Tensor | None = None
 
     def to(self, device) -> "FeatureBank":
         """This bank with its tensors on ``device`` (itself when they are there already). Scoring moves the
@@ -34,7 +37,8 @@ class FeatureBank:
         if self.mean.device == device:
             return self
         t = [x.to(device) for x in (self.mean, self.basis, self.dense, self.cls_mean, self.cls)]
-        return FeatureBank(self.task, *t, list(self.phrases), list(self.demo_names))
+        masks = None if self.target_masks is None else self.target_masks.to(device)
+        return FeatureBank(self.task, *t, list(self.phrases), list(self.demo_names), masks)
 
     def project(self, patches: torch.Tensor) -> torch.Tensor:
         """(..., P, D) raw descriptors -> (..., P, d) centred, projected, normalised."""
@@ -49,15 +53,16 @@ class FeatureBank:
         if not keep:
             raise KeyError(f"bank of {self.task} has no entry with phrase {phrase!r}")
         idx = torch.as_tensor(keep)
+        masks = None if self.target_masks is None else self.target_masks[idx.to(self.target_masks.device)]
         return FeatureBank(self.task, self.mean, self.basis, self.dense[idx], self.cls_mean, self.cls[idx],
-                           [self.phrases[i] for i in keep], [self.demo_names[i] for i in keep])
+                           [self.phrases[i] for i in keep], [self.demo_names[i] for i in keep], masks)
 
     def save(self, path: Path) -> None:
         """Write atomically (temp file, then rename)."""
         path = Path(path)
         tmp = path.with_name(f".{path.name}.tmp")
         torch.save({k: getattr(self, k) for k in ("task", "mean", "basis", "dense", "cls_mean", "cls", "phrases",
-                                                 "demo_names")}, tmp)
+                                                 "demo_names", "target_masks")}, tmp)
         tmp.replace(path)
 
     @classmethod
@@ -67,8 +72,10 @@ class FeatureBank:
 
 
 def build_bank(first_frames: dict[str, np.ndarray], dino, task: str, phrase: str, dim: int = 128,
-               max_pca_patches: int = 200_000, seed: int = 0, demo_names: list[str] | None = None) -> FeatureBank:
-    """``first_frames``: camera key -> (M, H, W, 3) uint8 (the same M demos for each camera)."""
+               max_pca_patches: int = 200_000, seed: int = 0, demo_names: list[str] | None = None,
+               target_masks: torch.Tensor | None = None) -> FeatureBank:
+    """``first_frames``: camera key -> (M, H, W, 3) uint8 (the same M demos for each camera);
+    ``target_masks``: optional (M, cams, g, g) target coverage of g x g image cells (``target_masks.py``)."""
     cams = [first_frames[k] for k in CAMERA_KEYS]
     M = len(cams[0])
     raw = torch.stack([dino.tokens(c) for c in cams], 1)  # (M, cams, 1 + P, D)
@@ -85,6 +92,11 @@ def build_bank(first_frames: dict[str, np.ndarray], dino, task: str, phrase: str
                        [phrase] * M, list(demo_names) if demo_names else [f"frame_{i}" for i in range(M)])
     bank.dense = bank.project(patches)
     bank.cls = bank.project_cls(cls_tok)
+    if target_masks is not None:
+        shape = tuple(target_masks.shape)
+        if len(shape) != 4 or shape[:2] != (M, len(cams)) or shape[2] != shape[3]:
+            raise ValueError(f"target_masks of {task}'s bank have shape {shape}, expected ({M}, {len(cams)}, g, g)")
+        bank.target_masks = torch.as_tensor(target_masks, dtype=torch.float32)
     return bank
 
 
@@ -122,9 +134,14 @@ def demo_first_frames(demos_path) -> tuple[str, dict[str, np.ndarray], list[str]
         return ds.task, frames, list(ds.demo_names)
 
 
-def bank_from_demos(demos_path, dino, dim: int = 128, seed: int = 0) -> FeatureBank:
-    """The task's bank of a demo dataset's first frames, tagged with the task's object phrase."""
+def bank_from_demos(demos_path, dino, dim: int = 128, seed: int = 0, target_masks: bool = True) -> FeatureBank:
+    """The task's bank of a demo dataset's first frames, tagged with the task's object phrase; with
+    ``target_masks``, also where the target sits in each first frame (re-rendered from the demos' states)."""
+    from mobipi_pipeline.features.target_masks import PLACEMENT_GRID, demo_target_masks
     from mobipi_pipeline.sim.tasks import get_task
 
     task, frames, names = demo_first_frames(demos_path)
-    return build_bank(frames, dino, task, get_task(task).object_phrase, dim=dim, seed=seed, demo_names=names)
+    bank = build_bank(frames, dino, task, get_task(task).object_phrase, dim=dim, seed=seed, demo_names=names)
+    if target_masks:
+        bank.target_masks = demo_target_masks(demos_path, PLACEMENT_GRID)
+    return bank

@@ -4,7 +4,8 @@ Order of checks (cheap first): view-cone prior (code -3), K_col collision / floo
 (code -2), then one batched render of the survivors: K_obj, the target's label covering at least
 ``visible_fraction`` of either base camera's image (code -1), then one batched DINO pass for the visible ones:
 K_id (dense patch similarity to the feature bank). K = K_id where all checks pass, else 0; codes are kept for
-plots. Only scores, codes and poses are returned (no images), so memory stays flat over a search.
+plots. With ``kobj="placement"`` (an extension, ``score/placement.py``) K_obj is also graded: K = K_id x
+K_place, the overlap of where the target sits in the render with where the bank's first frames show it. Only scores, codes and poses are returned (no images), so memory stays flat over a search.
 """
 
 from __future__ import annotations
@@ -15,9 +16,11 @@ import numpy as np
 import torch
 
 from mobipi_pipeline.features.bank import FeatureBank, k_id, k_id_cls
+from mobipi_pipeline.score.placement import k_place, placement_reference
 from mobipi_pipeline.sim.geometry import wrap_angle
 
 CODE_CONE, CODE_COLLISION, CODE_NOT_VISIBLE = -3, -2, -1
+KOBJ_MODES = ("visible", "placement")
 
 
 @dataclass
@@ -39,6 +42,9 @@ class ScoreConfig:
     use_kcol: bool = True
     descriptor: str = "dense"          # "dense" | "cls"
     cameras: str = "max"               # K_id over the base cameras: "max" (the reference) | "mean" (an extension)
+    # K_obj: "placement" (an extension: the target in view, and graded by where it sits against the bank's first
+    # frames; needs a bank with target masks) | "visible" (the reference: the target in view, a 0/1 gate)
+    kobj: str = "placement"
 
 
 @dataclass
@@ -47,6 +53,7 @@ class ScoreResult:
     codes: np.ndarray    # (N,) -3 / -2 / -1 where rejected, else K_id
     k_id: np.ndarray     # (N,) nan where not computed
     visible: np.ndarray  # (N,) target pixel fraction (nan where not rendered)
+    placement: np.ndarray | None = None  # (N,) K_place with kobj="placement" (nan where not computed)
 
 
 class PoseScorer:
@@ -59,6 +66,11 @@ class PoseScorer:
         self.target = renderer.label_names.index(target_label)
         self.floor = np.asarray(floor_rect if floor_rect is not None else occupancy.floor, dtype=float)
         self.evaluations = 0
+        if self.cfg.kobj not in KOBJ_MODES:
+            raise ValueError(f"ScoreConfig.kobj must be one of {KOBJ_MODES}, got {self.cfg.kobj!r}")
+        self.placing = self.cfg.kobj == "placement" and self.cfg.use_kobj
+        if self.placing:
+            self.place_ref, self.place_cams = placement_reference(self.bank)
 
     def cheap_codes(self, poses: np.ndarray) -> np.ndarray:
         """0 for poses that pass the cone and collision checks, else their code."""
@@ -86,14 +98,19 @@ class PoseScorer:
         codes = self.cheap_codes(poses).astype(float)
         kid = np.full(n, np.nan)
         vis = np.full(n, np.nan)
+        place = np.full(n, np.nan) if self.placing else None
         todo = np.nonzero(codes == 0)[0]
         if len(todo):
             if self.cfg.use_kobj:
-                rgb, frac = self.renderer.render_target(poses[todo], self.target)
+                grid = self.place_ref.shape[-1] if self.placing else None
+                rgb, frac, cover = self.renderer.render_target(poses[todo], self.target, grid)
                 vis[todo] = frac
                 seen = frac >= self.cfg.visible_fraction
                 codes[todo[~seen]] = CODE_NOT_VISIBLE
                 keep = torch.as_tensor(seen, device=rgb.device) if torch.is_tensor(rgb) else seen
+                if self.placing:
+                    place[todo[seen]] = k_place(self.place_ref, self.place_cams,
+                                                cover[torch.as_tensor(seen, device=cover.device)]).cpu().numpy()
                 todo, rgb = todo[seen], rgb[keep]
             else:
                 rgb, _ = self.renderer.render(poses[todo], labels=False)
@@ -107,6 +124,6 @@ class PoseScorer:
                     kid[todo] = s.cpu().numpy()
                 else:
                     kid[todo] = 1.0
-                codes[todo] = kid[todo]
+                codes[todo] = kid[todo] * place[todo] if self.placing else kid[todo]
         scores = np.where(codes >= 0, codes, 0.0)
-        return ScoreResult(scores=scores, codes=codes, k_id=kid, visible=vis)
+        return ScoreResult(scores=scores, codes=codes, k_id=kid, visible=vis, placement=place)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from mobipi_pipeline.features.target_masks import coverage_grid
 from mobipi_pipeline.sim.camera_rig import BASE_CAMERA_RIG, FOVY_DEG, base_cameras_c2w
 
 CAMS = tuple(BASE_CAMERA_RIG)
@@ -64,18 +65,21 @@ class SplatRenderer:
         return torch.cat(rgbs).numpy(), (torch.cat(labs).numpy() if labels else None)
 
     @torch.no_grad()
-    def render_target(self, poses: np.ndarray, target: int):
-        """What the score needs, left on the render device: RGB (n, cams, H, W, 3) uint8 (a tensor) and per pose
-        the largest fraction over the cameras of pixels that the ``target`` label holds (n,) numpy. Only the
-        target's label channel is rendered: a pixel counts as the target's where that channel holds more than half
-        of the pixel's composited label mass (its alpha). ``render``'s argmax agrees wherever at most two labels
-        blend in a pixel."""
-        rgbs, fracs = [], []
+    def render_target(self, poses: np.ndarray, target: int, grid: int | None = None):
+        """What the score needs, left on the render device: RGB (n, cams, H, W, 3) uint8 (a tensor), per pose
+        the largest fraction over the cameras of pixels that the ``target`` label holds (n,) numpy, and with
+        ``grid`` the target's coverage of each of grid x grid cells per camera (n, cams, grid, grid) (else None).
+        Only the target's label channel is rendered: a pixel counts as the target's where that channel holds more
+        than half of the pixel's composited label mass (its alpha). ``render``'s argmax agrees wherever at most
+        two labels blend in a pixel."""
+        rgbs, fracs, covers = [], [], []
         for n, rgb, lp, alpha in self._chunks(poses, self.chunk_for(4), label_subset=[target]):
             rgbs.append(rgb)
-            mine = lp[..., 0] > 0.5 * alpha
-            fracs.append(mine.float().reshape(n, len(CAMS), -1).mean(-1).amax(1))
-        return torch.cat(rgbs), torch.cat(fracs).cpu().numpy()
+            mine = (lp[..., 0] > 0.5 * alpha).float().reshape(n, len(CAMS), self.size, self.size)
+            fracs.append(mine.mean((-1, -2)).amax(1))
+            if grid:
+                covers.append(coverage_grid(mine, grid))
+        return torch.cat(rgbs), torch.cat(fracs).cpu().numpy(), (torch.cat(covers) if grid else None)
 
 
 class SimRenderer:
@@ -97,7 +101,9 @@ class SimRenderer:
         self.env.sim.forward()
         return np.stack(rgbs), (np.stack(labs) if labels else None)
 
-    def render_target(self, poses: np.ndarray, target: int):
-        """RGB (n, cams, H, W, 3) and per pose the largest fraction over the cameras of ``target`` pixels (n,)."""
+    def render_target(self, poses: np.ndarray, target: int, grid: int | None = None):
+        """As ``SplatRenderer.render_target``: RGB (n, cams, H, W, 3), per pose the largest fraction over the
+        cameras of ``target`` pixels (n,), and with ``grid`` the per-cell coverage (n, cams, grid, grid)."""
         rgb, labels = self.render(poses, labels=True)
-        return rgb, (labels == target).mean(axis=(2, 3)).max(1)
+        mine = labels == target
+        return rgb, mine.mean(axis=(2, 3)).max(1), (coverage_grid(mine, grid) if grid else None)

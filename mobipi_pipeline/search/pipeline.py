@@ -57,6 +57,7 @@ class SearchRun:
     plots: dict[str, bytes] = field(default_factory=dict)
     training_score: float | None = None  # K(p) at the training-relative pose (not counted as an evaluation)
     training_code: int | None = None     # its rejection code (0 = passed every check)
+    kobj: str = ""                       # the score's K_obj mode (``ScoreConfig.kobj``)
 
     @property
     def distance(self) -> tuple[float, float]:
@@ -84,7 +85,7 @@ class SearchRun:
                 # a miss with best_score >= training_score is the score's (its optimum lies elsewhere); one below
                 # it is the search's (a better pose was there to find)
                 "training_pose_score": None if self.training_score is None else round(self.training_score, 4),
-                "training_pose_code": self.training_code}
+                "training_pose_code": self.training_code, "kobj": self.kobj}
 
 
 def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=None, render_size: int = 224,
@@ -125,7 +126,8 @@ def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo
         res = random_search(scorer, bounds, budget, seed)
     else:
         res = cma_search(scorer, bounds, budget, seed)
-    run = SearchRun(task, spec.key, int(seed), start, training_base_pose(spec, task), res)
+    run = SearchRun(task, spec.key, int(seed), start, training_base_pose(spec, task), res,
+                    kobj=scorer.cfg.kobj if scorer.cfg.use_kobj else "none")
     if score_training_pose:
         at_train = scorer(run.training_pose[None])
         code = float(at_train.codes[0])
