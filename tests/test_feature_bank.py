@@ -121,3 +121,21 @@ def test_k_id_camera_reduction_max_against_mean():
     assert k_id(bank, both, top_k=1, cameras="mean").item() == pytest.approx(1.0)
     with pytest.raises(ValueError, match="cameras must be one of"):
         k_id(bank, both, cameras="min")
+
+
+def test_placement_matches_bank_images_one_at_a_time():
+    """K_place compares a view with each bank image's target mask (then the top-k), not with their mean: a
+    view that matches one of two different first frames exactly scores 1 at k = 1 and 0.5 at k = 2; a camera
+    that never sees the target in the bank takes no part."""
+    left, right = torch.zeros(4, 4), torch.zeros(4, 4)
+    left[:, :2], right[:, 2:] = 1.0, 1.0
+    masks = torch.stack([torch.stack([left, torch.zeros(4, 4)]), torch.stack([right, torch.zeros(4, 4)])])
+    bank = FeatureBank("t", torch.zeros(2), torch.eye(2), torch.zeros(2, 2, 1, 2), torch.zeros(2),
+                       torch.zeros(2, 2, 2), ["p", "p"], ["a", "b"], masks)
+    ref, used = placement_reference(bank)
+    assert used.tolist() == [True, False]
+    view = torch.stack([left, torch.ones(4, 4)])[None]  # the unused camera's content does not count
+    assert k_place(ref, used, view, top_k=1).item() == pytest.approx(1.0)
+    assert k_place(ref, used, view, top_k=2).item() == pytest.approx(0.5)
+    half = torch.stack([0.5 * left, torch.zeros(4, 4)])[None]
+    assert k_place(ref, used, half, top_k=1).item() == pytest.approx(0.5)

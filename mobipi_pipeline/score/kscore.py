@@ -110,7 +110,8 @@ class PoseScorer:
                 keep = torch.as_tensor(seen, device=rgb.device) if torch.is_tensor(rgb) else seen
                 if self.placing:
                     place[todo[seen]] = k_place(self.place_ref, self.place_cams,
-                                                cover[torch.as_tensor(seen, device=cover.device)]).cpu().numpy()
+                                                cover[torch.as_tensor(seen, device=cover.device)],
+                                                self.cfg.top_k).cpu().numpy()
                 todo, rgb = todo[seen], rgb[keep]
             else:
                 rgb, _ = self.renderer.render(poses[todo], labels=False)
