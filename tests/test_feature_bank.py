@@ -139,3 +139,12 @@ def test_placement_matches_bank_images_one_at_a_time():
     assert k_place(ref, used, view, top_k=2).item() == pytest.approx(0.5)
     half = torch.stack([0.5 * left, torch.zeros(4, 4)])[None]
     assert k_place(ref, used, half, top_k=1).item() == pytest.approx(0.5)
+
+
+def test_placement_chunks_agree():
+    g = torch.Generator().manual_seed(0)
+    masks = (torch.rand(7, 2, 5, 5, generator=g) > 0.6).float()
+    cover = torch.rand(11, 2, 5, 5, generator=g)
+    used = torch.tensor([True, True])
+    torch.testing.assert_close(k_place(masks, used, cover, 3, chunk=4), k_place(masks, used, cover, 3, chunk=64))
+    assert k_place(masks, used, cover[:0]).shape == (0,)

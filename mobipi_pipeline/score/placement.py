@@ -34,12 +34,18 @@ def placement_reference(bank) -> tuple[torch.Tensor, torch.Tensor]:
     return masks, used
 
 
-def k_place(masks: torch.Tensor, used: torch.Tensor, cover: torch.Tensor, top_k: int = 5) -> torch.Tensor:
+def k_place(masks: torch.Tensor, used: torch.Tensor, cover: torch.Tensor, top_k: int = 5,
+            chunk: int = 256) -> torch.Tensor:
     """Candidate coverage (B, cams, g, g) -> (B,): soft IoU with each bank image's ``masks`` (M, cams, g, g),
-    mean over the ``used`` cameras, mean of the top-k bank images."""
+    mean over the ``used`` cameras, mean of the top-k bank images. ``chunk`` candidates at a time keep the
+    (chunk, M, cams, g, g) intermediates small (~50 MB for a 100-image bank)."""
     ref = masks.to(cover.device)[None]                                   # (1, M, cams, g, g)
-    c = cover[:, None]                                                    # (B, 1, cams, g, g)
-    inter = torch.minimum(c, ref).sum((-1, -2))
-    union = torch.maximum(c, ref).sum((-1, -2)).clamp(min=1e-6)
-    iou = (inter / union)[..., used.to(cover.device)].mean(-1)            # (B, M)
-    return iou.topk(min(top_k, iou.shape[1]), dim=1).values.mean(1)
+    used = used.to(cover.device)
+    out = []
+    for i in range(0, len(cover), chunk):
+        c = cover[i:i + chunk, None].float()                              # (b, 1, cams, g, g)
+        inter = torch.minimum(c, ref).sum((-1, -2))
+        union = torch.maximum(c, ref).sum((-1, -2)).clamp(min=1e-6)
+        iou = (inter / union)[..., used].mean(-1)                         # (b, M)
+        out.append(iou.topk(min(top_k, iou.shape[1]), dim=1).values.mean(1))
+    return torch.cat(out) if out else cover.new_zeros(0)
