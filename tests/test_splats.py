@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from mobipi_pipeline.features.target_masks import coverage_grid
 from mobipi_pipeline.scans.nerfstudio_format import read_scan
 from mobipi_pipeline.scans.scan import capture_scan
 from mobipi_pipeline.splats.model import export_ply, get_rasterizer, gl_c2w_to_viewmat, render
@@ -151,7 +152,5 @@ def test_score_render_of_the_target_channel_agrees_with_the_full_label_render(tr
     frac_argmax = (labels == target).mean(axis=(2, 3)).max(1)
     assert frac_argmax[0] > 0.02  # the stove is in view from its training pose
     assert np.abs(frac - frac_argmax).max() < 0.01, (frac, frac_argmax)
-    from mobipi_pipeline.features.target_masks import coverage_grid
-
     cover_argmax = coverage_grid(labels == target, 6).numpy()
     assert np.abs(cover.numpy() - cover_argmax).max() < 0.1

@@ -4,8 +4,10 @@ Order of checks (cheap first): view-cone prior (code -3), K_col collision / floo
 (code -2), then one batched render of the survivors: K_obj, the target's label covering at least
 ``visible_fraction`` of either base camera's image (code -1), then one batched DINO pass for the visible ones:
 K_id (dense patch similarity to the feature bank). K = K_id where all checks pass, else 0; codes are kept for
-plots. With ``kobj="placement"`` (an extension, ``score/placement.py``) K_obj is also graded: K = K_id x
-K_place, the overlap of where the target sits in the render with where the bank's first frames show it. Only scores, codes and poses are returned (no images), so memory stays flat over a search.
+plots. With ``kobj="placement"`` (the default, an extension: ``score/placement.py``) K_obj is also graded:
+K = K_id x K_place, the overlap of where the target sits in the render with where the bank's first frames show
+it; ``kobj="visible"`` is the reference's gate alone. Only scores, codes and poses are returned (no images), so
+memory stays flat over a search.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ class ScoreConfig:
 @dataclass
 class ScoreResult:
     scores: np.ndarray   # (N,) K(p) (0 where rejected)
-    codes: np.ndarray    # (N,) -3 / -2 / -1 where rejected, else K_id
+    codes: np.ndarray    # (N,) -3 / -2 / -1 where rejected, else K
     k_id: np.ndarray     # (N,) nan where not computed
     visible: np.ndarray  # (N,) target pixel fraction (nan where not rendered)
     placement: np.ndarray | None = None  # (N,) K_place with kobj="placement" (nan where not computed)
