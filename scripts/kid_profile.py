@@ -1,7 +1,7 @@
-"""K_id along two cuts through a scene's training-relative pose: the yaw turned in place, and the base moved
-sideways (perpendicular to its heading). Views are MuJoCo renders of the base cameras (as in
-``fidelity_sim.py``); K_id only, with no cone, collision or visibility check. Shows how sharply the score
-peaks at the pose the policy was trained from, and where it has other modes.
+"""K_id (and, for a bank with target masks, K_place) along two cuts through a scene's training-relative pose: the
+yaw turned in place, and the base moved sideways (perpendicular to its heading). Views are MuJoCo renders of the
+base cameras (as in ``fidelity_sim.py``), with no cone, collision or visibility check. Shows how sharply the
+score peaks at the pose the policy was trained from, and where it has other modes.
 
     python scripts/kid_profile.py --bank FILE.pt --task close_door --scene test-3 [--render-sizes 112 224]
 """
@@ -25,6 +25,7 @@ def main(argv=None):
     from mobipi_pipeline.features.bank import k_id
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.score.placement import k_place, placement_reference
     from mobipi_pipeline.score.renderers import SimRenderer
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
     from mobipi_pipeline.sim.tasks import training_base_pose
@@ -48,13 +49,18 @@ def main(argv=None):
     for size in a.render_sizes:
         renderer = SimRenderer(env, size=size)
         for name, (offsets, poses) in cuts.items():
-            rgb = np.asarray(renderer.render(poses, labels=False)[0])
+            grid = None if bank.target_masks is None else bank.target_masks.shape[-1]
+            rgb, _, cover = renderer.render_target(poses, env.target_label(), grid)
+            rgb = np.asarray(rgb)
             tok = dino.tokens(rgb.reshape(-1, *rgb.shape[2:])).reshape(len(poses), rgb.shape[1], -1, bank.mean.shape[0])
             print(f"\nrender {size}^2, {name}: " + " ".join(f"{o:>6}" for o in offsets))
             for cams in ("max", "mean"):
                 vals = k_id(bank, tok[:, :, 1:], cameras=cams).numpy()
                 pad = " " * max(0, len(name) - 15)
                 print(f"  K_id, {cams:4s} over cameras{pad}" + " ".join(f"{v:6.3f}" for v in vals))
+            if cover is not None:
+                place = k_place(*placement_reference(bank), cover).numpy()
+                print(f"  K_place (top 5 images)   {' ' * max(0, len(name) - 15)}" + " ".join(f"{v:6.3f}" for v in place))
     env.close()
 
 
