@@ -34,6 +34,14 @@ def _views(spec, poses, target=False):
     return (np.stack(out), np.stack(masks)) if target else np.stack(out)
 
 
+def _around_training_pose(spec):
+    """The training-relative pose, then 0.5 m back, 0.5 m to the side and turned +-30 degrees."""
+    p0 = training_base_pose(spec, TASK)
+    c, s = np.cos(p0[2]), np.sin(p0[2])
+    return [p0, p0 + [-0.5 * c, -0.5 * s, 0], p0 + [0.5 * s, -0.5 * c, 0], p0 + [0, 0, np.radians(30)],
+            p0 + [0, 0, -np.radians(30)]]
+
+
 @pytest.fixture(scope="module")
 def bank_and_dino(scenes):
     dino = DenseDino(load_dinov2())
@@ -66,10 +74,7 @@ def test_bank_shapes_and_round_trip(bank_and_dino, tmp_path):
 def test_k_id_peaks_at_training_relative_pose_in_unseen_scene(bank_and_dino, scenes):
     bank, dino = bank_and_dino
     spec = scenes("test-1")
-    p0 = training_base_pose(spec, TASK)
-    c, s = np.cos(p0[2]), np.sin(p0[2])
-    cands = [p0, p0 + [-0.5 * c, -0.5 * s, 0], p0 + [0.5 * s, -0.5 * c, 0], p0 + [0, 0, np.radians(30)],
-             p0 + [0, 0, -np.radians(30)]]
+    cands = _around_training_pose(spec)
     views = _views(spec, cands)
     tok = dino.tokens(views.reshape(-1, *views.shape[2:])).reshape(len(cands), 2, 257, -1)
     scores = k_id(bank, tok[:, :, 1:])
@@ -87,10 +92,7 @@ def test_placement_peaks_at_training_relative_pose_in_unseen_scene(bank_and_dino
     training-relative pose, above poses 0.5 m back, 0.5 m to the side and 30 degrees turned."""
     bank, _ = bank_and_dino
     spec = scenes("test-1")
-    p0 = training_base_pose(spec, TASK)
-    c, s = np.cos(p0[2]), np.sin(p0[2])
-    cands = [p0, p0 + [-0.5 * c, -0.5 * s, 0], p0 + [0.5 * s, -0.5 * c, 0], p0 + [0, 0, np.radians(30)],
-             p0 + [0, 0, -np.radians(30)]]
+    cands = _around_training_pose(spec)
     _, masks = _views(spec, cands, target=True)
     ref, used = placement_reference(bank)
     place = k_place(ref, used, coverage_grid(masks, bank.target_masks.shape[-1]))
