@@ -141,7 +141,6 @@ def bank_from_demos(demos_path, dino, dim: int = 128, seed: int = 0, target_mask
     from mobipi_pipeline.sim.tasks import get_task
 
     task, frames, names = demo_first_frames(demos_path)
-    bank = build_bank(frames, dino, task, get_task(task).object_phrase, dim=dim, seed=seed, demo_names=names)
-    if target_masks:
-        bank.target_masks = demo_target_masks(demos_path, PLACEMENT_GRID)
-    return bank
+    masks = demo_target_masks(demos_path, PLACEMENT_GRID) if target_masks else None
+    return build_bank(frames, dino, task, get_task(task).object_phrase, dim=dim, seed=seed, demo_names=names,
+                      target_masks=masks)
