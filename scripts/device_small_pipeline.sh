@@ -16,7 +16,8 @@ if [ -n "${DEMOS:-}" ]; then
 fi
 STEPS=${STEPS:-3000}
 # SCENES: the test scenes (indices) scanned, splatted, searched and evaluated here (default all five);
-# NOBO=1 skips the BO-only speed benchmark (the paper-budget search and the evals/s still run)
+# NOBO=1 skips the BO-only speed benchmark (the paper-budget search and the evals/s still run); NOVIS=1 skips the
+# second search of each scene (the reference's K_obj, "visible", beside the default)
 SCENES=${SCENES:-0 1 2 3 4}
 # PTASKS: the tasks whose demos, policy and sweeps run here (default both); the searches use both banks, and a
 # bank carried in .banks/<task>/bank.pt (built elsewhere from the same demos) is used instead of building one
@@ -117,7 +118,7 @@ scene_work() {
   # the default score (K_obj by placement), then the reference's K_obj (in view only) for the comparison
   ( OMP_NUM_THREADS=2 $S --stage search --tasks $STASKS --scenes test-$k --search-seeds 2 --out $R/search_test-$k \
       > $L/search_test-$k.log 2>&1
-    OMP_NUM_THREADS=2 $S --stage search --kobj visible --tasks $STASKS --scenes test-$k --search-seeds 2 \
+    [ -n "${NOVIS:-}" ] || OMP_NUM_THREADS=2 $S --stage search --kobj visible --tasks $STASKS --scenes test-$k --search-seeds 2 \
       --out $R/search_visible_test-$k > $L/search_visible_test-$k.log 2>&1 ) &
   local Q=$!
   [ -n "${NOSWEEP:-}" ] || wait $Q   # with the sweeps on, the CPUs are theirs: searches first

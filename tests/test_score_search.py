@@ -72,6 +72,9 @@ def test_every_code_is_produced(setup):
     s2 = PoseScorer(scorer.bank, scorer.renderer, scorer.dino, scorer.occ, facing, spec.targets[TASK], floor_rect=floor)
     r2 = s2(np.stack([behind, in_counter, away, goal]))
     assert CODE_COLLISION in r2.codes and CODE_NOT_VISIBLE in r2.codes and r2.scores[3] > 0
+    # the validity checks alone (no DINO pass) agree with the full score's codes
+    np.testing.assert_array_equal(s2.valid_codes(np.stack([behind, in_counter, away, goal])),
+                                  np.where(r2.codes >= 0, 0, r2.codes))
 
 
 def test_kobj_visible_is_the_reference_gate_and_placement_needs_masks(setup):

@@ -183,7 +183,7 @@ def random_valid(ctx):
     from mobipi_pipeline.search.bayes_opt import pose_bounds
 
     scorer = PoseScorer(ctx.bank, _renderer(ctx), ctx.dino, ctx.occupancy, ctx.start_pose, ctx.spec.targets[ctx.task],
-                        config=ScoreConfig(use_kid=False), floor_rect=ctx.occupancy.floor)
+                        config=ScoreConfig(kobj="visible"), floor_rect=ctx.occupancy.floor)  # its checks only
     bounds = pose_bounds(ctx.occupancy.floor, float(ctx.start_pose[2]))
     rng = np.random.default_rng([int(ctx.seed), 0x4A])
     lo, hi = bounds[:, 0], bounds[:, 1]
@@ -191,7 +191,7 @@ def random_valid(ctx):
         P = lo + rng.uniform(0, 1, (128, 3)) * (hi - lo)
         P = P[scorer.cheap_codes(P) == 0]
         if len(P):
-            ok = np.nonzero(scorer(P).codes >= 0)[0]
+            ok = np.nonzero(scorer.valid_codes(P) == 0)[0]
             if len(ok):
                 return Placement(P[ok[0]], {"draws": (attempt + 1) * 128})
     return Placement(P[0] if len(P) else lo + (hi - lo) / 2, {"no_valid_pose": True})

@@ -88,6 +88,17 @@ class PoseScorer:
             codes[(codes == 0) & ~free] = CODE_COLLISION
         return codes
 
+    def valid_codes(self, poses: np.ndarray) -> np.ndarray:
+        """0 for poses that pass the cone and collision checks and (with K_obj) see the target, else their code:
+        the checks of ``__call__`` without the DINO pass or K_place (codes >= 0 there exactly where 0 here)."""
+        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        codes = self.cheap_codes(poses)
+        todo = np.nonzero(codes == 0)[0]
+        if len(todo) and self.cfg.use_kobj:
+            _, frac, _ = self.renderer.render_target(poses[todo], self.target)
+            codes[todo[np.asarray(frac) < self.cfg.visible_fraction]] = CODE_NOT_VISIBLE
+        return codes
+
     def descriptors(self, rgb) -> torch.Tensor:
         """Rendered views (n, cams, H, W, 3) -> DINO tokens (n, cams, 1 + patches, bank dim): CLS first."""
         B, C = rgb.shape[:2]
