@@ -151,9 +151,7 @@ def random_valid_poses(scorer: PoseScorer, spec, task: str, n: int, seed: int) -
     out = []
     for _ in range(50):
         P = lo + rng.uniform(0, 1, (256, len(bounds))) * (hi - lo)
-        P = P[scorer.cheap_codes(P) == 0]
-        if len(P):
-            out.extend(P[scorer.valid_codes(P) == 0])
+        out.extend(P[scorer.valid_codes(P) == 0])
         if len(out) >= n:
             break
     return np.asarray(out[:n], float).reshape(-1, len(bounds))
