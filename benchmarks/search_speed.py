@@ -40,6 +40,8 @@ def main() -> None:
     ap.add_argument("--profile", default="smoke", help="profile whose search budget is timed")
     ap.add_argument("--paper", action="store_true", help="also time one paper-budget search (2,500 + 100 x 5)")
     ap.add_argument("--no-compile", action="store_true", help="on CUDA, skip timing the torch.compile'd DINO")
+    ap.add_argument("--gp-devices", nargs="+", choices=["cuda", "cpu"], default=None,
+                    help="where the whole searches run the GP, each in turn (default: cuda when present, else cpu)")
     ap.add_argument("--bo-only", action="store_true", help="time the BO loop alone with a closed-form score")
     ap.add_argument("--bo-iters", type=int, default=100)
     ap.add_argument("--bo-devices", nargs="+", choices=["cuda", "cpu"], default=None,
@@ -127,14 +129,17 @@ def main() -> None:
     budgets = [(f"{prof.name} profile", prof.search_init, prof.search_iterations, prof.search_batch)]
     if a.paper:
         budgets.append(("paper budget", 2500, 100, 5))
+    if a.gp_devices and "cuda" in a.gp_devices and not gpu:
+        raise SystemExit("--gp-devices cuda: no CUDA device here")
     print("\nwhole searches (BoTorch qUCB, seed 0):")
-    for label, n_init, iters, batch in budgets:
-        t = time.perf_counter()
-        run = run_search(scorer, spec, a.task, seed=0, method="bo", n_init=n_init, iterations=iters, batch=batch,
-                         plots=False, score_training_pose=False)
-        sync()
-        print(f"  {label}: {n_init} + {iters} x {batch} = {len(run.result.scores)} evaluations in "
-              f"{time.perf_counter() - t:.1f} s ({_parts(run.result)})")
+    for dev in a.gp_devices or [None]:
+        for label, n_init, iters, batch in budgets:
+            t = time.perf_counter()
+            run = run_search(scorer, spec, a.task, seed=0, method="bo", n_init=n_init, iterations=iters, batch=batch,
+                             plots=False, score_training_pose=False, gp_device=dev)
+            sync()
+            print(f"  {label}{', GP on ' + dev if dev else ''}: {n_init} + {iters} x {batch} = "
+                  f"{len(run.result.scores)} evaluations in {time.perf_counter() - t:.1f} s ({_parts(run.result)})")
     if gpu and not a.no_compile:  # last: the compile takes the better part of a minute
         dino_compiled(scorer, near[np.arange(max(a.batches)) % len(near)], sync)
 

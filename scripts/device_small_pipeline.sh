@@ -72,7 +72,7 @@ waitdino() {  # .dino arrives with the second call
   stamp "dino weights here"
 }
 search_speed() {  # issue 6's speed benchmarks
-  OMP_NUM_THREADS=2 python3 benchmarks/search_speed.py --paper --render-sizes 224 112 > $R/search_speed_gpu.txt 2> $L/search_speed.log
+  OMP_NUM_THREADS=2 python3 benchmarks/search_speed.py --paper --render-sizes 224 112 --gp-devices cuda cpu > $R/search_speed_gpu.txt 2> $L/search_speed.log
   stamp "search speed done"
   [ -z "${NOBO:-}" ] || return 0
   OMP_NUM_THREADS=4 python3 benchmarks/search_speed.py --bo-only > $R/bo_speed_gpu.txt 2>> $L/search_speed.log

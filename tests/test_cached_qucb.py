@@ -40,6 +40,21 @@ def test_values_and_gradients_match_botorch(q):
     torch.testing.assert_close(ours(X[0]), ref(X[0]), rtol=1e-9, atol=1e-9)
 
 
+def test_other_kernels_take_the_generic_path_and_still_match_botorch():
+    """The direct RBF path covers SingleTaskGP's default; another kernel or mean goes through gpytorch."""
+    from gpytorch.kernels import MaternKernel, ScaleKernel
+
+    X = torch.rand(40, 3, generator=torch.Generator().manual_seed(5), dtype=torch.float64)
+    Y = torch.sin(4 * X).sum(-1, keepdim=True)
+    gp = SingleTaskGP(X, Y, covar_module=ScaleKernel(MaternKernel(nu=2.5, ard_num_dims=3)),
+                      outcome_transform=Standardize(m=1)).eval()
+    ours = CachedQUCB(gp, beta=4.0, q=3, samples=64, seed=2)
+    assert ours._rbf is None and CachedQUCB(_gp(), beta=4.0, q=3)._rbf is not None
+    ref = qUpperConfidenceBound(gp, beta=4.0, sampler=SobolQMCNormalSampler(torch.Size([64]), seed=2))
+    Xc = torch.rand(5, 3, 3, generator=torch.Generator().manual_seed(6), dtype=torch.float64)
+    torch.testing.assert_close(ours(Xc), ref(Xc), rtol=1e-9, atol=1e-9)
+
+
 def test_near_duplicate_points_in_a_batch_get_jitter_not_nan():
     gp = _gp()
     ours = CachedQUCB(gp, beta=4.0, q=3, seed=0)

@@ -49,7 +49,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
                      kappa: float = 1.96, exclusions=None, exclusion_radius: float = 0.5,
                      progress=None, refit_every: int = 5, gp_device: str | None = None,
                      refine: int = 0, feasible=None, fit_points: int = 512,
-                     condition_points: int | None = 1024, refit_growth: float = 0.1) -> SearchResult:
+                     condition_points: int | None = 256, refit_growth: float = 0.1) -> SearchResult:
     """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from.
 
     The GP's hyperparameters are fitted (marginal likelihood) at the first iteration and every ``refit_every``
@@ -61,8 +61,11 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     little between neighbouring iterations.
     ``condition_points``: the GP is conditioned on every BO-iteration observation plus at most this many of
     the initial design (its best eighth and a seeded random rest, chosen once); None = all. The acquisition's
-    cost grows with the square of the conditioning set: at the paper's 2,500 initial poses the 256 raw samples
-    alone took 0.6 s of each iteration's 0.9 s on a 2-core CPU.
+    cost grows with the square of the conditioning set. 256 (1,024 until session 15) is cheaper and, measured,
+    no worse (``benchmarks/search_conditioning.py``, 2-core CPU): at the small profile's budget, K(p) on sim
+    renders landed 0.4 and 1.5 cm from the training pose against 3.3 and 4.1 cm with all 1,000 initial poses,
+    with 15 s of acquisition against 38-57 s; at the paper's budget a closed-form K-like score's median miss
+    was 3.8 cm against 6.2 cm, with 42 s against 91 s of acquisition.
     The acquisition is BoTorch's qUCB (128 Sobol samples), evaluated by ``CachedQUCB`` from a once-per-iteration
     cache of the GP's training side (same values and gradients; the BO loop at the paper's budget on a 2-core
     CPU took 47 s with BoTorch's generic path and 27 s with the cache).

@@ -71,12 +71,16 @@ class CachedQUCB(AcquisitionFunction):
         self.beta_prime = math.sqrt(beta * math.pi / 2)
         Xt = model.train_inputs[0]
         y = model.train_targets
+        self._Xt = Xt
+        self._rbf = _plain_rbf(model)  # (lengthscale (1, d), constant mean) for the direct path, else None
         with torch.no_grad():
             eye = torch.eye(len(Xt), dtype=Xt.dtype, device=Xt.device)
-            L = _safe_cholesky(model.covar_module.forward(Xt, Xt) + model.likelihood.noise.reshape(-1)[0] * eye)
-            self._alpha = torch.cholesky_solve((y - model.mean_module(Xt))[:, None], L)[:, 0]
+            if self._rbf is not None:
+                self._Xs = Xt / self._rbf[0]  # training inputs in lengthscale units
+            L = _safe_cholesky(self._kernel(Xt, self._Xs if self._rbf is not None else Xt)
+                               + model.likelihood.noise.reshape(-1)[0] * eye)
+            self._alpha = torch.cholesky_solve((y - self._mean(Xt))[:, None], L)[:, 0]
             self._Linv_t = torch.linalg.solve_triangular(L, eye, upper=False).T.contiguous()  # L^-T
-        self._Xt = Xt
         tf = getattr(model, "outcome_transform", None)
         if tf is not None and not (hasattr(tf, "means") and hasattr(tf, "stdvs")):
             raise TypeError(f"CachedQUCB handles a Standardize outcome transform or none, got {type(tf).__name__}")
@@ -90,14 +94,44 @@ class CachedQUCB(AcquisitionFunction):
         """``X``: (b, q, d) candidate batches -> (b,) acquisition values."""
         if X.shape[-2] != self.q:
             raise ValueError(f"CachedQUCB was built for q={self.q}, got candidate batches of q={X.shape[-2]}")
-        cov = self.model.covar_module
-        Kx = cov.forward(X, self._Xt)                                     # (b, q, n)
-        mu = self.model.mean_module(X) + Kx @ self._alpha                 # (b, q)
+        Kx = self._kernel(X, self._Xs if self._rbf is not None else self._Xt)  # (b, q, n)
+        mu = self._mean(X) + Kx @ self._alpha                             # (b, q)
         V = Kx @ self._Linv_t                                             # (b, q, n)
-        S = cov.forward(X, X) - V @ V.transpose(-1, -2)                   # (b, q, q)
+        S = self._kernel(X, X) - V @ V.transpose(-1, -2)                  # (b, q, q)
         f = mu + torch.einsum("bij,sj->sbi", _safe_cholesky(S), self._z)  # (samples, b, q)
         m = f.mean(0)
         val = (m + self.beta_prime * (f - m).abs()).amax(-1).mean(0)      # (b,)
         if self._y_std is not None:
             val = val * self._y_std + self._y_mean
         return val
+
+    def _kernel(self, X: torch.Tensor, Z: torch.Tensor) -> torch.Tensor:
+        """K(X, Z). On the direct path ``Z`` is already in lengthscale units (the cached training inputs, or
+        ``X`` itself): exp(-|x/l - z/l|^2 / 2) from the coordinate differences, a handful of tensor operations
+        where gpytorch's kernel call (shape checks, the quadratic expansion, lazy-tensor bookkeeping) costs about
+        a millisecond of Python per call on a CPU and as many extra launches on a GPU."""
+        if self._rbf is None:
+            return self.model.covar_module.forward(X, Z)
+        Xs = X / self._rbf[0]
+        Zs = Xs if Z is X else Z
+        return torch.exp(-0.5 * (Xs.unsqueeze(-2) - Zs.unsqueeze(-3)).pow(2).sum(-1))
+
+    def _mean(self, X: torch.Tensor) -> torch.Tensor:
+        if self._rbf is None:
+            return self.model.mean_module(X)
+        return self._rbf[1].expand(X.shape[:-1])
+
+
+def _plain_rbf(model):
+    """(lengthscale (1, d), constant) of a GP with gpytorch's ``RBFKernel`` (one lengthscale per input, no
+    batch shape, no output scale) and ``ConstantMean``, detached; None for any other model (the generic path)."""
+    from gpytorch.kernels import RBFKernel
+    from gpytorch.means import ConstantMean
+
+    cov, mean = model.covar_module, model.mean_module
+    if type(cov) is not RBFKernel or type(mean) is not ConstantMean or cov.active_dims is not None:
+        return None
+    ls = cov.lengthscale.detach()
+    if ls.dim() != 2 or ls.shape[0] != 1 or mean.constant.numel() != 1:
+        return None
+    return ls, mean.constant.detach().reshape(())

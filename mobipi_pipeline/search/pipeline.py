@@ -108,9 +108,11 @@ def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=No
 
 def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo", n_init: int = 64,
                iterations: int = 4, batch: int = 5, start_pose=None, plots: bool = True, progress=None,
-               refine: int = 0, feasible_init: bool = False, score_training_pose: bool = True) -> SearchRun:
+               refine: int = 0, feasible_init: bool = False, score_training_pose: bool = True,
+               gp_device: str | None = None) -> SearchRun:
     """One search and its record. ``score_training_pose``: also score the training-relative pose for the summary's
-    diagnostic (one more render; callers that use only the chosen pose, or time the search, turn it off)."""
+    diagnostic (one more render; callers that use only the chosen pose, or time the search, turn it off).
+    ``gp_device``: where BO's GP and acquisition run (``bayes_opt_search``'s default: CUDA when present)."""
     from mobipi_pipeline.sim.tasks import training_base_pose
 
     if method not in METHODS:
@@ -121,7 +123,7 @@ def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo
     if method == "bo":
         feasible = (lambda P: scorer.cheap_codes(P) == 0) if feasible_init else None
         res = bayes_opt_search(scorer, bounds, n_init, iterations, batch, seed, progress=progress, refine=refine,
-                               feasible=feasible)
+                               feasible=feasible, gp_device=gp_device)
     elif method == "random":
         res = random_search(scorer, bounds, budget, seed)
     else:
