@@ -61,11 +61,12 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     little between neighbouring iterations.
     ``condition_points``: the GP is conditioned on every BO-iteration observation plus at most this many of
     the initial design (its best eighth and a seeded random rest, chosen once); None = all. The acquisition's
-    cost grows with the square of the conditioning set. 256 (1,024 until session 15) is cheaper and, measured,
-    no worse (``benchmarks/search_conditioning.py``, 2-core CPU): at the small profile's budget, K(p) on sim
-    renders landed 0.4 and 1.5 cm from the training pose against 3.3 and 4.1 cm with all 1,000 initial poses,
-    with 15 s of acquisition against 38-57 s; at the paper's budget a closed-form K-like score's median miss
-    was 3.8 cm against 6.2 cm, with 42 s against 91 s of acquisition.
+    cost grows with the square of the conditioning set. 256 (1,024 until session 15) costs a half to a third
+    of the acquisition time and landed as close or closer in three of four comparisons on a 2-core CPU
+    (``docs/results/2026-12-17_cpu_search_conditioning/``): at the small profile's budget, K(p) on sim
+    renders landed 0.4, 1.5 and 3.0 cm from the training pose against 3.3, 4.1 and 5.8 cm with all 1,000;
+    at the paper's budget a closed-form K-like score's median miss was 3.8 cm against 6.2 cm. In the fourth
+    (``search_speed.py --bo-only``'s narrow peak, 3 seeds) one seed stopped at 0.947 against 1.000.
     The acquisition is BoTorch's qUCB (128 Sobol samples), evaluated by ``CachedQUCB`` from a once-per-iteration
     cache of the GP's training side (same values and gradients; the BO loop at the paper's budget on a 2-core
     CPU took 47 s with BoTorch's generic path and 27 s with the cache).
