@@ -122,7 +122,9 @@ def main(argv=None) -> None:
     try:
         points = [None if p == "all" else int(p) for p in a.points]
     except ValueError:
-        sys.exit(f"--points: expected 'all' or whole numbers, got {a.points}")
+        points = [0]
+    if any(p is not None and p < 1 for p in points):
+        sys.exit(f"--points: expected 'all' or whole numbers >= 1, got {a.points}")
     init, iters, batch, refine = (list(a.budget) + [0])[:4]
     import torch
 
