@@ -119,12 +119,9 @@ def main(argv=None) -> None:
     a = ap.parse_args(argv)
     if not 3 <= len(a.budget) <= 4:
         sys.exit(f"--budget: expected init iterations batch [refine], got {a.budget}")
-    try:
-        points = [None if p == "all" else int(p) for p in a.points]
-    except ValueError:
-        points = [0]
-    if any(p is not None and p < 1 for p in points):
+    if not all(p == "all" or (p.isdigit() and int(p) >= 1) for p in a.points):
         sys.exit(f"--points: expected 'all' or whole numbers >= 1, got {a.points}")
+    points = [None if p == "all" else int(p) for p in a.points]
     init, iters, batch, refine = (list(a.budget) + [0])[:4]
     import torch
 
