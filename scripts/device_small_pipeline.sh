@@ -19,6 +19,7 @@ STEPS=${STEPS:-3000}
 # NOBO=1 skips the BO-only speed benchmark (the paper-budget search and the evals/s still run); NOVIS=1 skips the
 # second search of each scene (the reference's K_obj, "visible", beside the default)
 SCENES=${SCENES:-0 1 2 3 4}
+EPISODES=${EPISODES:-2}   # mobile evaluation episodes per seed (2 seeds) and test scene, each method
 # PTASKS: the tasks whose demos, policy and sweeps run here (default both); the searches use both banks, and a
 # bank carried in .banks/<task>/bank.pt (built elsewhere from the same demos) is used instead of building one
 PTASKS=${PTASKS:-close_drawer turn_on_stove}
@@ -103,10 +104,14 @@ for b in $PWD/.banks/*/bank.pt $ORIG/.banks/*/bank.pt; do
   mkdir -p $LAKE/dino_feature_banks/$t; cp $b $LAKE/dino_feature_banks/$t/
   stamp "bank of $t carried"
 done
-STASKS=""   # the tasks with a bank (carried, or built here from this run's demos for PTASKS)
+STASKS=""   # the tasks with a bank (carried, or built here from this run's demos for PTASKS, side by side)
+B=""
 for t in close_door close_drawer turn_on_stove; do
-  [ -f $LAKE/dino_feature_banks/$t/bank.pt ] || [[ " $PTASKS " == *" $t "* ]] || continue
-  [ -f $LAKE/dino_feature_banks/$t/bank.pt ] || $S --stage bank --tasks $t --out $R/bank_$t >> $L/bank.log 2>&1
+  [ -f $LAKE/dino_feature_banks/$t/bank.pt ] || [[ " $PTASKS " != *" $t "* ]] || {
+    $S --stage bank --tasks $t --out $R/bank_$t > $L/bank_$t.log 2>&1 & B="$B $!"; }
+done
+[ -z "$B" ] || wait $B   # (a bare wait would wait for every job)
+for t in close_door close_drawer turn_on_stove; do
   [ -f $LAKE/dino_feature_banks/$t/bank.pt ] && STASKS="$STASKS $t"
 done
 stamp "banks done:$STASKS"
@@ -123,10 +128,14 @@ scene_work() {
   local Q=$!
   [ -n "${NOSWEEP:-}" ] || wait $Q   # with the sweeps on, the CPUs are theirs: searches first
   while alive $TR; do sleep 5; done
-  OMP_NUM_THREADS=2 $S --stage evaluate --tasks $PTASKS --scenes test-$k --seeds 2 --episodes 2 --workers 3 \
-     --methods mobipi policy_default policy_perturb_5cm nav_to_object random_valid --out $R/evaluate_test-$k \
-     > $L/evaluate_test-$k.log 2>&1
-  stamp "evaluation test-$k done"
+  local E=""   # one evaluation process per policy task, side by side
+  for t in $PTASKS; do
+    OMP_NUM_THREADS=2 $S --stage evaluate --tasks $t --scenes test-$k --seeds 2 --episodes $EPISODES --workers 3 \
+       --methods mobipi policy_default policy_perturb_5cm nav_to_object random_valid --out $R/evaluate_${t}_test-$k \
+       > $L/evaluate_${t}_test-$k.log 2>&1 &
+    E="$E $!"
+  done
+  wait $E; stamp "evaluation test-$k done"
   wait $Q; stamp "searches test-$k done"
   keep evaluation_runs/test-$k; keep pose_optimisation_runs/test-$k; keep pose_optimisation_runs_kobj-visible/test-$k
 }
