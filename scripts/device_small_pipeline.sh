@@ -147,6 +147,24 @@ mkdir -p $R/lake
 W=""
 for k in $SCENES; do scene_work $k & W="$W $!"; done
 wait $W; stamp "fidelity searches and mobile evaluation done"
+# banks that came with a call after the searches above began (built elsewhere while the run went on): their
+# fidelity searches now, every scene side by side
+LATE=""
+for b in $PWD/.banks/*/bank.pt $ORIG/.banks/*/bank.pt; do
+  [ -f "$b" ] || continue; t=$(basename $(dirname $b))
+  [[ " $STASKS $LATE " == *" $t "* ]] && continue
+  mkdir -p $LAKE/dino_feature_banks/$t; cp $b $LAKE/dino_feature_banks/$t/; LATE="$LATE $t"
+done
+if [ -n "$LATE" ]; then
+  stamp "late banks:$LATE"
+  W=""
+  for k in $SCENES; do
+    ( OMP_NUM_THREADS=4 $S --stage search --tasks $LATE --scenes test-$k --search-seeds 2 --out $R/search_late_test-$k \
+        > $L/search_late_test-$k.log 2>&1; keep pose_optimisation_runs/test-$k ) &
+    W="$W $!"
+  done
+  wait $W; stamp "late searches done"
+fi
 $S --stage report --out $R/report > $L/report.log 2>&1
 stamp "report done"; keep benchmark_report
 wait $SW
