@@ -67,10 +67,9 @@ def sim_problem(scene: str, task: str = "turn_on_stove"):
     import tempfile
     from pathlib import Path
 
-    from mobipi_pipeline.features.bank import build_bank
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
-    from mobipi_pipeline.features.target_masks import PLACEMENT_GRID, coverage_grid
+    from mobipi_pipeline.features.reset_view_bank import reset_view_bank
     from mobipi_pipeline.scans.nerfstudio_format import read_scan
     from mobipi_pipeline.scans.occupancy import build_occupancy
     from mobipi_pipeline.scans.scan import capture_scan
@@ -81,19 +80,9 @@ def sim_problem(scene: str, task: str = "turn_on_stove"):
     from mobipi_pipeline.sim.start_poses import sample_start_pose
     from mobipi_pipeline.sim.tasks import training_base_pose
 
-    cams = ("agentview_left", "agentview_right")
     dino = DenseDino(load_dinov2())
-    frames, masks = {f"{c}_image": [] for c in cams}, []
-    for k in ("train-0", "train-1", "train-2"):
-        env = KitchenTaskEnv(load_scene(k), task, camera_names=[])
-        env.reset_episode(0)
-        v = env.render_views(list(cams), 128, depth=False, segmentation=True)
-        for c in cams:
-            frames[f"{c}_image"].append(v[c].rgb)
-        masks.append(np.stack([v[c].labels == env.target_label() for c in cams]))
-        env.close()
-    bank = build_bank({k: np.stack(v) for k, v in frames.items()}, dino, task, "bench", dim=64,
-                      target_masks=coverage_grid(np.stack(masks), PLACEMENT_GRID))
+    bank = reset_view_bank([load_scene(k) for k in ("train-0", "train-1", "train-2")], task, dino, dim=64,
+                           phrase="bench")
     spec = load_scene(scene)
     with tempfile.TemporaryDirectory() as tmp:
         capture_scan(spec, Path(tmp), positions=16, size=64, seed=0)

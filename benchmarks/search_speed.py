@@ -53,10 +53,9 @@ def main() -> None:
     if a.bo_only:
         return bo_only(a.bo_iters, a.bo_devices)
 
-    from mobipi_pipeline.features.bank import build_bank
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
-    from mobipi_pipeline.features.target_masks import PLACEMENT_GRID, coverage_grid
+    from mobipi_pipeline.features.reset_view_bank import reset_view_bank
     from mobipi_pipeline.profiles import get_profile
     from mobipi_pipeline.scans.nerfstudio_format import read_scan
     from mobipi_pipeline.scans.occupancy import build_occupancy
@@ -65,7 +64,6 @@ def main() -> None:
     from mobipi_pipeline.score.kscore import PoseScorer
     from mobipi_pipeline.score.renderers import SplatRenderer
     from mobipi_pipeline.search.pipeline import run_search
-    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
     from mobipi_pipeline.sim.start_poses import sample_start_pose
     from mobipi_pipeline.sim.tasks import training_base_pose
     from mobipi_pipeline.splats.model import init_params
@@ -82,15 +80,8 @@ def main() -> None:
     params = {k: v.detach() for k, v in init_params(pts["xyz"], pts["rgb"], pts["label"], len(scan.label_names)).items()}
     print(f"scan {a.scan_positions * 4} views at {a.scan_size}^2 -> {len(pts['xyz'])} Gaussians "
           f"({time.perf_counter() - t:.0f} s)")
-    env = KitchenTaskEnv(spec, a.task, camera_names=[])
-    env.reset_episode(0)
-    cams = ("agentview_left", "agentview_right")
-    v = env.render_views(list(cams), 128, depth=False, segmentation=True)
-    target_masks = coverage_grid(np.stack([v[c].labels == env.target_label() for c in cams]), PLACEMENT_GRID)
-    env.close()
     dino = DenseDino(load_dinov2())
-    frames = {f"{c}_image": np.repeat(v[c].rgb[None], a.bank, 0) for c in cams}
-    bank = build_bank(frames, dino, a.task, "bench", dim=128, target_masks=target_masks.expand(a.bank, -1, -1, -1))
+    bank = reset_view_bank([spec], a.task, dino, dim=128, phrase="bench", repeat=a.bank)
     start = sample_start_pose(spec, a.task, seed=0, episode=0)
     goal = training_base_pose(spec, a.task)
 
