@@ -16,6 +16,7 @@ if [ -n "${DEMOS:-}" ]; then
 fi
 STEPS=${STEPS:-3000}
 # SCENES: the test scenes (indices) scanned, splatted, searched and evaluated here (default all five);
+# SPEED_EXTRA: more arguments for search_speed.py (e.g. --no-compile for a short lease)
 # NOBO=1 skips the BO-only speed benchmark (the paper-budget search and the evals/s still run); NOVIS=1 skips the
 # second search of each scene (the reference's K_obj, "visible", beside the default)
 SCENES=${SCENES:-0 1 2 3 4}
@@ -73,7 +74,7 @@ waitdino() {  # .dino arrives with the second call
   stamp "dino weights here"
 }
 search_speed() {  # issue 6's speed benchmarks
-  OMP_NUM_THREADS=2 python3 benchmarks/search_speed.py --paper --render-sizes 224 112 --gp-devices cuda cpu > $R/search_speed_gpu.txt 2> $L/search_speed.log
+  OMP_NUM_THREADS=2 python3 benchmarks/search_speed.py --paper --render-sizes 224 112 --gp-devices cuda cpu ${SPEED_EXTRA:-} > $R/search_speed_gpu.txt 2> $L/search_speed.log
   stamp "search speed done"
   [ -z "${NOBO:-}" ] || return 0
   OMP_NUM_THREADS=4 python3 benchmarks/search_speed.py --bo-only > $R/bo_speed_gpu.txt 2>> $L/search_speed.log
