@@ -98,13 +98,16 @@ fi
 waitdino
 LAKE=$MOBIPI_DATA_LAKE/${NAME:-small}; [ -z "${DEMOS:-}" ] || LAKE=$MOBIPI_DATA_LAKE/${NAME:-small-reduced}
 # banks carried by the start call (its copy, here: a later call's sync removes the paths that only the first
-# call carried) or by the call that brings .dino (the synced tree)
-for b in $PWD/.banks/*/bank.pt $ORIG/.banks/*/bank.pt; do
-  [ -f "$b" ] || continue; t=$(basename $(dirname $b))
-  [ -f $LAKE/dino_feature_banks/$t/bank.pt ] && continue
-  mkdir -p $LAKE/dino_feature_banks/$t; cp $b $LAKE/dino_feature_banks/$t/
-  stamp "bank of $t carried"
-done
+# call carried) or by a later call (the synced tree) that the lake lacks: copied in, their tasks printed
+carry_banks() {
+  local b t
+  for b in $PWD/.banks/*/bank.pt $ORIG/.banks/*/bank.pt; do
+    [ -f "$b" ] || continue; t=$(basename $(dirname $b))
+    [ -f $LAKE/dino_feature_banks/$t/bank.pt ] && continue
+    mkdir -p $LAKE/dino_feature_banks/$t; cp $b $LAKE/dino_feature_banks/$t/; echo $t
+  done
+}
+for t in $(carry_banks); do stamp "bank of $t carried"; done
 STASKS=""   # the tasks with a bank (carried, or built here from this run's demos for PTASKS, side by side)
 B=""
 for t in close_door close_drawer turn_on_stove; do
@@ -150,14 +153,9 @@ for k in $SCENES; do scene_work $k & W="$W $!"; done
 wait $W; stamp "fidelity searches and mobile evaluation done"
 # banks that came with a call after the searches above began (built elsewhere while the run went on): their
 # fidelity searches now, every scene side by side
-LATE=""
-for b in $PWD/.banks/*/bank.pt $ORIG/.banks/*/bank.pt; do
-  [ -f "$b" ] || continue; t=$(basename $(dirname $b))
-  [[ " $STASKS $LATE " == *" $t "* ]] && continue
-  mkdir -p $LAKE/dino_feature_banks/$t; cp $b $LAKE/dino_feature_banks/$t/; LATE="$LATE $t"
-done
+LATE=$(carry_banks | xargs)
 if [ -n "$LATE" ]; then
-  stamp "late banks:$LATE"
+  stamp "late banks: $LATE"
   W=""
   for k in $SCENES; do
     ( OMP_NUM_THREADS=4 $S --stage search --tasks $LATE --scenes test-$k --search-seeds 2 --out $R/search_late_test-$k \
