@@ -76,6 +76,34 @@ def test_rendering_settings_and_images_upright(scenes):
     env.close()
 
 
+def test_an_env_renders_the_same_after_another_env_comes_and_goes(scenes):
+    """robosuite makes a GL context current only when it creates it: an env built (or closed) beside a live
+    one used to leave the live one drawing into the wrong context (near-black images). Each env now makes its
+    own context current before it renders, robosuite's camera observations included."""
+    env = KitchenTaskEnv(scenes("train-0"), "turn_on_stove", camera_names=["agentview_left"])
+    try:
+        obs = env.reset_episode(0)
+        before = env.render_views(["agentview_left", "agentview_right"], 96, depth=True, segmentation=True)
+        other = KitchenTaskEnv(scenes("test-1"), "close_door", camera_names=[])
+        other.reset_episode(0)
+        theirs = other.render_views(["agentview_left"], 96, depth=False, segmentation=False)["agentview_left"].rgb
+        mine = env.render_views(["agentview_left"], 96, depth=False, segmentation=False)["agentview_left"].rgb
+        np.testing.assert_array_equal(mine, before["agentview_left"].rgb)
+        assert np.abs(theirs.astype(int) - mine.astype(int)).mean() > 5  # two scenes, two different images
+        other.close()
+        del other
+        import gc
+        gc.collect()  # robosuite frees a GL context when its last reference goes
+        after = env.render_views(["agentview_left", "agentview_right"], 96, depth=True, segmentation=True)
+        for cam in before:
+            np.testing.assert_array_equal(after[cam].rgb, before[cam].rgb)
+            np.testing.assert_array_equal(after[cam].labels, before[cam].labels)
+            np.testing.assert_allclose(after[cam].depth, before[cam].depth)
+        np.testing.assert_array_equal(env.reset_episode(0)["agentview_left_image"], obs["agentview_left_image"])
+    finally:
+        env.close()
+
+
 def test_bad_inputs(scenes):
     spec = scenes("train-0")
     with pytest.raises(InputError, match="unknown task 'fly'"):

@@ -31,6 +31,7 @@ from robosuite.models.tasks import ManipulationTask  # noqa: E402
 from robosuite.utils.log_utils import ROBOSUITE_DEFAULT_LOGGER  # noqa: E402
 
 from mobipi_pipeline.errors import InputError, unknown_choice  # noqa: E402
+from mobipi_pipeline.sim import gl_contexts  # noqa: E402
 from mobipi_pipeline.sim.geometry import camera_look_quat, fmt, rot2  # noqa: E402
 from mobipi_pipeline.sim.mjcf import scene_to_mjcf  # noqa: E402
 from mobipi_pipeline.sim.scene_spec import SceneSpec  # noqa: E402
@@ -40,6 +41,7 @@ from mobipi_pipeline.sim.tasks import (  # noqa: E402
 )
 
 ROBOSUITE_DEFAULT_LOGGER.setLevel("WARNING")
+gl_contexts.install()  # each env renders (and frees) in its own GL context
 
 ROBOT = "PandaOmron"
 BASE_BODY = "mobilebase0_base"
