@@ -43,6 +43,8 @@ class Profile:
     search_refine: int = 6           # local refinement rounds after BO (x search_batch poses; 0 = the paper's search)
     search_feasible_init: bool = True  # initial poses drawn inside the view cone and free footprint (paper: uniform)
     score_render_size: int = 224     # splat render side for K(p) (the reference's 224; smoke: 112, for CPU time)
+    dino_input_size: int = 224       # DINO's input side for the bank and K_id (the reference's 224: 16 x 16 patches;
+                                     # smoke: 112, 8 x 8 patches, four times cheaper on a CPU)
     # evaluation
     eval_episodes: int = 1           # per test scene and seed
     eval_seeds: int = 1
@@ -61,6 +63,7 @@ PROFILES: dict[str, Profile] = {
         name="smoke", description="2-core CPU in minutes: one task, two training and two test scenes, tiny sizes",
         tasks=("close_drawer",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2], policy_train_steps=1_000,
         splat_densify=False, nav_demos_per_task=4, search_refine=3, search_feasible_init=False, score_render_size=112,
+        dino_input_size=112,
     ),
     "small": Profile(
         name="small", description="one GPU in under an hour: two tasks, all scenes, reduced sizes",

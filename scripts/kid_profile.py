@@ -52,7 +52,8 @@ def main(argv=None):
             grid = None if bank.target_masks is None else bank.target_masks.shape[-1]
             rgb, _, cover = renderer.render_target(poses, env.target_label(), grid)
             rgb = np.asarray(rgb)
-            tok = dino.tokens(rgb.reshape(-1, *rgb.shape[2:])).reshape(len(poses), rgb.shape[1], -1, bank.mean.shape[0])
+            tok = dino.tokens(rgb.reshape(-1, *rgb.shape[2:]), input_size=bank.dino_input_size)
+            tok = tok.reshape(len(poses), rgb.shape[1], -1, bank.mean.shape[0])
             print(f"\nrender {size}^2, {name}: " + " ".join(f"{o:>6}" for o in offsets))
             for cams in ("max", "mean"):
                 vals = k_id(bank, tok[:, :, 1:], cameras=cams).numpy()

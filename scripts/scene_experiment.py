@@ -63,11 +63,11 @@ def scene(lake, profile, key, splat: bool = True):
     return out
 
 
-def _dino():
+def _dino(input_size: int = 224):
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
 
-    return DenseDino(load_dinov2())
+    return DenseDino(load_dinov2(), input_size=input_size)
 
 
 def bank(lake, profile, task):
@@ -77,7 +77,7 @@ def bank(lake, profile, task):
     if dest.exists():
         return {"task": task, "skipped": True}
     t = time.perf_counter()
-    b = bank_from_demos(lake.require("mimicgen_demos", task, "demos.hdf5"), _dino(), dim=BANK_DIM,
+    b = bank_from_demos(lake.require("mimicgen_demos", task, "demos.hdf5"), _dino(profile.dino_input_size), dim=BANK_DIM,
                         seed=partition_seed("bank", task))
     with lake.writing("dino_feature_banks", task) as tmp:
         b.save(tmp / "bank.pt")

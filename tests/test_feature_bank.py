@@ -44,13 +44,19 @@ def _around_training_pose(spec):
 
 
 @pytest.fixture(scope="module")
-def bank_and_dino(scenes):
-    dino = DenseDino(load_dinov2())
+def first_frames(scenes):
+    """The five training scenes' first frames (camera key -> (5, H, W, 3)) and the stove's 16 x 16 coverage."""
     firsts = [_views(scenes(f"train-{i}"), [training_base_pose(scenes(f"train-{i}"), TASK)], target=True)
               for i in range(5)]
     frames = {"agentview_left_image": np.stack([f[0][0, 0] for f in firsts]),
               "agentview_right_image": np.stack([f[0][0, 1] for f in firsts])}
-    masks = coverage_grid(np.stack([f[1][0] for f in firsts]), 16)
+    return frames, coverage_grid(np.stack([f[1][0] for f in firsts]), 16)
+
+
+@pytest.fixture(scope="module")
+def bank_and_dino(first_frames):
+    dino = DenseDino(load_dinov2())
+    frames, masks = first_frames
     return build_bank(frames, dino, TASK, "stove", dim=64, target_masks=masks), dino
 
 
@@ -86,6 +92,36 @@ def test_k_id_peaks_at_training_relative_pose_in_unseen_scene(bank_and_dino, sce
     torch.testing.assert_close(single, scores)
     cls_scores = k_id_cls(bank, tok[:, :, 0])
     assert cls_scores.shape == (len(cands),) and bool((cls_scores >= 0).all())
+
+
+def test_bank_at_a_smaller_dino_input_keeps_its_side_and_its_peak(bank_and_dino, first_frames, scenes, tmp_path):
+    """A bank built at a 112 px DINO input (the smoke profile's) has 8 x 8 patches and records its side through a
+    save; views scored at that side still peak at the training-relative pose, and views at another side are
+    refused by name instead of being compared patch against mismatched patch."""
+    _, dino224 = bank_and_dino
+    frames, masks = first_frames
+    dino112 = DenseDino(dino224.model, device=dino224.device, input_size=112)
+    bank = build_bank(frames, dino112, TASK, "stove", dim=64, target_masks=masks)
+    assert bank.dense.shape == (5, 2, 64, 64) and bank.dino_input_size == 112
+    bank.save(tmp_path / "bank.pt")
+    again = FeatureBank.load(tmp_path / "bank.pt")
+    assert again.dino_input_size == 112 and again.filtered("stove").dino_input_size == 112
+    assert again.to("cpu").dino_input_size == 112
+    cands = _around_training_pose(scenes("test-1"))
+    views = _views(scenes("test-1"), cands).reshape(-1, 128, 128, 3)
+    tok = dino224.tokens(views, input_size=bank.dino_input_size)   # the scorer's call: the bank's side
+    assert tok.shape == (len(cands) * 2, 65, 384)
+    torch.testing.assert_close(tok, dino112.tokens(views))
+    scores = k_id(bank, tok.reshape(len(cands), 2, 65, -1)[:, :, 1:])
+    assert int(scores.argmax()) == 0, scores
+    full = dino224.tokens(views).reshape(len(cands), 2, 257, -1)
+    with pytest.raises(ValueError, match=r"256 DINO patches each, but turn_on_stove's bank has 64 \(built at a 112 px"):
+        k_id(bank, full[:, :, 1:])
+    for bad in (100, 0, 224.0):
+        with pytest.raises(ValueError, match=r"DINO input size must be a positive multiple of 14 px"):
+            DenseDino(dino224.model, device=dino224.device, input_size=bad)
+    with pytest.raises(ValueError, match="got 113"):
+        dino224.tokens(views[:1], input_size=113)
 
 
 def test_placement_peaks_at_training_relative_pose_in_unseen_scene(bank_and_dino, scenes):

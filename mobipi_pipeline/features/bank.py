@@ -29,6 +29,9 @@ class FeatureBank:
     # (M, cams, g, g): the fraction of each of g x g image cells the target covers in each first frame
     # (``target_masks.py``); None in banks built without them (before they existed, or from bare frames)
     target_masks: torch.Tensor | None = None
+    # the side the first frames were resized to for DINO (``dense.py``); scorers ask for the same, so candidate
+    # views have this bank's patch grid. Banks saved before it existed were built at 224.
+    dino_input_size: int = 224
 
     def to(self, device) -> "FeatureBank":
         """This bank with its tensors on ``device`` (itself when they are there already). Scoring moves the
@@ -38,7 +41,7 @@ class FeatureBank:
             return self
         t = [x.to(device) for x in (self.mean, self.basis, self.dense, self.cls_mean, self.cls)]
         masks = None if self.target_masks is None else self.target_masks.to(device)
-        return FeatureBank(self.task, *t, list(self.phrases), list(self.demo_names), masks)
+        return FeatureBank(self.task, *t, list(self.phrases), list(self.demo_names), masks, self.dino_input_size)
 
     def project(self, patches: torch.Tensor) -> torch.Tensor:
         """(..., P, D) raw descriptors -> (..., P, d) centred, projected, normalised."""
@@ -55,14 +58,15 @@ class FeatureBank:
         idx = torch.as_tensor(keep)
         masks = None if self.target_masks is None else self.target_masks[idx.to(self.target_masks.device)]
         return FeatureBank(self.task, self.mean, self.basis, self.dense[idx], self.cls_mean, self.cls[idx],
-                           [self.phrases[i] for i in keep], [self.demo_names[i] for i in keep], masks)
+                           [self.phrases[i] for i in keep], [self.demo_names[i] for i in keep], masks,
+                           self.dino_input_size)
 
     def save(self, path: Path) -> None:
         """Write atomically (temp file, then rename)."""
         path = Path(path)
         tmp = path.with_name(f".{path.name}.tmp")
         torch.save({k: getattr(self, k) for k in ("task", "mean", "basis", "dense", "cls_mean", "cls", "phrases",
-                                                 "demo_names", "target_masks")}, tmp)
+                                                 "demo_names", "target_masks", "dino_input_size")}, tmp)
         tmp.replace(path)
 
     @classmethod
@@ -78,7 +82,7 @@ def build_bank(first_frames: dict[str, np.ndarray], dino, task: str, phrase: str
     ``target_masks``: optional (M, cams, g, g) target coverage of g x g image cells (``target_masks.py``)."""
     cams = [first_frames[k] for k in CAMERA_KEYS]
     M = len(cams[0])
-    raw = torch.stack([dino.tokens(c) for c in cams], 1)  # (M, cams, 1 + P, D)
+    raw = torch.stack([dino.tokens(c) for c in cams], 1)  # (M, cams, 1 + P, D), at the model's input side
     patches, cls_tok = raw[:, :, 1:], raw[:, :, 0]
     flat = patches.reshape(-1, patches.shape[-1])
     g = torch.Generator().manual_seed(seed)
@@ -89,7 +93,8 @@ def build_bank(first_frames: dict[str, np.ndarray], dino, task: str, phrase: str
     _, _, V = torch.linalg.svd(flat - mean, full_matrices=False)
     basis = V[:dim].T.contiguous()
     bank = FeatureBank(task, mean, basis, torch.empty(0), cls_tok.reshape(-1, cls_tok.shape[-1]).mean(0), torch.empty(0),
-                       [phrase] * M, list(demo_names) if demo_names else [f"frame_{i}" for i in range(M)])
+                       [phrase] * M, list(demo_names) if demo_names else [f"frame_{i}" for i in range(M)],
+                       dino_input_size=int(dino.input_size))
     bank.dense = bank.project(patches)
     bank.cls = bank.project_cls(cls_tok)
     if target_masks is not None:
@@ -111,6 +116,10 @@ def k_id(bank: FeatureBank, view_patches: torch.Tensor, top_k: int = 5, cameras:
     to match a bank image in every base camera, not just in one of them."""
     if cameras not in CAMERA_REDUCTIONS:
         raise ValueError(f"cameras must be one of {CAMERA_REDUCTIONS}, got {cameras!r}")
+    if view_patches.shape[-2] != bank.dense.shape[-2]:
+        raise ValueError(f"candidate views have {view_patches.shape[-2]} DINO patches each, but {bank.task}'s bank has "
+                         f"{bank.dense.shape[-2]} (built at a {bank.dino_input_size} px DINO input): score views at the "
+                         f"bank's input side")
     v = bank.project(view_patches)                       # (B, cams, P, d)
     sim = torch.einsum("bcpd,mcpd->bcm", v, bank.dense.to(v.device)) / v.shape[2]  # (B, cams, M)
     best = sim.max(1).values if cameras == "max" else sim.mean(1)  # (B, M)

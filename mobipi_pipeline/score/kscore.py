@@ -100,9 +100,11 @@ class PoseScorer:
         return codes
 
     def descriptors(self, rgb) -> torch.Tensor:
-        """Rendered views (n, cams, H, W, 3) -> DINO tokens (n, cams, 1 + patches, bank dim): CLS first."""
+        """Rendered views (n, cams, H, W, 3) -> DINO tokens (n, cams, 1 + patches, bank dim): CLS first, at the
+        bank's DINO input side (so the patch grids match)."""
         B, C = rgb.shape[:2]
-        return self.dino.tokens(rgb.reshape(B * C, *rgb.shape[2:])).reshape(B, C, -1, self.bank.mean.shape[0])
+        tok = self.dino.tokens(rgb.reshape(B * C, *rgb.shape[2:]), input_size=self.bank.dino_input_size)
+        return tok.reshape(B, C, -1, self.bank.mean.shape[0])
 
     def __call__(self, poses) -> ScoreResult:
         poses = np.asarray(poses, dtype=float).reshape(-1, 3)
