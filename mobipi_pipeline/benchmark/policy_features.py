@@ -17,9 +17,15 @@ class PolicyEncoderFeatures:
         self.cfg = policy.cfg.encoder
         self.device = next(policy.parameters()).device
         self.batch_size = batch_size
+        self.input_size = int(self.cfg.image_size)  # what a bank built with it records (``FeatureBank``)
 
     @torch.no_grad()
-    def tokens(self, images) -> torch.Tensor:
+    def tokens(self, images, input_size: int | None = None) -> torch.Tensor:
+        """(B, 1 + h*w, C) at the policy's own image size; ``input_size`` (the scorer passes its bank's) must be
+        that size: this encoder has no other."""
+        if input_size is not None and input_size != self.input_size:
+            raise ValueError(f"the policy encoder takes {self.input_size} px images, not the {input_size} px asked "
+                             f"for: score with a bank built from this encoder")
         out = []
         for i in range(0, len(images), self.batch_size):
             x = torch.as_tensor(images[i:i + self.batch_size]).to(self.device)  # numpy, or the splat's GPU tensor
