@@ -7,7 +7,7 @@ mean patch before PCA; candidate views are projected with the same mean and basi
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -39,9 +39,9 @@ class FeatureBank:
         device = torch.device(device)
         if self.mean.device == device:
             return self
-        t = [x.to(device) for x in (self.mean, self.basis, self.dense, self.cls_mean, self.cls)]
+        moved = {k: getattr(self, k).to(device) for k in ("mean", "basis", "dense", "cls_mean", "cls")}
         masks = None if self.target_masks is None else self.target_masks.to(device)
-        return FeatureBank(self.task, *t, list(self.phrases), list(self.demo_names), masks, self.dino_input_size)
+        return replace(self, **moved, phrases=list(self.phrases), demo_names=list(self.demo_names), target_masks=masks)
 
     def project(self, patches: torch.Tensor) -> torch.Tensor:
         """(..., P, D) raw descriptors -> (..., P, d) centred, projected, normalised."""
@@ -57,16 +57,14 @@ class FeatureBank:
             raise KeyError(f"bank of {self.task} has no entry with phrase {phrase!r}")
         idx = torch.as_tensor(keep)
         masks = None if self.target_masks is None else self.target_masks[idx.to(self.target_masks.device)]
-        return FeatureBank(self.task, self.mean, self.basis, self.dense[idx], self.cls_mean, self.cls[idx],
-                           [self.phrases[i] for i in keep], [self.demo_names[i] for i in keep], masks,
-                           self.dino_input_size)
+        return replace(self, dense=self.dense[idx], cls=self.cls[idx], phrases=[self.phrases[i] for i in keep],
+                       demo_names=[self.demo_names[i] for i in keep], target_masks=masks)
 
     def save(self, path: Path) -> None:
         """Write atomically (temp file, then rename)."""
         path = Path(path)
         tmp = path.with_name(f".{path.name}.tmp")
-        torch.save({k: getattr(self, k) for k in ("task", "mean", "basis", "dense", "cls_mean", "cls", "phrases",
-                                                 "demo_names", "target_masks", "dino_input_size")}, tmp)
+        torch.save({f.name: getattr(self, f.name) for f in fields(self)}, tmp)
         tmp.replace(path)
 
     @classmethod
