@@ -48,8 +48,18 @@ class Profile:
     # evaluation
     eval_episodes: int = 1           # per test scene and seed
     eval_seeds: int = 1
+    eval_horizon_scale: float = 1.0  # evaluation episodes run this share of the reference horizons (500 steps,
+                                     # BC w/ Nav 800); smoke: 0.6, as its failed episodes dominate the CPU time
     feasibility_sigmas: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3)
     feasibility_episodes: int = 2
+
+    def __post_init__(self):
+        if not 0.0 < self.eval_horizon_scale <= 1.0:
+            raise ValueError(f"profile {self.name!r}: eval_horizon_scale must be in (0, 1], got {self.eval_horizon_scale}")
+
+    def eval_horizon(self, reference: int) -> int:
+        """The step limit of an evaluation episode whose reference horizon is ``reference``."""
+        return max(1, int(round(reference * self.eval_horizon_scale)))
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -63,7 +73,7 @@ PROFILES: dict[str, Profile] = {
         name="smoke", description="2-core CPU in minutes: one task, two training and two test scenes, tiny sizes",
         tasks=("close_drawer",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2], policy_train_steps=1_000,
         splat_densify=False, nav_demos_per_task=4, search_refine=3, search_feasible_init=False, score_render_size=112,
-        dino_input_size=112,
+        dino_input_size=112, eval_horizon_scale=0.6,
     ),
     "small": Profile(
         name="small", description="one GPU in under an hour: two tasks, all scenes, reduced sizes",

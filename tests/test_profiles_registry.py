@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import pytest
@@ -17,6 +18,16 @@ def test_profiles(monkeypatch):
     assert get_profile("paper").search_init == 2500
     with pytest.raises(InputError, match="unknown profile 'huge'.*smoke, small, paper"):
         get_profile("huge")
+
+
+def test_evaluation_horizons_per_profile():
+    # smoke cuts its episodes to 60 % of the reference horizons (CPU time); small and paper keep 500 / 800
+    assert (get_profile("smoke").eval_horizon(500), get_profile("smoke").eval_horizon(800)) == (300, 480)
+    for name in ("small", "paper"):
+        assert (get_profile(name).eval_horizon(500), get_profile(name).eval_horizon(800)) == (500, 800)
+    for bad in (0.0, -0.5, 1.5):
+        with pytest.raises(ValueError, match="profile 'x': eval_horizon_scale must be in"):
+            dataclasses.replace(get_profile("smoke"), name="x", eval_horizon_scale=bad)
 
 
 def test_extra_scenes_file(tmp_path, monkeypatch):

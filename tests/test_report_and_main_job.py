@@ -47,6 +47,7 @@ def test_report_builds_from_stored_records(tmp_path, scenes):
     md = out["markdown"]
     assert "| close_drawer |" in md and "0.29 / 0.92" in md and "| mobipi_no_kid |" in md
     assert "0.150" in md and "0.206" in md and "0.120" in md  # phi ours / paper, S_v
+    assert "Episodes stop after 300 steps (BC w/ Nav 480)" in md  # the smoke profile's shortened horizons
     root = lake.path("benchmark_report")
     for name in ("report.md", "success_table.csv", "bar_chart.png", "reached_close_drawer_test-0.png", "records.parquet"):
         assert (root / name).is_file(), name

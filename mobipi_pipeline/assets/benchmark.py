@@ -18,7 +18,7 @@ from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 PROFILE = get_profile()
 
 
-@dg.asset(partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v5-{PROFILE.name}",
+@dg.asset(partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v6-{PROFILE.name}",
           deps=[dg.AssetDep(POLICY_ASSETS[PROFILE.policy_algo], partition_mapping=BY_TASK),
                 dg.AssetDep(bc_with_nav_policy, partition_mapping=BY_TASK),
                 dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
@@ -50,7 +50,7 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
         "nav_collisions": summary["nav_collisions"]})
 
 
-@dg.asset(group_name="benchmark", code_version=f"report-v1-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
+@dg.asset(group_name="benchmark", code_version=f"report-v2-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
           description="The benchmark report: success table (mean +- std over seeds), ablations, phi and S_v per task, "
                       "the paper's numbers, bar chart, reached-pose maps, drift flags against the previous report.")
 def benchmark_report(context: dg.AssetExecutionContext, data_lake: DataLakeResource,

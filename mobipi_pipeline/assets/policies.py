@@ -96,7 +96,7 @@ bc_with_nav_policy = _policy_asset(
     "start pose + manipulation), 10-D actions (arm + base), run from the start pose with horizon 800.")
 
 
-@dg.asset(partitions_def=task_partitions, group_name="policies", code_version=f"performance-v1-{PROFILE.name}",
+@dg.asset(partitions_def=task_partitions, group_name="policies", code_version=f"performance-v2-{PROFILE.name}",
           deps=[POLICY_ASSETS[PROFILE.policy_algo], dg.AssetDep(kitchen_scenes, partition_mapping=ALL_SCENE_MAPPING)],
           description="The profile's policy at its training pose, under N(0, sigma^2) base-pose noise (phi fit) "
                       "and at the training-relative pose of the test scenes; per-episode records as parquet.")
@@ -106,6 +106,7 @@ def manipulation_performance(context: dg.AssetExecutionContext, data_lake: DataL
 
     from mobipi_pipeline.evaluation.performance import measure_performance
     from mobipi_pipeline.evaluation.rollout import write_records
+    from mobipi_pipeline.sim.tasks import get_task
 
     task = context.partition_key
     profile = get_profile(data_lake.profile)
@@ -119,7 +120,7 @@ def manipulation_performance(context: dg.AssetExecutionContext, data_lake: DataL
         records, summary, png = measure_performance(
             ckpt, task, train_specs, test_specs, profile.feasibility_sigmas, profile.feasibility_episodes,
             profile.eval_episodes * profile.eval_seeds, seed=partition_seed("manipulation_performance", task),
-            workers=_workers())
+            workers=_workers(), max_steps=profile.eval_horizon(get_task(task).horizon))
         with lake.writing("manipulation_performance", task) as tmp:
             write_records(records, tmp / "records.parquet")
             (tmp / "feasibility.png").write_bytes(png)

@@ -20,9 +20,11 @@ from mobipi_pipeline.sim.start_poses import sample_start_pose
 def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path, splat_dir, bank, bank_frames,
                           dino, methods, seeds, episodes: int, search_budget, workers: int = 1, render_size: int = 224,
                           max_steps: int | None = None, progress: bool = True, log=print,
-                          mobile_checkpoint=None) -> list[dict]:
+                          mobile_checkpoint=None, mobile_max_steps: int | None = None) -> list[dict]:
     """Every (seed, episode, method) episode in one rollout pool. The search methods' poses are chosen
-    (``Deferred``) while the pool already rolls out the other methods' episodes."""
+    (``Deferred``) while the pool already rolls out the other methods' episodes. Episodes stop at
+    ``max_steps`` (default: the task's horizon), mobile methods' at ``mobile_max_steps`` (default: ``max_steps``,
+    else ``BC_NAV_HORIZON``)."""
     starts, chosen, ep_seeds, extra = [], [], [], []
     cache: dict = {}
 
@@ -59,7 +61,7 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
                          "mobile policy checkpoint (bc_with_nav_policy)")
     # one pool for every episode: mobile ones stand at the start pose (no drive) and run their own policy
     records = evaluate([mobile_checkpoint if m else checkpoint for m in mobile], task, spec, chosen, ep_seeds,
-                       workers=workers, max_steps=[(max_steps or BC_NAV_HORIZON) if m else max_steps for m in mobile],
+                       workers=workers, max_steps=[(mobile_max_steps or max_steps or BC_NAV_HORIZON) if m else max_steps for m in mobile],
                        extra=extra, progress=progress, start_poses=[None if m else s for m, s in zip(mobile, starts)],
                        occupancy=str(occupancy_path))
     for r, m, s in zip(records, mobile, starts):
@@ -79,6 +81,7 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
     from mobipi_pipeline.scans.occupancy import OccupancyGrid
     from mobipi_pipeline.search.pipeline import SearchBudget
     from mobipi_pipeline.sim.scene_spec import SceneSpec
+    from mobipi_pipeline.sim.tasks import get_task
 
     t0 = time.perf_counter()
     ckpt = lake.require(f"{profile.policy_algo}_policy", task, "checkpoint/policy.json").parent
@@ -90,15 +93,18 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
     splat_dir = lake.require("scene_splats", scene, "splat.json").parent
     spec = SceneSpec.load(lake.require("kitchen_scenes", scene, "spec.json"))
     seeds = [partition_seed("evaluation_runs", task, scene, str(i)) % 10_000 for i in range(profile.eval_seeds)]
+    horizons = {"policy": profile.eval_horizon(get_task(task).horizon), "mobile": profile.eval_horizon(BC_NAV_HORIZON)}
     records = run_mobile_evaluation(task, spec, ckpt, OccupancyGrid.from_npz(occ_path), occ_path, splat_dir, bank, frames,
                                     dino, list(methods), seeds, profile.eval_episodes, SearchBudget.of(profile),
                                     workers=workers, render_size=profile.score_render_size, log=log,
-                                    mobile_checkpoint=mobile_ckpt)
+                                    mobile_checkpoint=mobile_ckpt, max_steps=horizons["policy"],
+                                    mobile_max_steps=horizons["mobile"])
     s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, scene))
     by_method: dict = {}
     for r in records:
         by_method.setdefault(r["method"], []).append(r["success"])
     summary = {"task": task, "scene": scene, "seeds": seeds, "episodes_per_seed": profile.eval_episodes,
+               "max_steps": horizons,
                "success": {m: float(np.mean(v)) for m, v in by_method.items()},
                "episodes": {m: len(v) for m, v in by_method.items()}, "visual_feasibility": s_v,
                "unreachable": int(sum(r.get("nav_unreachable", False) for r in records)),

@@ -51,11 +51,15 @@ def drift_flags(current: pd.DataFrame, previous: pd.DataFrame | None) -> list[di
     return flags
 
 
-def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profile: str) -> str:
+def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profile: str,
+             horizons: tuple[int, int] | None = None) -> str:
+    """The report's text. ``horizons``: the episodes' step limits (policy, BC w/ Nav), stated when given."""
     methods = [m for m in table["method"].unique() if m not in ABLATIONS] + [m for m in ABLATIONS if m in set(table["method"])]
+    limit = "" if horizons is None else (f" Episodes stop after {horizons[0]} steps (BC w/ Nav {horizons[1]}); "
+                                         "the paper's horizons are 500 (800).")
     lines = [f"# Mobi-pi benchmark report ({profile} profile)", "",
              "Success rate, mean ± std over evaluation seeds (episodes in brackets). Paper: Ours / policy at "
-             "its default pose.", "", "| task | " + " | ".join(methods) + " | paper (Ours / default) |",
+             f"its default pose.{limit}", "", "| task | " + " | ".join(methods) + " | paper (Ours / default) |",
              "|---|" + "---|" * (len(methods) + 1)]
     for task in sorted(table["task"].unique()):
         cells = []

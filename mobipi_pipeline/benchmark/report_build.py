@@ -7,8 +7,10 @@ import json
 
 import pandas as pd
 
+from mobipi_pipeline.benchmark.methods import BC_NAV_HORIZON
 from mobipi_pipeline.benchmark.report import bar_chart, drift_flags, markdown, reached_pose_map, success_table
 from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.sim.tasks import HORIZON
 
 
 def load_records(lake, profile) -> tuple[pd.DataFrame, list[tuple[str, str]], dict]:
@@ -40,7 +42,8 @@ def build_report(lake, profile, on_partition=None) -> dict:
     old = lake.path("benchmark_report") / "success_table.csv"
     previous = pd.read_csv(old) if old.is_file() else None
     flags = drift_flags(table, previous)
-    md = markdown(table, phi, s_v, flags, profile.name)
+    horizons = (profile.eval_horizon(HORIZON), profile.eval_horizon(BC_NAV_HORIZON))
+    md = markdown(table, phi, s_v, flags, profile.name, horizons)
     chart = bar_chart(table)
     with lake.writing("benchmark_report") as tmp:
         (tmp / "report.md").write_text(md)
