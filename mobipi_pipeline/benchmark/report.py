@@ -9,8 +9,9 @@ import math
 import numpy as np
 import pandas as pd
 
-from mobipi_pipeline.benchmark.methods import ABLATIONS
+from mobipi_pipeline.benchmark.methods import ABLATIONS, BC_NAV_HORIZON
 from mobipi_pipeline.plotting import figure_png, pyplot
+from mobipi_pipeline.sim.tasks import HORIZON
 
 # Published numbers (reference facts): success Ours / policy at its default pose, phi, ablation means.
 PAPER_SUCCESS = {"close_door": (0.62, 0.78), "turn_on_faucet": (0.50, 0.79), "turn_on_microwave": (0.37, 0.42),
@@ -56,7 +57,7 @@ def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profi
     """The report's text. ``horizons``: the episodes' step limits (policy, BC w/ Nav), stated when given."""
     methods = [m for m in table["method"].unique() if m not in ABLATIONS] + [m for m in ABLATIONS if m in set(table["method"])]
     limit = "" if horizons is None else (f" Episodes stop after {horizons[0]} steps (BC w/ Nav {horizons[1]}); "
-                                         "the paper's horizons are 500 (800).")
+                                         f"the paper's horizons are {HORIZON} ({BC_NAV_HORIZON}).")
     lines = [f"# Mobi-pi benchmark report ({profile} profile)", "",
              "Success rate, mean ± std over evaluation seeds (episodes in brackets). Paper: Ours / policy at "
              f"its default pose.{limit}", "", "| task | " + " | ".join(methods) + " | paper (Ours / default) |",
