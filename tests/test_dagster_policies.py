@@ -21,7 +21,7 @@ def tiny_profile(monkeypatch):
     tiny = dataclasses.replace(profiles.PROFILES["smoke"], name="tiny", train_scenes=("train-0",),
                                test_scenes=("test-0",), demos_per_task=2, camera_size=48, policy_train_steps=25,
                                policy_size="tiny", feasibility_sigmas=(0.0, 0.1), feasibility_episodes=1,
-                               eval_episodes=1, eval_seeds=1)
+                               eval_episodes=1, eval_seeds=1, eval_horizon_scale=0.1)  # 50-step episodes
     monkeypatch.setitem(profiles.PROFILES, "tiny", tiny)
     return tiny
 
@@ -55,7 +55,8 @@ def test_policy_and_performance_assets(tmp_path, tiny_profile):
     assert len(df) == 3 and sorted(df["split"]) == ["test", "train", "train"]
     assert list(df.loc[df["split"] == "train", "sigma"]) == [0.0, 0.1]
     summary = json.loads((root / "summary.json").read_text())
-    assert summary["episodes_test_scenes"] == 1
+    assert summary["episodes_test_scenes"] == 1 and summary["max_steps"] == 50
+    assert df["steps"].max() <= 50, df["steps"]
     mlflow.set_tracking_uri(uri)
     runs = mlflow.search_runs(experiment_names=["mobipi/policies"], output_format="list")
     assert len(runs) == 2
