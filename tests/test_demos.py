@@ -95,22 +95,18 @@ def test_first_frames_differ_but_pose_is_task_relative(generated):
     np.testing.assert_allclose(rel[0], rel[1], atol=1e-6)
 
 
-def test_same_seed_same_demos(scenes):
-    specs = [scenes("train-2")]
-    r1 = generate_demos("turn_on_faucet", specs, 1, seed=5, camera_size=SIZE, progress=False, num_sources=1)
-    r2 = generate_demos("turn_on_faucet", specs, 1, seed=5, camera_size=SIZE, progress=False, num_sources=1)
-    np.testing.assert_array_equal(r1.episodes[0].actions, r2.episodes[0].actions)
-    for k in ("agentview_left_image", "agentview_right_image"):
-        np.testing.assert_array_equal(r1.episodes[0].obs[k][0], r2.episodes[0].obs[k][0])
-
-
-def test_parallel_workers_match_serial(scenes):
+def test_same_seed_same_demos_serial_or_parallel(scenes):
+    """The same seed gives the same demos (actions and images), whether they are made here, after other work in
+    this process, or in fresh worker processes."""
     specs = [scenes("train-3")]
     serial = generate_demos("turn_on_faucet", specs, 2, seed=9, camera_size=SIZE, progress=False, num_sources=1)
     par = generate_demos("turn_on_faucet", specs, 2, seed=9, camera_size=SIZE, progress=False, num_sources=1, workers=2)
     assert [e.attempt for e in serial.episodes] == [e.attempt for e in par.episodes]
     for a, b in zip(serial.episodes, par.episodes):
         np.testing.assert_array_equal(a.actions, b.actions)
+        for k in ("agentview_left_image", "agentview_right_image"):
+            np.testing.assert_array_equal(a.obs[k][0], b.obs[k][0])
+            np.testing.assert_array_equal(a.obs[k][-1], b.obs[k][-1])
 
 
 def _copy(path, tmp_path, name):
