@@ -1,6 +1,8 @@
 """The bc_with_nav baseline on tiny real data: mobile demos (navigation segment + manipulation, 10-D actions),
 a 10-D BeT trained on them, and its rollout from a start pose through the evaluation's mobile branch."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -59,11 +61,11 @@ def test_mobile_demos_drive_then_manipulate(scenes, mobile_demos):
         assert int(ds.data.attrs["action_dim"]) == 10
 
 
-def test_mixed_action_widths_are_rejected(mobile_demos, scenes, tmp_path):
+def test_mixed_action_widths_are_rejected(mobile_demos, tmp_path):
     rep, _ = mobile_demos
-    arm_only = generate_demos(TASK, [scenes("train-0")], num=1, seed=3, camera_size=SIZE, progress=False, num_sources=1)
-    with pytest.raises(InputError, match="action widths"):
-        write_dataset(tmp_path / "mixed.hdf5", TASK, [rep.episodes[0], arm_only.episodes[0]], camera_size=SIZE)
+    arm_only = dataclasses.replace(rep.episodes[1], actions=rep.episodes[1].actions[:, :7])  # a 7-D arm episode
+    with pytest.raises(InputError, match=r"action widths \[7, 10\]"):
+        write_dataset(tmp_path / "mixed.hdf5", TASK, [rep.episodes[0], arm_only], camera_size=SIZE)
     assert not list(tmp_path.iterdir())  # nothing half-written
     import h5py
 
