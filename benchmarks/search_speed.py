@@ -4,6 +4,7 @@ the poses that pass the cheap checks), and the wall time of whole searches (the 
 
     .venv/bin/python benchmarks/search_speed.py [--scene test-1] [--task turn_on_stove] [--paper]
     .venv/bin/python benchmarks/search_speed.py --bo-only [--bo-iters 100]   # the BO loop alone
+    .venv/bin/python benchmarks/search_speed.py --bo-only --bo-devices cpu --bo-seeds 0 1 2 --acq-maxiters none 20
 
 ``--bo-only`` times ``bayes_opt_search`` at the paper's budget with a closed-form score (a narrow peak and a
 weaker second mode, zero elsewhere, like K(p)), so the GP and acquisition cost shows without rendering: on
@@ -46,12 +47,15 @@ def main() -> None:
     ap.add_argument("--bo-iters", type=int, default=100)
     ap.add_argument("--bo-devices", nargs="+", choices=["cuda", "cpu"], default=None,
                     help="where --bo-only runs the GP (default: cuda when present, then cpu)")
+    ap.add_argument("--bo-seeds", type=int, nargs="+", default=[0], help="the --bo-only searches' seeds")
+    ap.add_argument("--acq-maxiters", nargs="+", default=["none"], type=_maxiter,
+                    help="--bo-only: L-BFGS-B iteration caps of the acquisition to compare ('none' = BoTorch's)")
     a = ap.parse_args()
     import numpy as np
     import torch
 
     if a.bo_only:
-        return bo_only(a.bo_iters, a.bo_devices)
+        return bo_only(a.bo_iters, a.bo_devices, a.bo_seeds, a.acq_maxiters)
 
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
@@ -201,7 +205,15 @@ def stage_split(scorer, poses, sync, gpu: bool) -> None:
         print(f"    {name:36s} {dt * 1e3:9.1f} ms  ({B / dt:9.1f} poses/s)")
 
 
-def bo_only(iterations: int, devices: list[str] | None = None) -> None:
+def _maxiter(text: str) -> int | None:
+    if text.lower() == "none":
+        return None
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive integer or 'none'")
+    return int(text)
+
+
+def bo_only(iterations: int, devices: list[str] | None = None, seeds=(0,), maxiters=(None,)) -> None:
     from types import SimpleNamespace
 
     import numpy as np
@@ -218,20 +230,24 @@ def bo_only(iterations: int, devices: list[str] | None = None) -> None:
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, torch threads "
           f"{torch.get_num_threads()}, GPU: {gpu or 'none'}")
-    print(f"BO loop alone (closed-form score), 2500 + {iterations} x 5, seed 0:")
+    print(f"BO loop alone (closed-form score, best possible 1.0), 2500 + {iterations} x 5:")
     if devices and "cuda" in devices and not gpu:
         raise SystemExit("--bo-devices cuda: no CUDA device here")
     for dev in devices or (["cuda"] if gpu else []) + ["cpu"]:
-        t = time.perf_counter()
+        for cap in maxiters:
+            for seed in seeds:
+                t = time.perf_counter()
 
-        def progress(it, best, t=t, dev=dev):  # a cut-off run still shows how far it got
-            if it % 20 == 0:
-                print(f"    {dev}: iteration {it} at {time.perf_counter() - t:.1f} s", flush=True)
+                def progress(it, best, t=t, dev=dev):  # a cut-off run still shows how far it got
+                    if it % 20 == 0:
+                        print(f"    {dev}: iteration {it} at {time.perf_counter() - t:.1f} s", flush=True)
 
-        r = bayes_opt_search(score, bounds, 2500, iterations, 5, 0, gp_device=dev, progress=progress)
-        if dev == "cuda":
-            torch.cuda.synchronize()
-        print(f"  GP on {dev:4s}: {time.perf_counter() - t:6.1f} s, best score {r.best_score:.4f} ({_parts(r)})")
+                r = bayes_opt_search(score, bounds, 2500, iterations, 5, seed, gp_device=dev, progress=progress,
+                                     acq_maxiter=cap)
+                if dev == "cuda":
+                    torch.cuda.synchronize()
+                print(f"  GP on {dev:4s}, L-BFGS-B cap {cap or 'none':>4}, seed {seed}: {time.perf_counter() - t:6.1f} s, "
+                      f"best score {r.best_score:.4f} ({_parts(r)})", flush=True)
 
 
 if __name__ == "__main__":

@@ -77,7 +77,7 @@ search_speed() {  # issue 6's speed benchmarks
   OMP_NUM_THREADS=2 python3 benchmarks/search_speed.py --paper --render-sizes 224 112 --gp-devices cuda cpu ${SPEED_EXTRA:-} > $R/search_speed_gpu.txt 2> $L/search_speed.log
   stamp "search speed done"
   [ -z "${NOBO:-}" ] || return 0
-  OMP_NUM_THREADS=4 python3 benchmarks/search_speed.py --bo-only > $R/bo_speed_gpu.txt 2>> $L/search_speed.log
+  OMP_NUM_THREADS=4 python3 benchmarks/search_speed.py --bo-only --acq-maxiters none 20 > $R/bo_speed_gpu.txt 2>> $L/search_speed.log
   stamp "BO speed done"
 }
 # BENCH=1, the shortest lease: the benchmarks of issues 4 and 6 alone, one after the other on the GPU

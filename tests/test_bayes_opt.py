@@ -4,6 +4,7 @@ and refitting the hyperparameters only after the observations have grown."""
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from mobipi_pipeline.search.bayes_opt import bayes_opt_search, pose_bounds
 
@@ -40,3 +41,15 @@ def test_the_search_reports_its_seconds_by_part():
     assert set(parts) == {"seconds_score", "seconds_fit", "seconds_acquisition"}
     assert all(v >= 0 for v in parts.values()) and parts["seconds_fit"] > 0 and parts["seconds_acquisition"] > 0
     assert sum(parts.values()) <= r.seconds + 1e-3
+
+
+def test_the_acquisition_iteration_cap_reaches_l_bfgs_b():
+    kw = dict(n_init=40, iterations=3, batch=4, seed=3)
+    free = bayes_opt_search(_peak, BOUNDS, **kw)
+    np.testing.assert_array_equal(free.poses, bayes_opt_search(_peak, BOUNDS, acq_maxiter=10_000, **kw).poses)
+    capped = bayes_opt_search(_peak, BOUNDS, acq_maxiter=1, **kw)  # one step from each raw-sample start
+    np.testing.assert_array_equal(capped.poses[:40], free.poses[:40])
+    assert not np.array_equal(capped.poses[40:], free.poses[40:])
+    for bad in (0, -5):
+        with pytest.raises(ValueError, match="acq_maxiter must be >= 1"):
+            bayes_opt_search(_peak, BOUNDS, acq_maxiter=bad, **kw)

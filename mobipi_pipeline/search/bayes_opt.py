@@ -49,7 +49,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
                      kappa: float = 1.96, exclusions=None, exclusion_radius: float = 0.5,
                      progress=None, refit_every: int = 5, gp_device: str | None = None,
                      refine: int = 0, feasible=None, fit_points: int = 512,
-                     condition_points: int | None = 256, refit_growth: float = 0.1) -> SearchResult:
+                     condition_points: int | None = 256, refit_growth: float = 0.1,
+                     acq_maxiter: int | None = None) -> SearchResult:
     """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from.
 
     The GP's hyperparameters are fitted (marginal likelihood) at the first iteration and every ``refit_every``
@@ -70,6 +71,9 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     The acquisition is BoTorch's qUCB (128 Sobol samples), evaluated by ``CachedQUCB`` from a once-per-iteration
     cache of the GP's training side (same values and gradients; the BO loop at the paper's budget on a 2-core
     CPU took 47 s with BoTorch's generic path and 27 s with the cache).
+    ``acq_maxiter``: a cap on L-BFGS-B's iterations per acquisition optimisation (None = BoTorch's 200). At the
+    paper's budget the uncapped runs took a median 16-38 iterations, but a tail of up to 172; see NOTES,
+    session 19, for what a cap of 20 did to ``search_speed.py --bo-only`` on a 2-core CPU.
     ``gp_device``: where the GP and the acquisition run (default: CUDA when present, else the CPU).
     ``refine``: rounds of local refinement after the BO iterations (an extension; 0 = the paper's method):
     each round scores ``batch`` Gaussian perturbations of the best pose so far (0.15 m, 0.15 m, 12 deg at
@@ -89,6 +93,9 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
 
     if refit_every < 1:
         raise ValueError(f"refit_every must be >= 1, got {refit_every}")
+    if acq_maxiter is not None and acq_maxiter < 1:
+        raise ValueError(f"acq_maxiter must be >= 1 or None, got {acq_maxiter}")
+    acq_options = {} if acq_maxiter is None else {"maxiter": int(acq_maxiter)}
     t0 = time.perf_counter()
     dev = torch.device(gp_device or ("cuda" if torch.cuda.is_available() else "cpu"))
     rng = np.random.default_rng([int(seed), 0xB0])
@@ -133,7 +140,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
         # BoTorch's qUCB with a 128-sample Sobol sampler, evaluated from a cache of the GP's training side
         acq = CachedQUCB(gp, beta=kappa**2, q=batch, samples=128, seed=int(seed) + it)
         cand, _ = optimize_acqf(acq, bounds=torch.tensor([[0.0] * d, [1.0] * d], dtype=torch.float64, device=dev), q=batch,
-                                num_restarts=4, raw_samples=256, options={"seed": int(seed) + it})
+                                num_restarts=4, raw_samples=256, options=acq_options | {"seed": int(seed) + it})
         cand = cand.detach().cpu().numpy().clip(0, 1)
         spent["acquisition"] += time.perf_counter() - t
         t = time.perf_counter()
