@@ -4,6 +4,7 @@ search lands and what its acquisition costs, per setting and seed.
     .venv/bin/python benchmarks/search_conditioning.py [--budget 1000 40 5 10] [--points all 512 256]
         [--seeds 0 1 2 3 4 5] [--uniform]            # closed-form score: seconds a search on a CPU
     .venv/bin/python benchmarks/search_conditioning.py --sim [--scene test-1] [--seeds 0 1]   # K(p), sim renders
+    ... --points 256 --acq-maxiters none 20     # also the acquisition's L-BFGS-B cap, each setting x each cap
 
 The default score is closed-form and shaped like K(p). Outside a band in front of the "counter" and 0.9 rad of
 the start heading it is 0, with code -1 (rejected, like the cone and collision checks). Inside it is 0.3 plus
@@ -105,12 +106,18 @@ def main(argv=None) -> None:
     ap.add_argument("--uniform", action="store_true", help="initial design over the whole box (the paper's)")
     ap.add_argument("--sim", action="store_true", help="K(p) on simulator renders instead of the closed form")
     ap.add_argument("--scene", default="test-1")
+    ap.add_argument("--acq-maxiters", nargs="+", default=["none"],
+                    help="L-BFGS-B iteration caps of the acquisition ('none' = BoTorch's), each with every --points")
     a = ap.parse_args(argv)
     if not 3 <= len(a.budget) <= 4:
         sys.exit(f"--budget: expected init iterations batch [refine], got {a.budget}")
     if not all(p == "all" or (p.isdigit() and int(p) >= 1) for p in a.points):
         sys.exit(f"--points: expected 'all' or whole numbers >= 1, got {a.points}")
     points = [None if p == "all" else int(p) for p in a.points]
+    if not all(m == "none" or (m.isdigit() and int(m) >= 1) for m in a.acq_maxiters):
+        sys.exit(f"--acq-maxiters: expected 'none' or whole numbers >= 1, got {a.acq_maxiters}")
+    caps = [None if m == "none" else int(m) for m in a.acq_maxiters]
+    settings = [(cp, cap) for cp in points for cap in caps]
     init, iters, batch, refine = (list(a.budget) + [0])[:4]
     import torch
 
@@ -127,24 +134,26 @@ def main(argv=None) -> None:
         score = memoised(sc if sc else closed_form)
         feasible = None if a.uniform else ((lambda P: sc.cheap_codes(P) == 0) if sc else (lambda P: closed_form(P).codes == 0))
         bounds = pose_bounds(floor, float(sc.start[2]) if sc else start_yaw)
-        for cp in points:
+        for cp, cap in settings:
             t = time.perf_counter()
             r = bayes_opt_search(score, bounds, init, iters, batch, seed, refine=refine, feasible=feasible,
-                                 condition_points=cp, gp_device="cpu")
-            row = {"seed": seed, "points": cp or "all", "cm": round(100 * float(np.linalg.norm(r.best_pose[:2] - goal[:2])), 1),
+                                 condition_points=cp, gp_device="cpu", acq_maxiter=cap)
+            row = {"seed": seed, "points": cp or "all", "acq_maxiter": cap or "none",
+                   "cm": round(100 * float(np.linalg.norm(r.best_pose[:2] - goal[:2])), 1),
                    "deg": round(float(np.degrees(abs(_wrap(r.best_pose[2] - goal[2])))), 1), "best": round(r.best_score, 4),
                    "best_initial": round(float(r.scores[r.iteration == 0].max()), 4),
                    "acquisition_s": r.extra["seconds_acquisition"], "fit_s": r.extra["seconds_fit"],
                    "wall_s": round(time.perf_counter() - t, 1)}
             rows.append(row)
             print(json.dumps(row), flush=True)
-    print("\n| condition_points | searches | median distance | median yaw error | median best K | median acquisition |")
-    print("|---|---|---|---|---|---|")
-    for cp in points:
-        rs = [r for r in rows if r["points"] == (cp or "all")]
+    print("\n| condition_points | acq_maxiter | searches | median distance | median yaw error | median best K | "
+          "median acquisition |")
+    print("|---|---|---|---|---|---|---|")
+    for cp, cap in settings:
+        rs = [r for r in rows if r["points"] == (cp or "all") and r["acq_maxiter"] == (cap or "none")]
         med = {k: float(np.median([r[k] for r in rs])) for k in ("cm", "deg", "best", "acquisition_s")}
-        print(f"| {cp or 'all'} | {len(rs)} | {med['cm']:.1f} cm | {med['deg']:.1f} deg | {med['best']:.4f} | "
-              f"{med['acquisition_s']:.1f} s |")
+        print(f"| {cp or 'all'} | {cap or 'none'} | {len(rs)} | {med['cm']:.1f} cm | {med['deg']:.1f} deg | "
+              f"{med['best']:.4f} | {med['acquisition_s']:.1f} s |")
 
 
 if __name__ == "__main__":
