@@ -71,7 +71,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     The acquisition is BoTorch's qUCB (128 Sobol samples), evaluated by ``CachedQUCB`` from a once-per-iteration
     cache of the GP's training side (same values and gradients; the BO loop at the paper's budget on a 2-core
     CPU took 47 s with BoTorch's generic path and 27 s with the cache).
-    ``acq_maxiter``: a cap on L-BFGS-B's iterations per acquisition optimisation (None = BoTorch's 200). At the
+    ``acq_maxiter``: a cap on L-BFGS-B's iterations per acquisition optimisation (None = BoTorch's 2,000). At the
     paper's budget the uncapped runs took a median 16-38 iterations, with a tail of up to 172; a cap of 20 cut
     the acquisition time of ``search_speed.py --bo-only`` by ~25-40 % on a 2-core CPU without a worse best
     score (``docs/results/2026-12-18_cpu_acquisition_cap/``). It changes the proposals, so it is not the default.
