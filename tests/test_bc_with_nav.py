@@ -95,7 +95,7 @@ def test_mobile_policy_trains_and_drives_from_the_start_pose(scenes, mobile_demo
     start = sample_start_pose(spec, TASK, seed=0, episode=0)
     recs = run_mobile_evaluation(TASK, spec, None, None, occupancy, None, None, None, None, ["bc_with_nav"], [0], 1,
                                  (8, 0, 1), max_steps=40, progress=False, log=lambda *_: None, mobile_checkpoint=ckpt)
-    assert len(recs) == 1 and recs[0]["method"] == "bc_with_nav" and recs[0]["steps"] == 40
+    assert len(recs) == 1 and recs[0]["method"] == "bc_with_nav" and recs[0]["steps"] == 40 == recs[0]["max_steps"]
     r = recs[0]
     np.testing.assert_allclose([r["base_x"], r["base_y"], r["base_yaw"]], start, atol=1e-9)  # placed at the start
     moved = np.hypot(r["final_base_x"] - start[0], r["final_base_y"] - start[1])
@@ -103,7 +103,7 @@ def test_mobile_policy_trains_and_drives_from_the_start_pose(scenes, mobile_demo
     capped = run_mobile_evaluation(TASK, spec, None, None, occupancy, None, None, None, None, ["bc_with_nav"], [0], 1,
                                    (8, 0, 1), max_steps=40, mobile_max_steps=7, progress=False, log=lambda *_: None,
                                    mobile_checkpoint=ckpt)
-    assert capped[0]["steps"] == 7  # a mobile method's own step limit wins over the fixed methods'
+    assert capped[0]["steps"] == 7 == capped[0]["max_steps"]  # a mobile method's own limit wins over the fixed methods'
     with pytest.raises(InputError, match="mobile policy checkpoint"):
         run_mobile_evaluation(TASK, spec, None, None, occupancy, None, None, None, None, ["bc_with_nav"], [0], 1,
                               (8, 0, 1), max_steps=5, progress=False, log=lambda *_: None)

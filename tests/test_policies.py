@@ -105,7 +105,7 @@ def test_evaluator_one_record_per_pose_and_deterministic(trained, scenes, tmp_pa
     for ra, rb in zip(a, b):
         for k in ("success", "steps", "final_state", "base_x", "base_y", "base_yaw", "start_collision"):
             assert ra[k] == rb[k], k
-        assert ra["steps"] == 12 and not ra["success"]
+        assert ra["steps"] == 12 == ra["max_steps"] and not ra["success"]
     assert a[1]["base_x"] == pytest.approx(poses[1][0]) and a[1]["picked"] == "late" and "picked" not in a[0]
     assert all((tmp_path / "videos").glob("*.mp4")) and len(list((tmp_path / "videos").glob("*.mp4"))) == 3
     df = pd.read_parquet(write_records(a, tmp_path / "r.parquet"))

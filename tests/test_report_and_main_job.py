@@ -47,7 +47,8 @@ def test_report_builds_from_stored_records(tmp_path, scenes):
     md = out["markdown"]
     assert "| close_drawer |" in md and "0.29 / 0.92" in md and "| mobipi_no_kid |" in md
     assert "0.150" in md and "0.206" in md and "0.120" in md  # phi ours / paper, S_v
-    assert "Episodes stop after 300 steps (BC w/ Nav 480)" in md  # the smoke profile's shortened horizons
+    # a summary without recorded limits (written before they were recorded): the smoke profile's limits
+    assert "Episodes stop after 300 steps (BC w/ Nav 480)" in md
     root = lake.path("benchmark_report")
     for name in ("report.md", "success_table.csv", "bar_chart.png", "reached_close_drawer_test-0.png", "records.parquet"):
         assert (root / name).is_file(), name
@@ -60,9 +61,12 @@ def test_report_builds_from_stored_records(tmp_path, scenes):
     with lake.writing("evaluation_runs", "test-0|close_drawer") as tmp:
         flipped = {"mobipi": 0.0, "policy_default": 0.9, "nav_to_object": 0.2, "mobipi_no_kid": 0.0}
         _records("close_drawer", "test-0", flipped, episodes=20).to_parquet(tmp / "records.parquet")
-        (tmp / "summary.json").write_text(json.dumps({"visual_feasibility": 0.12}))
+        # a partition states the step limits it ran with; the report states those, not the profile's
+        (tmp / "summary.json").write_text(json.dumps({"visual_feasibility": 0.12,
+                                                      "max_steps": {"policy": 120, "mobile": 200}}))
     out2 = build_report(lake, prof)
     assert [f["method"] for f in out2["flags"]] == ["mobipi"]
+    assert "Episodes stop after 120 steps (BC w/ Nav 200)" in out2["markdown"]
     with pytest.raises(InputError, match="no evaluation_runs partition"):
         build_report(DataLake(tmp_path / "empty"), prof)
 

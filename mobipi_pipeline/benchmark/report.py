@@ -53,8 +53,9 @@ def drift_flags(current: pd.DataFrame, previous: pd.DataFrame | None) -> list[di
 
 
 def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profile: str,
-             horizons: tuple[int, int] | None = None) -> str:
-    """The report's text. ``horizons``: the episodes' step limits (policy, BC w/ Nav), stated when given."""
+             horizons: tuple[int | str, int | str] | None = None) -> str:
+    """The report's text. ``horizons``: the episodes' step limits (policy, BC w/ Nav), stated when given (a
+    number, or a range such as "300-500" where partitions ran with different limits)."""
     methods = [m for m in table["method"].unique() if m not in ABLATIONS] + [m for m in ABLATIONS if m in set(table["method"])]
     limit = "" if horizons is None else (f" Episodes stop after {horizons[0]} steps (BC w/ Nav {horizons[1]}); "
                                          f"the paper's horizons are {HORIZON} ({BC_NAV_HORIZON}).")

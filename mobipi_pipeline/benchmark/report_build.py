@@ -10,11 +10,14 @@ import pandas as pd
 from mobipi_pipeline.benchmark.methods import BC_NAV_HORIZON
 from mobipi_pipeline.benchmark.report import bar_chart, drift_flags, markdown, reached_pose_map, success_table
 from mobipi_pipeline.errors import InputError
-from mobipi_pipeline.sim.tasks import HORIZON
+from mobipi_pipeline.sim.tasks import get_task
 
 
-def load_records(lake, profile) -> tuple[pd.DataFrame, list[tuple[str, str]], dict]:
-    frames, parts, s_v = [], [], {}
+def load_records(lake, profile) -> tuple[pd.DataFrame, list[tuple[str, str]], dict, list[tuple[int, int]]]:
+    """Every materialised ``evaluation_runs`` partition of ``profile``: (records, (task, scene) partitions, S_v
+    by task, the step limits (policy, BC w/ Nav) each partition ran with). The limits are the ones its summary
+    recorded; a summary written before they were recorded gets the profile's current ones."""
+    frames, parts, s_v, limits = [], [], {}, []
     for task in profile.tasks:
         for scene in profile.test_scenes:
             d = lake.path("evaluation_runs", f"{scene}|{task}")
@@ -23,16 +26,25 @@ def load_records(lake, profile) -> tuple[pd.DataFrame, list[tuple[str, str]], di
                 parts.append((task, scene))
                 summ = json.loads((d / "summary.json").read_text())
                 s_v.setdefault(task, []).append(summ["visual_feasibility"])
+                ran = summ.get("max_steps") or {}
+                limits.append((int(ran.get("policy", profile.eval_horizon(get_task(task).horizon))),
+                               int(ran.get("mobile", profile.eval_horizon(BC_NAV_HORIZON)))))
     if not frames:
         raise InputError(f"no evaluation_runs partition of profile {profile.name} is materialised "
                          f"(looked for tasks {list(profile.tasks)} x scenes {list(profile.test_scenes)})")
-    return pd.concat(frames, ignore_index=True), parts, {t: sum(v) / len(v) for t, v in s_v.items()}
+    return pd.concat(frames, ignore_index=True), parts, {t: sum(v) / len(v) for t, v in s_v.items()}, limits
+
+
+def _span(values) -> str:
+    """"300" for one value, "300-500" for several."""
+    lo, hi = min(values), max(values)
+    return str(lo) if lo == hi else f"{lo}-{hi}"
 
 
 def build_report(lake, profile, on_partition=None) -> dict:
     from mobipi_pipeline.scans.occupancy import OccupancyGrid
 
-    records, parts, s_v = load_records(lake, profile)
+    records, parts, s_v, limits = load_records(lake, profile)
     table = success_table(records)
     phi = {}
     for task in profile.tasks:
@@ -42,7 +54,7 @@ def build_report(lake, profile, on_partition=None) -> dict:
     old = lake.path("benchmark_report") / "success_table.csv"
     previous = pd.read_csv(old) if old.is_file() else None
     flags = drift_flags(table, previous)
-    horizons = (profile.eval_horizon(HORIZON), profile.eval_horizon(BC_NAV_HORIZON))
+    horizons = (_span([p for p, _ in limits]), _span([m for _, m in limits]))  # what the partitions ran with
     md = markdown(table, phi, s_v, flags, profile.name, horizons)
     chart = bar_chart(table)
     with lake.writing("benchmark_report") as tmp:

@@ -8,7 +8,7 @@ import numpy as np
 
 from mobipi_pipeline.evaluation.feasibility import feasibility_plot, fit_feasibility, perturbed_poses
 from mobipi_pipeline.evaluation.rollout import evaluate
-from mobipi_pipeline.sim.tasks import get_task, training_base_pose
+from mobipi_pipeline.sim.tasks import training_base_pose
 
 
 def performance_episodes(task, train_specs, test_specs, sigmas, episodes_per_sigma: int, test_episodes: int, seed: int):
@@ -39,7 +39,7 @@ def measure_performance(checkpoint, task: str, train_specs, test_specs, sigmas, 
     records = evaluate(checkpoint, task, specs, poses, seeds, workers=workers, max_steps=max_steps, extra=extra,
                        progress=progress, device=device)
     summary, png = summarise(records, task, sigmas)
-    summary["max_steps"] = int(max_steps or get_task(task).horizon)
+    summary["max_steps"] = max((int(r["max_steps"]) for r in records), default=None)  # one limit for all here
     return records, summary, png
 
 

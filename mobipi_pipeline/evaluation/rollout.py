@@ -75,6 +75,7 @@ def run_episode(checkpoint: str, task: str, ep: Episode, max_steps: int | None, 
     policy = _policy(checkpoint, task, device)
     size = int(policy.meta.get("camera_size", policy.cfg.encoder.image_size))
     env = _env(ep.scene_json, task, size)
+    horizon = int(max_steps or env.task.horizon)  # recorded in every record, an unreachable episode's too
     nav = {}
     if ep.start is None:
         env.reset_episode(ep.seed, base_pose=np.asarray(ep.pose))
@@ -84,10 +85,9 @@ def run_episode(checkpoint: str, task: str, ep: Episode, max_steps: int | None, 
         nav = navigate(env, ep)
         collides = nav["nav_collision"]
         if nav["nav_unreachable"]:  # an unreachable choice is a failed episode, not a skipped one
-            return _record(task, ep, env, collides, False, 0, None, t0, nav)
+            return _record(task, ep, env, collides, False, 0, horizon, None, t0, nav)
     runner = PolicyRunner(policy, device)
     runner.reset(ep.seed, env.episode_info)
-    horizon = int(max_steps or env.task.horizon)
     frames = []
     success, steps = False, 0
     for steps in range(1, horizon + 1):
@@ -101,7 +101,7 @@ def run_episode(checkpoint: str, task: str, ep: Episode, max_steps: int | None, 
     video = None
     if video_dir:
         video = str(write_video(frames, Path(video_dir) / f"{task}_{ep.scene}_ep{ep.index:04d}_seed{ep.seed}.mp4"))
-    return _record(task, ep, env, collides, success, steps, video, t0, nav)
+    return _record(task, ep, env, collides, success, steps, horizon, video, t0, nav)
 
 
 def navigate(env, ep: Episode) -> dict:
@@ -121,12 +121,13 @@ def navigate(env, ep: Episode) -> dict:
     return out
 
 
-def _record(task, ep, env, collides, success, steps, video, t0, nav) -> dict:
+def _record(task, ep, env, collides, success, steps, max_steps, video, t0, nav) -> dict:
     fx, fy, fyaw = (float(v) for v in env.base_pose())
     rec = {"final_base_x": fx, "final_base_y": fy, "final_base_yaw": fyaw,
            "task": task, "scene": ep.scene, "episode": ep.index, "seed": ep.seed,
            "base_x": float(ep.pose[0]), "base_y": float(ep.pose[1]), "base_yaw": float(ep.pose[2]),
            "start_collision": collides, "success": bool(success), "steps": int(steps),
+           "max_steps": int(max_steps),
            "final_state": json.dumps({k: round(v, 5) for k, v in env.fixture_state().items()}, sort_keys=True),
            "episode_info": json.dumps(env.episode_info, sort_keys=True), "seconds": time.perf_counter() - t0,
            "video": video, **nav}
