@@ -36,7 +36,7 @@ def load_records(lake, profile) -> tuple[pd.DataFrame, list[tuple[str, str]], di
 
 
 def _span(values) -> str:
-    """"300" for one value, "300-500" for several."""
+    """One value as "300", several as "300-500"."""
     lo, hi = min(values), max(values)
     return str(lo) if lo == hi else f"{lo}-{hi}"
 
