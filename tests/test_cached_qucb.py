@@ -40,6 +40,45 @@ def test_values_and_gradients_match_botorch(q):
     torch.testing.assert_close(ours(X[0]), ref(X[0]), rtol=1e-9, atol=1e-9)
 
 
+def _graph_nodes(fn) -> set[str]:
+    """Names of the autograd nodes reachable from ``fn``."""
+    names, seen, todo = set(), set(), [fn]
+    while todo:
+        f = todo.pop()
+        if f is None or id(f) in seen:
+            continue
+        seen.add(id(f))
+        names.add(f.name())
+        todo.extend(nxt for nxt, _ in f.next_functions)
+    return names
+
+
+@pytest.mark.parametrize("standardize", [True, False])
+def test_closed_form_gradient_matches_autograd(standardize):
+    """The RBF path's hand-written backward against autograd through the same forward, for batches of more than
+    one t-batch dimension, with and without an outcome transform, and on batches the optimiser will meet
+    (points close together, points far from the data)."""
+    g = torch.Generator().manual_seed(8)
+    X = torch.rand(120, 3, generator=g, dtype=torch.float64)
+    Y = torch.cos(5 * X).sum(-1, keepdim=True)
+    gp = SingleTaskGP(X, Y, outcome_transform=Standardize(m=1) if standardize else None).eval()
+    fast = CachedQUCB(gp, beta=1.96 ** 2, q=4, samples=64, seed=4)
+    ref = CachedQUCB(gp, beta=1.96 ** 2, q=4, samples=64, seed=4, autograd=True)
+    C = torch.rand(2, 3, 4, 3, generator=g, dtype=torch.float64)
+    C[0, 0] = C[0, 0, :1] + 1e-3 * C[0, 0]        # four points within 1e-3 of each other
+    C[1, 2] = C[1, 2] * 0.2 + 2.0                  # far outside the unit cube, where the GP reverts to its prior
+    Ca, Cb = C.clone().requires_grad_(True), C.clone().requires_grad_(True)
+    va, vb = fast(Ca), ref(Cb)
+    assert va.shape == (2, 3) and "_RBFQUCBBackward" in _graph_nodes(va.grad_fn)
+    assert "_RBFQUCBBackward" not in _graph_nodes(vb.grad_fn)
+    torch.testing.assert_close(va, vb, rtol=1e-10, atol=1e-10)
+    w = torch.rand(2, 3, generator=g, dtype=torch.float64)  # an upstream gradient other than ones
+    (va * w).sum().backward()
+    (vb * w).sum().backward()
+    torch.testing.assert_close(Ca.grad, Cb.grad, rtol=1e-6, atol=1e-9)
+    assert float(Ca.grad.abs().max()) > 0
+
+
 def test_other_kernels_take_the_generic_path_and_still_match_botorch():
     """The direct RBF path covers SingleTaskGP's default; another kernel or mean goes through gpytorch."""
     from gpytorch.kernels import MaternKernel, ScaleKernel

@@ -15,7 +15,9 @@ is computed once, and each call is a few dense tensor operations:
 
 which is BoTorch's definition term by term (``tests/test_cached_qucb.py`` checks the values and gradients
 against ``qUpperConfidenceBound`` on the same model and base samples). It is a BoTorch ``AcquisitionFunction``,
-so ``optimize_acqf`` drives it unchanged.
+so ``optimize_acqf`` drives it unchanged. For the plain RBF GP that the search fits, the gradient is written
+out (``_RBFQUCB``) instead of recorded by autograd: the paper-budget BO loop's acquisition took 6-13 % less
+time on a 2-core CPU with the same proposals (``docs/NOTES.md``, session 20).
 """
 
 from __future__ import annotations
@@ -61,8 +63,10 @@ class CachedQUCB(AcquisitionFunction):
     """``qUpperConfidenceBound(model, beta, SobolQMCNormalSampler(samples, seed))`` for a single-output exact GP
     (``SingleTaskGP``, optionally with a ``Standardize`` outcome transform) whose hyperparameters stay fixed."""
 
-    def __init__(self, model, beta: float, q: int, samples: int = 128, seed: int | None = None):
+    def __init__(self, model, beta: float, q: int, samples: int = 128, seed: int | None = None,
+                 autograd: bool = False):
         super().__init__(model)
+        self.autograd = bool(autograd)  # True: differentiate the RBF path through autograd too (the reference)
         if q < 1 or samples < 1:
             raise ValueError(f"q and samples must be >= 1, got q={q}, samples={samples}")
         if getattr(model, "input_transform", None) is not None:
@@ -87,17 +91,27 @@ class CachedQUCB(AcquisitionFunction):
         self._y_std = tf.stdvs.reshape(-1)[0] if tf is not None else None
         # the base samples BoTorch's SobolQMCNormalSampler draws for a q-batch (shared by all t-batches)
         self._z = draw_sobol_normal_samples(d=self.q, n=samples, device=Xt.device, dtype=Xt.dtype, seed=seed)
+        self._zbar = self._z.mean(0)           # f's sample mean is mu + chol(Sigma) zbar
+        self._w = self._z - self._zbar         # and its deviations chol(Sigma) (z_s - zbar)
 
     @t_batch_mode_transform()
     def forward(self, X: torch.Tensor) -> torch.Tensor:
         """``X``: (b, q, d) candidate batches -> (b,) acquisition values."""
         if X.shape[-2] != self.q:
             raise ValueError(f"CachedQUCB was built for q={self.q}, got candidate batches of q={X.shape[-2]}")
+        if self._rbf is not None and not self.autograd:
+            b = X.shape[:-2]
+            val = _RBFQUCB.apply(X.reshape(-1, self.q, X.shape[-1]), self)
+            return val.reshape(b)
+        return self._forward_autograd(X)
+
+    def _forward_autograd(self, X: torch.Tensor) -> torch.Tensor:
+        """The acquisition through autograd: the generic path, and the reference for ``_RBFQUCB``."""
         Kx = self._kernel(X, train=True)                                  # (b, q, n)
         mu = self._mean(X) + Kx @ self._alpha                             # (b, q)
         V = Kx @ self._Linv_t                                             # (b, q, n)
         S = self._kernel(X, train=False) - V @ V.transpose(-1, -2)        # (b, q, q)
-        f = mu + torch.einsum("bij,sj->sbi", _safe_cholesky(S), self._z)  # (samples, b, q)
+        f = mu + torch.einsum("...ij,sj->s...i", _safe_cholesky(S), self._z)  # (samples, b, q)
         m = f.mean(0)
         val = (m + self.beta_prime * (f - m).abs()).amax(-1).mean(0)      # (b,)
         if self._y_std is not None:
@@ -119,6 +133,60 @@ class CachedQUCB(AcquisitionFunction):
         if self._rbf is None:
             return self.model.mean_module(X)
         return self._rbf[1].expand(X.shape[:-1])
+
+
+class _RBFQUCB(torch.autograd.Function):
+    """``CachedQUCB``'s value for a plain RBF GP with its gradient in closed form.
+
+    Autograd records ~350 aten ops for one forward and backward of the acquisition; the backward written out
+    is a few batched products, which counts where the acquisition is launch-bound (a GPU) and saves autograd's
+    bookkeeping on a CPU. The two largest products, K(X, Xt) L^-T and its transpose in the backward, are the
+    same either way. With u_s = max_q [m + beta' |f_s - m|] (the maximiser i_s), and the chain
+    val -> (m, f - m) -> (mu, chol(Sigma)) -> (Sigma: Cholesky's backward) -> (K(X, Xt), K(X, X)) -> X.
+    ``tests/test_cached_qucb.py`` checks it against autograd and against BoTorch."""
+
+    @staticmethod
+    def forward(ctx, X: torch.Tensor, acq: "CachedQUCB") -> torch.Tensor:
+        ls, const = acq._rbf
+        Zs = acq._Xs
+        Xs = X / ls                                                        # (b, q, d)
+        Kx = torch.exp(-0.5 * (Xs.unsqueeze(-2) - Zs).pow(2).sum(-1))      # (b, q, n)
+        mu = const + Kx @ acq._alpha                                       # (b, q)
+        V = Kx @ acq._Linv_t                                               # (b, q, n)
+        Kq = torch.exp(-0.5 * (Xs.unsqueeze(-2) - Xs.unsqueeze(-3)).pow(2).sum(-1))  # (b, q, q)
+        Lc = _safe_cholesky(Kq - V @ V.transpose(-1, -2))                  # (b, q, q)
+        dev = torch.einsum("bij,sj->sbi", Lc, acq._w)                      # f_s - m  (samples, b, q)
+        m = mu + Lc @ acq._zbar                                            # (b, q)
+        u, arg = (m + acq.beta_prime * dev.abs()).max(-1)                  # (samples, b)
+        val = u.mean(0)
+        ctx.acq = acq
+        ctx.save_for_backward(Xs, Kx, V, Kq, Lc, dev, arg)
+        if acq._y_std is not None:
+            val = val * acq._y_std + acq._y_mean
+        return val
+
+    @staticmethod
+    def backward(ctx, g_val: torch.Tensor):
+        acq = ctx.acq
+        Xs, Kx, V, Kq, Lc, dev, arg = ctx.saved_tensors
+        n_s, q = dev.shape[0], dev.shape[-1]
+        g = g_val / n_s if acq._y_std is None else g_val * (acq._y_std / n_s)      # (b,)
+        pick = torch.nn.functional.one_hot(arg, q).to(dev.dtype)                   # (samples, b, q)
+        g_m = g[:, None] * pick.sum(0)                                             # d val / d m   (b, q)
+        g_dev = (acq.beta_prime * g)[None, :, None] * pick * dev.sign()            # d val / d dev (samples, b, q)
+        g_L = (g_m[:, :, None] * acq._zbar + torch.einsum("sbi,sj->bij", g_dev, acq._w)).tril()
+        # Cholesky's backward: dS = L^-T Phi(L^T dL) L^-1, symmetrised (Phi: lower triangle, diagonal halved)
+        P = Lc.transpose(-1, -2) @ g_L
+        P = P.tril() - 0.5 * torch.diag_embed(P.diagonal(dim1=-2, dim2=-1))
+        gS = torch.linalg.solve_triangular(Lc.transpose(-1, -2), P, upper=True)
+        gS = torch.linalg.solve_triangular(Lc, gS, upper=False, left=False)
+        gS = 0.5 * (gS + gS.transpose(-1, -2))                                     # (b, q, q)
+        # S = K(X, X) - V V^T with V = K(X, Xt) L^-T;  mu = c + K(X, Xt) alpha
+        g_Kx = (-2.0 * gS @ V) @ acq._Linv_t.transpose(-1, -2) + g_m[:, :, None] * acq._alpha   # (b, q, n)
+        A = g_Kx * Kx                                  # d/dXs_i of exp(-|Xs_i - Z_j|^2 / 2) = -k_ij (Xs_i - Z_j)
+        B = gS * Kq
+        g_Xs = -(A.sum(-1, keepdim=True) * Xs - A @ acq._Xs) - 2.0 * (B.sum(-1, keepdim=True) * Xs - B @ Xs)
+        return g_Xs / acq._rbf[0], None
 
 
 def _plain_rbf(model):
