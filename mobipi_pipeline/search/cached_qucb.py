@@ -16,7 +16,7 @@ is computed once, and each call is a few dense tensor operations:
 which is BoTorch's definition term by term (``tests/test_cached_qucb.py`` checks the values and gradients
 against ``qUpperConfidenceBound`` on the same model and base samples). It is a BoTorch ``AcquisitionFunction``,
 so ``optimize_acqf`` drives it unchanged. For the plain RBF GP that the search fits, the gradient is written
-out (``_RBFQUCB``) instead of recorded by autograd: the paper-budget BO loop's acquisition took 6-13 % less
+out (``_RBFQUCB``) instead of recorded by autograd: the paper-budget BO loop's acquisition took 2-14 % less
 time on a 2-core CPU with the same proposals (``docs/NOTES.md``, session 20).
 """
 
