@@ -138,11 +138,11 @@ class CachedQUCB(AcquisitionFunction):
 class _RBFQUCB(torch.autograd.Function):
     """``CachedQUCB``'s value for a plain RBF GP with its gradient in closed form.
 
-    Autograd records ~350 aten ops for one forward and backward of the acquisition; the backward written out
-    is a few batched products, which counts where the acquisition is launch-bound (a GPU) and saves autograd's
-    bookkeeping on a CPU. The two largest products, K(X, Xt) L^-T and its transpose in the backward, are the
-    same either way. With u_s = max_q [m + beta' |f_s - m|] (the maximiser i_s), and the chain
-    val -> (m, f - m) -> (mu, chol(Sigma)) -> (Sigma: Cholesky's backward) -> (K(X, Xt), K(X, X)) -> X.
+    With u_s = max_q [m + beta' |f_s - m|] and i_s its maximiser, the gradient follows the chain
+    val -> (m, f - m) -> (mu, chol(Sigma)) -> Sigma (Cholesky's backward) -> (K(X, Xt), K(X, X)) -> X.
+    It runs about as many tensor operations as autograd's backward (75 against 84 non-view aten calls per
+    forward + backward at q = 5), and the two largest, K(X, Xt) L^-T and its transpose in the backward, are
+    the same; what it saves is autograd's recording and bookkeeping: 10-15 % of a call on a 2-core CPU.
     ``tests/test_cached_qucb.py`` checks it against autograd and against BoTorch."""
 
     @staticmethod
@@ -171,7 +171,8 @@ class _RBFQUCB(torch.autograd.Function):
         Xs, Kx, V, Kq, Lc, dev, arg = ctx.saved_tensors
         n_s, q = dev.shape[0], dev.shape[-1]
         g = g_val / n_s if acq._y_std is None else g_val * (acq._y_std / n_s)      # (b,)
-        pick = torch.nn.functional.one_hot(arg, q).to(dev.dtype)                   # (samples, b, q)
+        # the maximiser as a 0/1 mask (one_hot would check its input's range: a host sync on a GPU)
+        pick = (arg[..., None] == torch.arange(q, device=arg.device)).to(dev.dtype)  # (samples, b, q)
         g_m = g[:, None] * pick.sum(0)                                             # d val / d m   (b, q)
         g_dev = (acq.beta_prime * g)[None, :, None] * pick * dev.sign()            # d val / d dev (samples, b, q)
         g_L = (g_m[:, :, None] * acq._zbar + torch.einsum("sbi,sj->bij", g_dev, acq._w)).tril()
