@@ -76,6 +76,8 @@ waitdino() {  # .dino arrives with the second call
 search_speed() {  # issue 6's speed benchmarks
   OMP_NUM_THREADS=2 python3 benchmarks/search_speed.py --paper --render-sizes 224 112 --gp-devices cuda cpu ${SPEED_EXTRA:-} > $R/search_speed_gpu.txt 2> $L/search_speed.log
   stamp "search speed done"
+  python3 benchmarks/acquisition_speed.py > $R/acquisition_speed_gpu.txt 2>> $L/search_speed.log   # ~30 s
+  stamp "acquisition speed done"
   [ -z "${NOBO:-}" ] || return 0
   OMP_NUM_THREADS=4 python3 benchmarks/search_speed.py --bo-only --acq-maxiters none 20 > $R/bo_speed_gpu.txt 2>> $L/search_speed.log
   stamp "BO speed done"
