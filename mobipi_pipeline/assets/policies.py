@@ -105,8 +105,8 @@ def manipulation_performance(context: dg.AssetExecutionContext, data_lake: DataL
     import mlflow as mlf
 
     from mobipi_pipeline.evaluation.performance import measure_performance
+    from mobipi_pipeline.benchmark.evaluation import step_limits
     from mobipi_pipeline.evaluation.rollout import write_records
-    from mobipi_pipeline.sim.tasks import get_task
 
     task = context.partition_key
     profile = get_profile(data_lake.profile)
@@ -120,7 +120,7 @@ def manipulation_performance(context: dg.AssetExecutionContext, data_lake: DataL
         records, summary, png = measure_performance(
             ckpt, task, train_specs, test_specs, profile.feasibility_sigmas, profile.feasibility_episodes,
             profile.eval_episodes * profile.eval_seeds, seed=partition_seed("manipulation_performance", task),
-            workers=_workers(), max_steps=profile.eval_horizon(get_task(task).horizon))
+            workers=_workers(), max_steps=step_limits(profile, task)["policy"])
         with lake.writing("manipulation_performance", task) as tmp:
             write_records(records, tmp / "records.parquet")
             (tmp / "feasibility.png").write_bytes(png)

@@ -17,6 +17,14 @@ from mobipi_pipeline.evaluation.rollout import Deferred, evaluate
 from mobipi_pipeline.sim.start_poses import sample_start_pose
 
 
+def step_limits(profile, task: str) -> dict:
+    """The step limits of ``profile``'s evaluation episodes of ``task``: ``policy`` (the arm policy, from the
+    task's horizon) and ``mobile`` (BC w/ Nav, from ``BC_NAV_HORIZON``), both scaled by the profile."""
+    from mobipi_pipeline.sim.tasks import get_task
+
+    return {"policy": profile.eval_horizon(get_task(task).horizon), "mobile": profile.eval_horizon(BC_NAV_HORIZON)}
+
+
 def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path, splat_dir, bank, bank_frames,
                           dino, methods, seeds, episodes: int, search_budget, workers: int = 1, render_size: int = 224,
                           max_steps: int | None = None, progress: bool = True, log=print,
@@ -81,7 +89,6 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
     from mobipi_pipeline.scans.occupancy import OccupancyGrid
     from mobipi_pipeline.search.pipeline import SearchBudget
     from mobipi_pipeline.sim.scene_spec import SceneSpec
-    from mobipi_pipeline.sim.tasks import get_task
 
     t0 = time.perf_counter()
     ckpt = lake.require(f"{profile.policy_algo}_policy", task, "checkpoint/policy.json").parent
@@ -93,7 +100,7 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
     splat_dir = lake.require("scene_splats", scene, "splat.json").parent
     spec = SceneSpec.load(lake.require("kitchen_scenes", scene, "spec.json"))
     seeds = [partition_seed("evaluation_runs", task, scene, str(i)) % 10_000 for i in range(profile.eval_seeds)]
-    horizons = {"policy": profile.eval_horizon(get_task(task).horizon), "mobile": profile.eval_horizon(BC_NAV_HORIZON)}
+    horizons = step_limits(profile, task)
     records = run_mobile_evaluation(task, spec, ckpt, OccupancyGrid.from_npz(occ_path), occ_path, splat_dir, bank, frames,
                                     dino, list(methods), seeds, profile.eval_episodes, SearchBudget.of(profile),
                                     workers=workers, render_size=profile.score_render_size, log=log,

@@ -7,10 +7,9 @@ import json
 
 import pandas as pd
 
-from mobipi_pipeline.benchmark.methods import BC_NAV_HORIZON
+from mobipi_pipeline.benchmark.evaluation import step_limits
 from mobipi_pipeline.benchmark.report import bar_chart, drift_flags, markdown, reached_pose_map, success_table
 from mobipi_pipeline.errors import InputError
-from mobipi_pipeline.sim.tasks import get_task
 
 
 def load_records(lake, profile) -> tuple[pd.DataFrame, list[tuple[str, str]], dict, list[tuple[int, int]]]:
@@ -26,9 +25,8 @@ def load_records(lake, profile) -> tuple[pd.DataFrame, list[tuple[str, str]], di
                 parts.append((task, scene))
                 summ = json.loads((d / "summary.json").read_text())
                 s_v.setdefault(task, []).append(summ["visual_feasibility"])
-                ran = summ.get("max_steps") or {}
-                limits.append((int(ran.get("policy", profile.eval_horizon(get_task(task).horizon))),
-                               int(ran.get("mobile", profile.eval_horizon(BC_NAV_HORIZON)))))
+                ran = {**step_limits(profile, task), **(summ.get("max_steps") or {})}
+                limits.append((int(ran["policy"]), int(ran["mobile"])))
     if not frames:
         raise InputError(f"no evaluation_runs partition of profile {profile.name} is materialised "
                          f"(looked for tasks {list(profile.tasks)} x scenes {list(profile.test_scenes)})")

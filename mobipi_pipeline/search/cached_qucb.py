@@ -148,20 +148,17 @@ class _RBFQUCB(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, X: torch.Tensor, acq: "CachedQUCB") -> torch.Tensor:
-        ls, const = acq._rbf
-        Zs = acq._Xs
-        Xs = X / ls                                                        # (b, q, d)
-        Kx = torch.exp(-0.5 * (Xs.unsqueeze(-2) - Zs).pow(2).sum(-1))      # (b, q, n)
-        mu = const + Kx @ acq._alpha                                       # (b, q)
+        Kx = acq._kernel(X, train=True)                                    # (b, q, n)
+        mu = acq._mean(X) + Kx @ acq._alpha                                # (b, q)
         V = Kx @ acq._Linv_t                                               # (b, q, n)
-        Kq = torch.exp(-0.5 * (Xs.unsqueeze(-2) - Xs.unsqueeze(-3)).pow(2).sum(-1))  # (b, q, q)
+        Kq = acq._kernel(X, train=False)                                   # (b, q, q)
         Lc = _safe_cholesky(Kq - V @ V.transpose(-1, -2))                  # (b, q, q)
         dev = torch.einsum("bij,sj->sbi", Lc, acq._w)                      # f_s - m  (samples, b, q)
         m = mu + Lc @ acq._zbar                                            # (b, q)
         u, arg = (m + acq.beta_prime * dev.abs()).max(-1)                  # (samples, b)
         val = u.mean(0)
         ctx.acq = acq
-        ctx.save_for_backward(Xs, Kx, V, Kq, Lc, dev, arg)
+        ctx.save_for_backward(X / acq._rbf[0], Kx, V, Kq, Lc, dev, arg)  # X in lengthscale units, as _kernel
         if acq._y_std is not None:
             val = val * acq._y_std + acq._y_mean
         return val
