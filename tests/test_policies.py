@@ -3,6 +3,7 @@
 import json
 import math
 
+import h5py
 import numpy as np
 import pandas as pd
 import pytest
@@ -16,9 +17,10 @@ from mobipi_pipeline.evaluation.feasibility import fit_feasibility, perturbed_po
 from mobipi_pipeline.evaluation.rollout import Deferred, evaluate, write_records
 from mobipi_pipeline.policies.checkpoint import CheckpointError, load_policy, save_policy
 from mobipi_pipeline.policies.config import preset, with_steps
-from mobipi_pipeline.policies.data import load_training_data
+from mobipi_pipeline.policies.data import QUAT_REFERENCE_XYZW, hemisphere_quat, load_training_data
 from mobipi_pipeline.policies.runner import PolicyRunner
 from mobipi_pipeline.policies.train import train_policy
+from mobipi_pipeline.sim.geometry import mat_to_quat, quat_to_mat
 from mobipi_pipeline.sim.tasks import training_base_pose
 
 SIZE = 48
@@ -161,6 +163,52 @@ def test_colour_jitter_is_seeded_bounded_and_keeps_the_image_structure():
     diff = (a - x).abs().flatten(1).mean(1)
     corr = torch.stack([torch.corrcoef(torch.stack([a[i].flatten(), x[i].flatten()]))[0, 1] for i in range(8)])
     assert (diff > 1e-3).all() and (corr > 0.6).all()
+
+
+def _xyzw_to_mat(q):
+    return quat_to_mat([q[3], q[0], q[1], q[2]])
+
+
+def test_policy_quaternion_inputs_stay_on_one_hemisphere(demo_file, trained, tmp_path):
+    # constructed: the reset orientation tilted about the base's x and y axes by up to 57 degrees, where the
+    # recorded (w >= 0) convention flips the sign of x and y as w crosses zero
+    R0 = _xyzw_to_mat(QUAT_REFERENCE_XYZW)
+    turns = np.linspace(-1.0, 1.0, 81)
+    for axis in (0, 1):
+        rec = []
+        for a in turns:
+            c, s = math.cos(a), math.sin(a)
+            tilt = np.eye(3)
+            i, j = [k for k in range(3) if k != axis]
+            tilt[i, i], tilt[i, j], tilt[j, i], tilt[j, j] = c, -s, s, c
+            w, x, y, z = mat_to_quat(tilt @ R0)
+            rec.append([x, y, z, w])
+        rec = np.asarray(rec, np.float32)
+        out = hemisphere_quat(rec)
+        assert np.abs(np.diff(rec, axis=0)).max() > 1.0  # the recorded signs do jump here
+        assert np.abs(np.diff(out, axis=0)).max() < 0.05
+        assert (out @ QUAT_REFERENCE_XYZW > 0).all()
+        for q, r in zip(out, rec):  # the same rotations
+            np.testing.assert_allclose(_xyzw_to_mat(q), _xyzw_to_mat(r), atol=1e-6)
+    # recorded demos: the training inputs are the demos' quaternions on the reference's hemisphere
+    data = load_training_data(demo_file, ("agentview_left",), mask=None)
+    with h5py.File(demo_file, "r") as f:
+        raw = np.concatenate([f["data"][n]["obs"]["robot0_eef_quat_base"][()] for n in data.demo_names])
+    q = data.lowdim[:, 3:7]
+    assert np.array_equal(np.abs(q), np.abs(raw)) and (q @ QUAT_REFERENCE_XYZW > 0).all()
+    # checkpoints of the first format were trained on the recorded signs and are still run on them
+    _, path, _ = trained["bet"]
+    assert load_policy(path).hemisphere_quat
+    old = tmp_path / "v1"
+    old.mkdir()
+    meta = json.loads((path / "policy.json").read_text())
+    assert meta["format"] == "mobipi-policy/2"
+    (old / "policy.json").write_text(json.dumps({**meta, "format": "mobipi-policy/1"}))
+    (old / "weights.pt").write_bytes((path / "weights.pt").read_bytes())
+    assert not load_policy(old).hemisphere_quat
+    (old / "policy.json").write_text(json.dumps({**meta, "format": "mobipi-policy/9"}))
+    with pytest.raises(CheckpointError, match="format 'mobipi-policy/9'"):
+        load_policy(old)
 
 
 def test_bad_checkpoints_get_clear_errors(trained, tmp_path, capsys):

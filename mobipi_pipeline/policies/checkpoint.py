@@ -15,7 +15,9 @@ from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.policies.config import config_from_dict, config_to_dict
 from mobipi_pipeline.policies.normalizer import Normalizer
 
-FORMAT = "mobipi-policy/1"
+FORMAT = "mobipi-policy/2"
+# /1: trained on the recorded quaternion signs (before policies.data.hemisphere_quat); still loaded, and run so
+RAW_QUAT_FORMATS = ("mobipi-policy/1",)
 
 
 class CheckpointError(InputError):
@@ -64,7 +66,7 @@ def read_policy_meta(path: str | Path) -> dict:
         meta = json.loads((path / "policy.json").read_text())
     except json.JSONDecodeError as e:
         raise CheckpointError(f"checkpoint {path}/policy.json is not valid JSON: {e}") from e
-    if meta.get("format") != FORMAT:
+    if meta.get("format") != FORMAT and meta.get("format") not in RAW_QUAT_FORMATS:
         raise CheckpointError(f"checkpoint {path}: format {meta.get('format')!r}, expected {FORMAT!r}")
     return meta
 
@@ -85,4 +87,5 @@ def load_policy(path: str | Path, task: str | None = None, device: str | torch.d
         why = (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise CheckpointError(f"checkpoint {path} cannot be loaded: {why}") from e
     policy.meta = meta
+    policy.hemisphere_quat = meta["format"] not in RAW_QUAT_FORMATS
     return policy.to(device).eval()

@@ -26,9 +26,28 @@ def condition_vector(task: str, episode_info: dict) -> np.ndarray:
     return v
 
 
-def lowdim_vector(obs: dict[str, np.ndarray], condition: np.ndarray) -> np.ndarray:
-    """(..., 15): end-effector position (3) and quaternion (4) in the base frame, gripper (2), condition (6)."""
+# The end effector's orientation at the arm's reset (gripper pointing down), as (x, y, z, w) in the base frame.
+# Recorded quaternions follow mat_to_quat's w >= 0 convention, and this gripper works at w ~ 0, so x and y
+# change sign whenever w crosses zero: ~30 times a demo, a jump of ~1.4 in two inputs for no change of pose.
+# A policy's input takes instead the sign that puts the quaternion on this reference's hemisphere, continuous
+# for every orientation within 180 degrees of the reset.
+QUAT_REFERENCE_XYZW = np.array([-np.sqrt(0.5), -np.sqrt(0.5), 0.0, 0.0], np.float32)
+
+
+def hemisphere_quat(q: np.ndarray) -> np.ndarray:
+    """(..., 4) xyzw quaternions, each negated where it lies opposite ``QUAT_REFERENCE_XYZW`` (same rotations)."""
+    q = np.asarray(q, np.float32)
+    return np.where((q @ QUAT_REFERENCE_XYZW)[..., None] < 0, -q, q)
+
+
+def lowdim_vector(obs: dict[str, np.ndarray], condition: np.ndarray, hemisphere: bool = True) -> np.ndarray:
+    """(..., 15): end-effector position (3) and quaternion (4) in the base frame, gripper (2), condition (6).
+    ``hemisphere``: the quaternion's sign from ``hemisphere_quat`` (off only for checkpoints trained on the
+    recorded signs: format ``mobipi-policy/1``)."""
     parts = [np.asarray(obs[k], np.float32) for k in LOWDIM_KEYS]
+    if hemisphere:
+        i = LOWDIM_KEYS.index("robot0_eef_quat_base")
+        parts[i] = hemisphere_quat(parts[i])
     lead = parts[0].shape[:-1]
     return np.concatenate(parts + [np.broadcast_to(condition, lead + condition.shape)], -1)
 

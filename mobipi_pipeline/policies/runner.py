@@ -31,7 +31,8 @@ class PolicyRunner:
     def _encode(self, obs: dict[str, np.ndarray]) -> torch.Tensor:
         images = {c: torch.as_tensor(np.ascontiguousarray(obs[f"{c}_image"]))[None].to(self.device)
                   for c in self.policy.cameras}
-        low = torch.as_tensor(lowdim_vector(obs, self.condition))[None].to(self.device)
+        low = lowdim_vector(obs, self.condition, hemisphere=getattr(self.policy, "hemisphere_quat", True))
+        low = torch.as_tensor(low)[None].to(self.device)
         return self.policy.encode(images, low)[0]
 
     @torch.no_grad()
