@@ -13,7 +13,7 @@ from mobipi_pipeline.cli import main
 from mobipi_pipeline.demos.dataset import write_dataset
 from mobipi_pipeline.demos.mimicgen import generate_demos
 from mobipi_pipeline.errors import InputError
-from mobipi_pipeline.evaluation.feasibility import fit_feasibility, perturbed_poses
+from mobipi_pipeline.evaluation.feasibility import binomial_interval, fit_feasibility, perturbed_poses
 from mobipi_pipeline.evaluation.rollout import Deferred, evaluate, write_records
 from mobipi_pipeline.policies.checkpoint import CheckpointError, load_policy, save_policy
 from mobipi_pipeline.policies.config import preset, with_steps
@@ -142,6 +142,14 @@ def test_performance_summary_of_one_sigma_has_no_fit_but_keeps_the_counts():
     assert summary["sweep"] == [{"sigma": 0.0, "successes": 3, "episodes": 5}] and png[:4] == b"\x89PNG"
     two, _ = summarise(recs + [{"split": "train", "sigma": 0.2, "success": False}] * 5, "close_drawer", [0.0, 0.2])
     assert two["fit"]["gamma"] is not None and two["fit"]["gamma"] > 0
+    # all episodes successes, or none: the interval still holds the rate, so the plot's error bars are not
+    # negative (20 of 20 put the upper end a rounding error below 1, and matplotlib refused the plot)
+    for k in (20, 0):
+        lo, hi = binomial_interval([k], [20])
+        assert lo[0] <= k / 20 <= hi[0] and 0 <= lo[0] and hi[0] <= 1
+        every, png = summarise([{"split": "train", "sigma": 0.0, "success": i < k} for i in range(20)], "close_drawer",
+                               [0.0])
+        assert every["success_training_pose"] == k / 20 and png[:4] == b"\x89PNG"
 
 
 def test_perturbed_poses_are_seeded_and_scaled():

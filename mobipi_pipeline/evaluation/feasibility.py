@@ -75,7 +75,8 @@ def binomial_interval(k, n, z: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return c - h, c + h
+    # at k = 0 or k = n one end is p itself, which c -/+ h misses by a rounding error: keep p inside
+    return np.minimum(c - h, p), np.maximum(c + h, p)
 
 
 def feasibility_plot(sigmas, successes, trials, fit: FeasibilityFit | None, title: str = "") -> bytes:
