@@ -19,6 +19,9 @@ from mobipi_pipeline.policies.normalizer import Normalizer
 
 class Policy(nn.Module):
     algo: str = ""
+    # its low-dim inputs take the quaternion on the reset's hemisphere (policies.data.hemisphere_quat); False
+    # only for a loaded checkpoint of a format trained on the recorded signs
+    hemisphere_quat: bool = True
 
     def __init__(self, cfg: PolicyConfig, task: str, action_norm: Normalizer, lowdim_norm: Normalizer):
         super().__init__()

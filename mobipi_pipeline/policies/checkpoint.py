@@ -66,7 +66,7 @@ def read_policy_meta(path: str | Path) -> dict:
         meta = json.loads((path / "policy.json").read_text())
     except json.JSONDecodeError as e:
         raise CheckpointError(f"checkpoint {path}/policy.json is not valid JSON: {e}") from e
-    if meta.get("format") != FORMAT and meta.get("format") not in RAW_QUAT_FORMATS:
+    if meta.get("format") not in (FORMAT, *RAW_QUAT_FORMATS):
         raise CheckpointError(f"checkpoint {path}: format {meta.get('format')!r}, expected {FORMAT!r}")
     return meta
 

@@ -31,7 +31,7 @@ class PolicyRunner:
     def _encode(self, obs: dict[str, np.ndarray]) -> torch.Tensor:
         images = {c: torch.as_tensor(np.ascontiguousarray(obs[f"{c}_image"]))[None].to(self.device)
                   for c in self.policy.cameras}
-        low = lowdim_vector(obs, self.condition, hemisphere=getattr(self.policy, "hemisphere_quat", True))
+        low = lowdim_vector(obs, self.condition, hemisphere=self.policy.hemisphere_quat)
         low = torch.as_tensor(low)[None].to(self.device)
         return self.policy.encode(images, low)[0]
 
