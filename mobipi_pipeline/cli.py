@@ -65,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
     e = dsub.add_parser("export-lerobot", help="export a dataset to the LeRobotDataset v3 layout")
     e.add_argument("file")
     e.add_argument("out_dir")
+    e.add_argument("--quat", choices=("hemisphere", "recorded"), default="hemisphere",
+                   help="end-effector quaternion sign: on the reset orientation's hemisphere (continuous, as the "
+                        "project's policies see it) or as recorded (w >= 0, flips x and y)")
     sc = sub.add_parser("scan", help="seeded RGB-D + label scan of a scene (nerfstudio-style folder)")
     sc.add_argument("--scene", required=True)
     sc.add_argument("--views", type=int, required=True, help="number of views (4 per base position)")
@@ -280,7 +283,7 @@ def _cmd_demos(args) -> int:
     if args.action == "export-lerobot":
         from mobipi_pipeline.demos.lerobot_export import export_lerobot
 
-        info = export_lerobot(args.file, args.out_dir)
+        info = export_lerobot(args.file, args.out_dir, quat=args.quat)
         print(f"exported {info['total_episodes']} episodes, {info['total_frames']} frames to {args.out_dir}")
         return 0
     raise InputError("demos needs an action: generate, validate or export-lerobot")

@@ -15,7 +15,7 @@ from mobipi_pipeline.demos.mimicgen import generate_demos
 from mobipi_pipeline.demos.replay import replay_demo
 from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.features.target_masks import demo_target_masks
-from mobipi_pipeline.sim.geometry import world_to_local_xy
+from mobipi_pipeline.sim.geometry import QUAT_REFERENCE_XYZW, hemisphere_quat, world_to_local_xy
 from mobipi_pipeline.sim.scene_spec import SceneSpec
 from mobipi_pipeline.sim.style import DEMO_STYLE_RANGE, TEST_STYLE_BASE
 from mobipi_pipeline.sim.tasks import TASKS
@@ -169,6 +169,19 @@ def test_lerobot_export_matches_episodes(generated, tmp_path):
     assert all("burner" in t["task"] for t in tasks)
     stats = json.loads((out / "meta" / "stats.json").read_text())
     assert len(stats["action"]["mean"]) == 7
+    # the state's quaternion: on the reset's hemisphere by default (same rotations), the recorded signs on request
+    with DemoDataset(path) as ds:
+        recorded = np.concatenate([ds.demo(n).obs["robot0_eef_quat_base"] for n in ds.demo_names]).astype(np.float32)
+    state = np.asarray(frames.column("observation.state").to_pylist(), np.float32)
+    assert meta["eef_quat_sign"] == "hemisphere" and np.array_equal(state[:, 3:7], hemisphere_quat(recorded))
+    assert (state[:, 3:7] @ QUAT_REFERENCE_XYZW > 0).all() and (recorded @ QUAT_REFERENCE_XYZW < 0).any()
+    raw = export_lerobot(path, tmp_path / "raw", quat="recorded")
+    raw_state = pq.read_table(tmp_path / "raw" / "data" / "chunk-000" / "file-000.parquet").column("observation.state")
+    assert raw["eef_quat_sign"] == "recorded"
+    assert np.array_equal(np.asarray(raw_state.to_pylist(), np.float32)[:, 3:7], recorded)
+    with pytest.raises(InputError, match="unknown quaternion sign 'w'"):
+        export_lerobot(path, tmp_path / "bad", quat="w")
+    assert not (tmp_path / "bad").exists()
 
 
 def test_cli_generate_bad_input(tmp_path, capsys):

@@ -17,10 +17,10 @@ from mobipi_pipeline.evaluation.feasibility import binomial_interval, fit_feasib
 from mobipi_pipeline.evaluation.rollout import Deferred, evaluate, write_records
 from mobipi_pipeline.policies.checkpoint import CheckpointError, load_policy, save_policy
 from mobipi_pipeline.policies.config import preset, with_steps
-from mobipi_pipeline.policies.data import QUAT_REFERENCE_XYZW, hemisphere_quat, load_training_data
+from mobipi_pipeline.policies.data import load_training_data
 from mobipi_pipeline.policies.runner import PolicyRunner
 from mobipi_pipeline.policies.train import train_policy
-from mobipi_pipeline.sim.geometry import mat_to_quat, quat_to_mat
+from mobipi_pipeline.sim.geometry import QUAT_REFERENCE_XYZW, hemisphere_quat, mat_to_quat, quat_to_mat
 from mobipi_pipeline.sim.tasks import training_base_pose
 
 SIZE = 48

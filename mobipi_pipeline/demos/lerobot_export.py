@@ -7,6 +7,11 @@
     OUT/data/chunk-000/file-000.parquet        one row per frame
 
 Images use LeRobot's ``image`` feature type (PNG bytes in a {bytes, path} struct), so no video codec is needed.
+
+The state's end-effector quaternion is by default on the reset orientation's hemisphere
+(``sim.geometry.hemisphere_quat``), as this project's policies see it: the recorded w >= 0 convention flips its
+x and y ~30 times a demo for no change of pose. ``quat="recorded"`` keeps the recorded signs. info.json names
+the convention (``eef_quat_sign``).
 """
 
 from __future__ import annotations
@@ -21,9 +26,13 @@ import pyarrow.parquet as pq
 from PIL import Image
 
 from mobipi_pipeline.demos.dataset import IMAGE_KEYS, DemoDataset
+from mobipi_pipeline.errors import unknown_choice
 from mobipi_pipeline.io.data_lake import atomic_output_dir
+from mobipi_pipeline.sim.geometry import hemisphere_quat
 
 STATE_KEYS = ("robot0_eef_pos_base", "robot0_eef_quat_base", "robot0_gripper_qpos")
+QUAT_AT = STATE_KEYS.index("robot0_eef_quat_base")
+QUAT_SIGNS = ("hemisphere", "recorded")
 
 
 def _png(img: np.ndarray) -> bytes:
@@ -38,9 +47,13 @@ def _stats(x: np.ndarray) -> dict:
             "count": [int(x.shape[0])]}
 
 
-def export_lerobot(dataset_path: str | Path, out_dir: str | Path, fps: int = 20) -> dict:
-    """Write the LeRobot v3 layout of ``dataset_path`` into ``out_dir`` (atomically); returns info.json."""
+def export_lerobot(dataset_path: str | Path, out_dir: str | Path, fps: int = 20, quat: str = "hemisphere") -> dict:
+    """Write the LeRobot v3 layout of ``dataset_path`` into ``out_dir`` (atomically); returns info.json.
+    ``quat``: the end-effector quaternion's sign, ``hemisphere`` (continuous) or ``recorded``."""
     from mobipi_pipeline.sim.tasks import task_language
+
+    if quat not in QUAT_SIGNS:
+        raise unknown_choice("quaternion sign", quat, QUAT_SIGNS)
 
     with DemoDataset(dataset_path) as ds:
         task = ds.task
@@ -56,7 +69,10 @@ def export_lerobot(dataset_path: str | Path, out_dir: str | Path, fps: int = 20)
             lang = task_language(task, d.episode_info.get("knob"))
             t_idx = tasks.setdefault(lang, len(tasks))
             T = len(d.actions)
-            state = np.concatenate([d.obs[k] for k in STATE_KEYS], axis=1)
+            parts = [np.asarray(d.obs[k], np.float32) for k in STATE_KEYS]
+            if quat == "hemisphere":
+                parts[QUAT_AT] = hemisphere_quat(parts[QUAT_AT])
+            state = np.concatenate(parts, axis=1)
             rows["observation.state"].extend(state.astype(np.float32).tolist())
             rows["action"].extend(d.actions.astype(np.float32).tolist())
             rows["timestamp"].extend((np.arange(T) / fps).astype(np.float32).tolist())
@@ -98,7 +114,7 @@ def export_lerobot(dataset_path: str | Path, out_dir: str | Path, fps: int = 20)
             "total_frames": index, "total_tasks": len(tasks), "chunks_size": 1000, "data_files_size_in_mb": 100,
             "video_files_size_in_mb": 500, "splits": {"train": f"0:{len(episodes)}"},
             "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet", "video_path": None,
-            "features": features, "source_dataset": str(Path(dataset_path).resolve()), "source_task": task}
+            "features": features, "eef_quat_sign": quat, "source_dataset": str(Path(dataset_path).resolve()), "source_task": task}
     state = np.asarray(rows["observation.state"])
     action = np.asarray(rows["action"])
     stats = {"observation.state": _stats(state), "action": _stats(action)}

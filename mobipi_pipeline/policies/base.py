@@ -19,7 +19,7 @@ from mobipi_pipeline.policies.normalizer import Normalizer
 
 class Policy(nn.Module):
     algo: str = ""
-    # its low-dim inputs take the quaternion on the reset's hemisphere (policies.data.hemisphere_quat); False
+    # its low-dim inputs take the quaternion on the reset's hemisphere (sim.geometry.hemisphere_quat); False
     # only for a loaded checkpoint of a format trained on the recorded signs
     hemisphere_quat: bool = True
 

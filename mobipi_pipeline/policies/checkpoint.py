@@ -16,7 +16,7 @@ from mobipi_pipeline.policies.config import config_from_dict, config_to_dict
 from mobipi_pipeline.policies.normalizer import Normalizer
 
 FORMAT = "mobipi-policy/2"
-# /1: trained on the recorded quaternion signs (before policies.data.hemisphere_quat); still loaded, and run so
+# /1: trained on the recorded quaternion signs (before sim.geometry.hemisphere_quat); still loaded, and run so
 RAW_QUAT_FORMATS = ("mobipi-policy/1",)
 
 

@@ -14,6 +14,7 @@ import torch
 
 from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.policies.config import LOWDIM_KEYS
+from mobipi_pipeline.sim.geometry import hemisphere_quat
 
 KNOBS = 6
 
@@ -24,20 +25,6 @@ def condition_vector(task: str, episode_info: dict) -> np.ndarray:
     if task == "turn_on_stove" and "knob" in episode_info:
         v[int(episode_info["knob"])] = 1.0
     return v
-
-
-# The end effector's orientation at the arm's reset (gripper pointing down), as (x, y, z, w) in the base frame.
-# Recorded quaternions follow mat_to_quat's w >= 0 convention, and this gripper works at w ~ 0, so x and y
-# change sign whenever w crosses zero: ~30 times a demo, a jump of ~1.4 in two inputs for no change of pose.
-# A policy's input takes instead the sign that puts the quaternion on this reference's hemisphere, continuous
-# for every orientation within 180 degrees of the reset.
-QUAT_REFERENCE_XYZW = np.array([-np.sqrt(0.5), -np.sqrt(0.5), 0.0, 0.0], np.float32)
-
-
-def hemisphere_quat(q: np.ndarray) -> np.ndarray:
-    """(..., 4) xyzw quaternions, each negated where it lies opposite ``QUAT_REFERENCE_XYZW`` (same rotations)."""
-    q = np.asarray(q, np.float32)
-    return np.where((q @ QUAT_REFERENCE_XYZW)[..., None] < 0, -q, q)
 
 
 def lowdim_vector(obs: dict[str, np.ndarray], condition: np.ndarray, hemisphere: bool = True) -> np.ndarray:

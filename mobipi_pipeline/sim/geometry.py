@@ -69,6 +69,20 @@ def quat_to_mat(q) -> np.ndarray:
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
+# The end effector's orientation at the arm's reset (gripper pointing down), as (x, y, z, w) in the base frame.
+# Recorded quaternions follow mat_to_quat's w >= 0 convention, and this gripper works at w ~ 0, so x and y
+# change sign whenever w crosses zero: ~30 times a demo, a jump of ~1.4 in two inputs for no change of pose.
+# Policy inputs (policies.data.lowdim_vector) and the LeRobot export take instead the sign that puts the
+# quaternion on this reference's hemisphere, continuous for every orientation within 180 degrees of the reset.
+QUAT_REFERENCE_XYZW = np.array([-np.sqrt(0.5), -np.sqrt(0.5), 0.0, 0.0], np.float32)
+
+
+def hemisphere_quat(q: np.ndarray) -> np.ndarray:
+    """(..., 4) xyzw quaternions, each negated where it lies opposite ``QUAT_REFERENCE_XYZW`` (same rotations)."""
+    q = np.asarray(q, np.float32)
+    return np.where((q @ QUAT_REFERENCE_XYZW)[..., None] < 0, -q, q)
+
+
 def camera_look_quat(forward, up=(0.0, 0.0, 1.0)) -> tuple[float, float, float, float]:
     """Quaternion of a MuJoCo camera frame that looks along ``forward`` with image-up close to ``up``.
 
