@@ -118,3 +118,26 @@ def test_cli_bank_build_and_search(ctx, tmp_path, capsys):
     capsys.readouterr()
     assert main(old) == 2 and "has no target masks, which --kobj placement needs" in capsys.readouterr().err
     assert main([*old, "--kobj", "visible"]) == 0
+
+
+def test_target_centre_from_the_splat_matches_the_simulator(ctx):
+    """nav_to_object's target from the splat's label channel lands where the simulator has the fixture, and a
+    SimRenderer in the context's cache (the proxy without a splat) is used in the splat's place."""
+    import dataclasses
+
+    from mobipi_pipeline.score.renderers import SimRenderer
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+
+    env = KitchenTaskEnv(ctx.spec, TASK, camera_names=[])
+    try:
+        env.reset_episode(0)
+        sim_ctx = dataclasses.replace(ctx, cache={"renderer": SimRenderer(env, size=32)}, splat_dir=None)
+        from_sim = choose("nav_to_object", sim_ctx)
+        from_splat = choose("nav_to_object", dataclasses.replace(ctx, cache={}))
+        gap = np.hypot(*(np.subtract(from_sim.info["target_xy"], from_splat.info["target_xy"])))
+        assert gap < 0.1, (from_sim.info, from_splat.info)  # 3 cm on test-0
+        assert ctx.occupancy.is_free(*from_sim.pose, margin=-0.05)
+        with pytest.raises(InputError, match="unknown fixture label 'moon'"):
+            sim_ctx.cache["renderer"].target_xy("moon")
+    finally:
+        env.close()

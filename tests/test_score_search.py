@@ -213,3 +213,21 @@ def test_search_run_summary_and_plots(setup, tmp_path):
     assert base["random_valid_n"] == 10 and base["random_valid_median_cm"] == round(100 * float(np.median(rand)), 1)
     yaw = np.abs((poses[:, 2] - run.training_pose[2] + np.pi) % (2 * np.pi) - np.pi)
     assert base["random_valid_median_yaw_deg"] == round(float(np.degrees(np.median(yaw))), 1)
+
+
+def test_sim_renderer_renders_the_same_from_another_thread(setup):
+    """An evaluation's deferred searches render in its pool's feeder thread, other methods in the main one:
+    EGL binds a context to one thread at a time, so each render leaves it unbound (EGL_BAD_ACCESS before)."""
+    import threading
+
+    spec, scorer, start, floor = setup
+    renderer = scorer.renderer
+    poses = np.stack([training_base_pose(spec, TASK), start])
+    here, _ = renderer.render(poses, labels=False)
+    out = {}
+    t = threading.Thread(target=lambda: out.update(zip(("rgb", "labels"), renderer.render(poses))))
+    t.start()
+    t.join()
+    assert out["rgb"].shape == here.shape and np.array_equal(out["rgb"], here)
+    assert np.array_equal(renderer.render(poses, labels=False)[0], here)
+    assert out["labels"].shape == here.shape[:-1] and (out["labels"] == scorer.target).any()

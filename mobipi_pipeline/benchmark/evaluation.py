@@ -28,13 +28,15 @@ def step_limits(profile, task: str) -> dict:
 def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path, splat_dir, bank, bank_frames,
                           dino, methods, seeds, episodes: int, search_budget, workers: int = 1, render_size: int = 224,
                           max_steps: int | None = None, progress: bool = True, log=print,
-                          mobile_checkpoint=None, mobile_max_steps: int | None = None) -> list[dict]:
+                          mobile_checkpoint=None, mobile_max_steps: int | None = None,
+                          renderer=None) -> list[dict]:
     """Every (seed, episode, method) episode in one rollout pool. The search methods' poses are chosen
     (``Deferred``) while the pool already rolls out the other methods' episodes. Episodes stop at
     ``max_steps`` (default: the task's horizon), mobile methods' at ``mobile_max_steps`` (default: ``max_steps``,
-    else ``BC_NAV_HORIZON``)."""
+    else ``BC_NAV_HORIZON``). ``renderer``: the methods' view renderer in place of the splat in ``splat_dir``
+    (``score.renderers.SimRenderer``: the simulator itself, for proxies without a trained splat)."""
     starts, chosen, ep_seeds, extra = [], [], [], []
-    cache: dict = {}
+    cache: dict = {} if renderer is None else {"renderer": renderer}
 
     def choice(m, start, seed, e):
         ctx = MethodContext(task=task, spec=spec, start_pose=start, seed=int(seed) * 1000 + e, occupancy=occupancy,

@@ -37,7 +37,7 @@ class MethodContext:
     policy_checkpoint: Path | None = None
     search_budget: object = (64, 4, 5)  # a search.pipeline.SearchBudget, or (init, iterations, batch[, refine[, feasible_init]])
     render_size: int = 224
-    cache: dict = field(default_factory=dict)
+    cache: dict = field(default_factory=dict)   # a "renderer" here replaces the splat's (e.g. a SimRenderer)
 
 
 @dataclass
@@ -73,7 +73,6 @@ def _renderer(ctx: MethodContext):
 
         params, meta = load_splat(Path(ctx.splat_dir))
         ctx.cache["renderer"] = SplatRenderer(params, meta["labels"], size=ctx.render_size)
-        ctx.cache["splat_params"] = params
     return ctx.cache["renderer"]
 
 
@@ -149,15 +148,8 @@ def policy_perturb_5cm(ctx):
 
 
 def target_centre(ctx) -> np.ndarray:
-    """xy centre of the Gaussians whose label is the task's target fixture (the splat's label channel)."""
-    renderer = _renderer(ctx)
-    params = ctx.cache["splat_params"]
-    lab = params["labels"].detach().argmax(-1).cpu().numpy()
-    idx = renderer.label_names.index(ctx.spec.targets[ctx.task])
-    xyz = params["means"].detach().cpu().numpy()[lab == idx]
-    if len(xyz) == 0:
-        raise ValueError(f"splat {ctx.splat_dir} has no Gaussian labelled {ctx.spec.targets[ctx.task]!r}")
-    return np.median(xyz[:, :2], axis=0)
+    """xy centre of the task's target fixture as the renderer knows it (the splat: its label channel)."""
+    return _renderer(ctx).target_xy(ctx.spec.targets[ctx.task])
 
 
 @register("nav_to_object")

@@ -7,6 +7,8 @@ ablations and for tests that need real images without a trained splat.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import torch
 
@@ -53,6 +55,16 @@ class SplatRenderer:
             rgb = (rgb.clamp(0, 1) * 255).round().to(torch.uint8).reshape(len(p), len(CAMS), self.size, self.size, 3)
             yield len(p), rgb, lp, alpha
 
+    def target_xy(self, name: str) -> np.ndarray:
+        """xy centre (2,) of fixture ``name``: the median of the Gaussians whose label it is."""
+        if name not in self.label_names:
+            raise ValueError(f"splat has no label {name!r}; its labels: {', '.join(self.label_names)}")
+        lab = self.params["labels"].argmax(-1).cpu().numpy()
+        xyz = self.params["means"].cpu().numpy()[lab == self.label_names.index(name)]
+        if len(xyz) == 0:
+            raise ValueError(f"splat has no Gaussian labelled {name!r}")
+        return np.median(xyz[:, :2], axis=0)
+
     @torch.no_grad()
     def render(self, poses: np.ndarray, labels: bool = True):
         """RGB (n, cams, H, W, 3) uint8 and, with ``labels``, the argmax label per pixel (n, cams, H, W)."""
@@ -83,23 +95,43 @@ class SplatRenderer:
 
 
 class SimRenderer:
+    """Usable from any thread, one at a time (an evaluation's deferred searches run in its pool's feeder
+    thread): each call holds a lock and leaves the env's GL context unbound (``sim.gl_contexts``)."""
+
     def __init__(self, env, size: int = 224):
+        from mobipi_pipeline.sim.gl_contexts import release_current
+
         self.env = env
         self.size = size
         self.label_names = list(env.label_names)
+        self._lock = threading.Lock()
+        release_current()  # the env's context was made current in the thread that built it
 
     def render(self, poses: np.ndarray, labels: bool = True):
+        from mobipi_pipeline.sim.gl_contexts import release_current
+
         rgbs, labs = [], []
-        saved = self.env.sim.get_state()
-        for p in poses:
-            self.env.set_base_pose(p)
-            v = self.env.render_views(list(CAMS), self.size, depth=False, segmentation=labels)
-            rgbs.append(np.stack([v[c].rgb for c in CAMS]))
-            if labels:
-                labs.append(np.stack([v[c].labels for c in CAMS]))
-        self.env.sim.set_state(saved)
-        self.env.sim.forward()
+        with self._lock:
+            saved = self.env.sim.get_state()
+            try:
+                for p in poses:
+                    self.env.set_base_pose(p)
+                    v = self.env.render_views(list(CAMS), self.size, depth=False, segmentation=labels)
+                    rgbs.append(np.stack([v[c].rgb for c in CAMS]))
+                    if labels:
+                        labs.append(np.stack([v[c].labels for c in CAMS]))
+            finally:
+                self.env.sim.set_state(saved)
+                self.env.sim.forward()
+                release_current()
         return np.stack(rgbs), (np.stack(labs) if labels else None)
+
+    def target_xy(self, name: str) -> np.ndarray:
+        """As ``SplatRenderer.target_xy``, from the simulator: the median of the fixture's geom centres."""
+        xy = self.env.label_geom_xy(name)
+        if len(xy) == 0:
+            raise ValueError(f"scene has no geom labelled {name!r}")
+        return np.median(xy, axis=0)
 
     def render_target(self, poses: np.ndarray, target: int, grid: int | None = None):
         """As ``SplatRenderer.render_target``: RGB (n, cams, H, W, 3), per pose the largest fraction over the

@@ -12,9 +12,15 @@ that breaks in two ways, both measured on Mesa EGL (``tests/test_kitchen_env.py`
 ``install()`` makes a context current before each render (robosuite's camera observations go through the
 same ``render``) and before it frees itself. It patches robosuite's class, once, so it holds for every env in
 the process, and costs one ``eglMakeCurrent`` per render.
+
+EGL also lets a context be current in one thread at a time: another thread's ``eglMakeCurrent`` on it fails
+with ``EGL_BAD_ACCESS``. ``release_current()`` unbinds this thread's context, for renderers that are used from
+more than one thread (``score.renderers.SimRenderer``).
 """
 
 from __future__ import annotations
+
+import os
 
 from robosuite.utils.binding_utils import MjRenderContext
 
@@ -40,3 +46,15 @@ def install() -> None:
     MjRenderContext.render = render_in_own_context
     MjRenderContext.__del__ = free_in_own_context
     setattr(MjRenderContext, _FLAG, True)
+
+
+def release_current() -> None:
+    """Unbind the EGL context current in this thread, so that another thread may make it current (other GL
+    back-ends: nothing to do)."""
+    if os.environ.get("MUJOCO_GL", "").lower() != "egl":
+        return
+    from robosuite.renderers.context import egl_context
+
+    if egl_context.EGL_DISPLAY is not None:
+        EGL = egl_context.EGL
+        EGL.eglMakeCurrent(egl_context.EGL_DISPLAY, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, EGL.EGL_NO_CONTEXT)

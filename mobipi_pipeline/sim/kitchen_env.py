@@ -408,6 +408,13 @@ class KitchenTaskEnv(ManipulationEnv):
     def target_label(self) -> int:
         return self.label_names.index(self._target.name)
 
+    def label_geom_xy(self, name: str) -> np.ndarray:
+        """(n, 2) world xy of the centres of the geoms that carry fixture label ``name``, in the current state."""
+        if name not in self.label_names:
+            raise unknown_choice("fixture label", name, self.label_names)
+        mine = self._geom_label[:-1] == self.label_names.index(name)
+        return np.array(self.sim.data.geom_xpos[mine, :2])
+
     def camera_intrinsics(self, cam: str, size: int) -> np.ndarray:
         fovy = float(self.sim.model.cam_fovy[self.sim.model.camera_name2id(cam)])
         f = size / (2 * math.tan(math.radians(fovy) / 2))
