@@ -30,7 +30,7 @@ DEFAULT_METHODS = ("mobipi", "policy_default", "policy_perturb_5cm", "nav_to_obj
 def summary_table(records, task: str, specs: dict) -> str:
     """Markdown: per method, successes per scene and in all, and the median distance of its chosen poses
     from the training-relative pose (cm, deg)."""
-    from mobipi_pipeline.sim.geometry import wrap_angle
+    from mobipi_pipeline.search.plots import pose_distance
     from mobipi_pipeline.sim.tasks import training_base_pose
 
     scenes = list(dict.fromkeys(r["scene"] for r in records))
@@ -43,11 +43,9 @@ def summary_table(records, task: str, specs: dict) -> str:
         for s in scenes:
             ok = [r["success"] for r in mine if r["scene"] == s]
             cells.append(f"{sum(ok)}/{len(ok)}")
-        cm, deg = [], []
-        for r in mine:
-            goal = training_base_pose(specs[r["scene"]], task)
-            cm.append(100 * float(np.hypot(r["base_x"] - goal[0], r["base_y"] - goal[1])))
-            deg.append(abs(float(np.degrees(wrap_angle(r["base_yaw"] - goal[2])))))
+        pos, yaw = pose_distance([(r["base_x"], r["base_y"], r["base_yaw"]) for r in mine],
+                                 [training_base_pose(specs[r["scene"]], task) for r in mine])
+        cm, deg = 100 * pos, np.degrees(yaw)
         n_ok = sum(r["success"] for r in mine)
         lines.append("| " + " | ".join([m] + cells + [f"{n_ok}/{len(mine)} ({n_ok / len(mine):.0%})",
                                                        f"{np.median(cm):.1f}", f"{np.median(deg):.1f}",
@@ -56,7 +54,7 @@ def summary_table(records, task: str, specs: dict) -> str:
 
 
 def main(argv=None):
-    from mobipi_pipeline.benchmark.evaluation import run_mobile_evaluation
+    from mobipi_pipeline.benchmark.evaluation import evaluation_seeds, run_mobile_evaluation
     from mobipi_pipeline.benchmark.methods import METHODS, MOBILE_METHODS
     from mobipi_pipeline.evaluation.rollout import write_records
     from mobipi_pipeline.features.dense import DenseDino
@@ -66,7 +64,6 @@ def main(argv=None):
     from mobipi_pipeline.scans.quick_occupancy import quick_occupancy
     from mobipi_pipeline.score.renderers import SimRenderer
     from mobipi_pipeline.search.pipeline import SearchBudget
-    from mobipi_pipeline.seeds import partition_seed
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -85,10 +82,11 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if not 3 <= len(a.budget) <= 4:
         sys.exit(f"--budget: expected init iterations batch [refine], got {a.budget}")
-    bad = [m for m in a.methods if m not in METHODS or m in MOBILE_METHODS or m == "mobipi_policy_encoder"]
+    # not here: mobile methods (a mobile policy) and the policy-encoder ablation (the demos' first frames)
+    available = [m for m in METHODS if m not in MOBILE_METHODS and m != "mobipi_policy_encoder"]
+    bad = [m for m in a.methods if m not in available]
     if bad:
-        sys.exit(f"--methods: {bad} not available here (valid: "
-                 f"{', '.join(m for m in METHODS if m not in MOBILE_METHODS and m != 'mobipi_policy_encoder')})")
+        sys.exit(f"--methods: {bad} not available here (valid: {', '.join(available)})")
     for flag, v in (("--seeds", a.seeds), ("--episodes", a.episodes), ("--horizon", a.horizon),
                     ("--workers", a.workers), ("--render-size", a.render_size)):
         if v < 1:
@@ -113,7 +111,7 @@ def main(argv=None):
         occ.to_npz(occ_path)
         env = KitchenTaskEnv(spec, a.task, camera_names=[])
         env.reset_episode(0)
-        seeds = [partition_seed("evaluation_runs", a.task, key, str(i)) % 10_000 for i in range(a.seeds)]
+        seeds = evaluation_seeds(a.task, key, a.seeds)
         try:
             recs = run_mobile_evaluation(a.task, spec, a.checkpoint, occ, occ_path, None, bank, None, dino,
                                          a.methods, seeds, a.episodes, budget, workers=a.workers,

@@ -25,6 +25,13 @@ def step_limits(profile, task: str) -> dict:
     return {"policy": profile.eval_horizon(get_task(task).horizon), "mobile": profile.eval_horizon(BC_NAV_HORIZON)}
 
 
+def evaluation_seeds(task: str, scene: str, n: int) -> list[int]:
+    """The evaluation seeds of the (task, scene) partition: ``n`` of them, from the partition key."""
+    from mobipi_pipeline.seeds import partition_seed
+
+    return [partition_seed("evaluation_runs", task, scene, str(i)) % 10_000 for i in range(n)]
+
+
 def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path, splat_dir, bank, bank_frames,
                           dino, methods, seeds, episodes: int, search_budget, workers: int = 1, render_size: int = 224,
                           max_steps: int | None = None, progress: bool = True, log=print,
@@ -101,7 +108,7 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
     occ_path = lake.require("occupancy_maps", scene, "occupancy.npz")
     splat_dir = lake.require("scene_splats", scene, "splat.json").parent
     spec = SceneSpec.load(lake.require("kitchen_scenes", scene, "spec.json"))
-    seeds = [partition_seed("evaluation_runs", task, scene, str(i)) % 10_000 for i in range(profile.eval_seeds)]
+    seeds = evaluation_seeds(task, scene, profile.eval_seeds)
     horizons = step_limits(profile, task)
     records = run_mobile_evaluation(task, spec, ckpt, OccupancyGrid.from_npz(occ_path), occ_path, splat_dir, bank, frames,
                                     dino, list(methods), seeds, profile.eval_episodes, SearchBudget.of(profile),

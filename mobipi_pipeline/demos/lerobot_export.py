@@ -73,7 +73,7 @@ def export_lerobot(dataset_path: str | Path, out_dir: str | Path, fps: int = 20,
             if quat == "hemisphere":
                 parts[QUAT_AT] = hemisphere_quat(parts[QUAT_AT])
             state = np.concatenate(parts, axis=1)
-            rows["observation.state"].extend(state.astype(np.float32).tolist())
+            rows["observation.state"].extend(state.tolist())
             rows["action"].extend(d.actions.astype(np.float32).tolist())
             rows["timestamp"].extend((np.arange(T) / fps).astype(np.float32).tolist())
             rows["frame_index"].extend(range(T))
