@@ -53,3 +53,28 @@ def test_the_acquisition_iteration_cap_reaches_l_bfgs_b():
     for bad in (0, -5):
         with pytest.raises(ValueError, match="acq_maxiter must be >= 1"):
             bayes_opt_search(_peak, BOUNDS, acq_maxiter=bad, **kw)
+
+
+_G = np.array([1.0, 0.6, 0.2])
+
+
+def _narrow(P):
+    """A broad hill with a peak 3 cm / 3 deg wide on top of it, at ``_G`` (as K near a training pose)."""
+    d2 = (P[:, 0] - _G[0]) ** 2 + (P[:, 1] - _G[1]) ** 2
+    dy2 = (P[:, 2] - _G[2]) ** 2
+    s = 0.5 * np.exp(-d2 / 0.5 - dy2 / 0.5) + 0.5 * np.exp(-d2 / (2 * 0.03**2) - dy2 / (2 * 0.05**2))
+    return SimpleNamespace(scores=s, codes=np.zeros(len(P), int))
+
+
+def test_the_compass_refinement_climbs_a_narrow_peak():
+    bo = bayes_opt_search(_narrow, BOUNDS, n_init=40, iterations=1, batch=5, seed=1)
+    r = bayes_opt_search(_narrow, BOUNDS, n_init=40, iterations=1, batch=5, seed=1, refine=12)
+    n = len(bo.poses)
+    np.testing.assert_array_equal(r.poses[:n], bo.poses)  # refinement only appends
+    assert len(r.poses) == n + 12 * 5 and set(r.iteration[n:]) == set(range(2, 14))
+    assert np.hypot(*(bo.best_pose[:2] - _G[:2])) > 0.05  # BO alone stops on the hill's flank
+    assert np.hypot(*(r.best_pose[:2] - _G[:2])) < 0.01 and abs(r.best_pose[2] - _G[2]) < np.radians(1.0)
+    # every refinement pose is an earlier pose moved along one axis
+    for i in range(n, len(r.poses)):
+        moved = (np.abs(r.poses[:i] - r.poses[i]) > 1e-9).sum(1)
+        assert (moved == 1).any(), i

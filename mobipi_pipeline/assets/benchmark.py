@@ -18,7 +18,7 @@ from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 PROFILE = get_profile()
 
 
-@dg.asset(partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v8-{PROFILE.name}",
+@dg.asset(partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v9-{PROFILE.name}",
           deps=[dg.AssetDep(POLICY_ASSETS[PROFILE.policy_algo], partition_mapping=BY_TASK),
                 dg.AssetDep(bc_with_nav_policy, partition_mapping=BY_TASK),
                 dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),

@@ -77,9 +77,10 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     score (``docs/results/2026-12-18_cpu_acquisition_cap/``). It changes the proposals, so it is not the default.
     ``gp_device``: where the GP and the acquisition run (default: CUDA when present, else the CPU).
     ``refine``: rounds of local refinement after the BO iterations (an extension; 0 = the paper's method):
-    each round scores ``batch`` Gaussian perturbations of the best pose so far (0.15 m, 0.15 m, 12 deg at
-    first, shrinking by 0.7 after a round without improvement). K_id's peak at the training-relative pose is
-    about 0.25 m wide, narrower than the GP resolves from a few thousand samples of the whole room.
+    a compass search from the best pose so far, ``batch`` poses a round, each the incumbent moved one step
+    along one axis (6 cm, 6 cm, 6 deg at first, halved once every move of a step failed). K near the
+    training-relative pose peaks within a few centimetres and degrees (``scripts/score_landscape.py``), finer
+    than the GP resolves from a few thousand samples of the whole room.
     ``feasible(poses) -> bool mask``: the initial design is drawn uniformly from the poses it accepts (the cheap
     cone and footprint checks) instead of the whole box (an extension; None = the paper's uniform design).
     Measured on the H100 (small profile, test-4): 79-87 % of a uniform design fell outside the view cone.
@@ -199,23 +200,36 @@ def _initial_design(rng, n: int, d: int, lo, hi, feasible=None, rounds: int = 64
     return kept
 
 
-REFINE_SCALE = (0.15, 0.15, math.radians(12.0))  # first local step (m, m, rad); extra dimensions: 5 % of the range
+REFINE_STEP = (0.06, 0.06, math.radians(6.0))  # the compass's first step (m, m, rad); extra dimensions: 3 % of the range
 
 
 def _refine(score_fn, lo, hi, hist, rounds, batch, rng, last_it, exclusions, radius) -> None:
-    """Local refinement around the incumbent (see ``bayes_opt_search``); appends to the history."""
+    """Local refinement around the incumbent (see ``bayes_opt_search``), a compass search: ``rounds`` x ``batch``
+    poses, ``batch`` a round; appends to the history. The candidates are the incumbent moved one step either way
+    along each axis, in a seeded order. The incumbent moves to the best candidate of a round that beats it; once
+    all 2d moves of a step have been scored from one incumbent without a gain, the step halves."""
     span = hi - lo
-    scale = np.array([REFINE_SCALE[i] if i < 3 else 0.05 * span[i] for i in range(len(lo))]) / np.maximum(span, 1e-12)
+    step = np.array([REFINE_STEP[i] if i < 3 else 0.03 * span[i] for i in range(len(lo))]) / np.maximum(span, 1e-12)
+    d = len(lo)
     X, S = np.concatenate(hist[0]), np.concatenate(hist[1])
     best_x, best_s = X[int(np.argmax(S))].copy(), float(S.max())
+    queue: list[int] = []
+    tried_all = False  # the queue was emptied once from this incumbent at this step, without a gain
     for r in range(1, rounds + 1):
-        Xn = np.clip(best_x + rng.normal(0.0, 1.0, (batch, len(lo))) * scale, 0.0, 1.0)
+        Xn = np.repeat(best_x[None], batch, axis=0)
+        for j in range(batch):
+            if not queue:  # (mid-round too: the moves already in this round keep the step they were made with)
+                if tried_all:
+                    step = step * 0.5
+                queue, tried_all = [int(m) for m in rng.permutation(2 * d)], True
+            m = queue.pop()
+            Xn[j, m // 2] += step[m // 2] * (1.0 if m % 2 == 0 else -1.0)
+        Xn = np.clip(Xn, 0.0, 1.0)
         sc = _score_batch(score_fn, lo, hi, Xn, last_it + r, hist, exclusions, radius)
         j = int(np.argmax(sc))
         if sc[j] > best_s:
             best_x, best_s = Xn[j].copy(), float(sc[j])
-        else:
-            scale = scale * 0.7
+            queue, tried_all = [], False
 
 
 def random_search(score_fn, bounds: np.ndarray, evaluations: int, seed: int, batch: int = 256) -> SearchResult:
