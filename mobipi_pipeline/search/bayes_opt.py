@@ -214,7 +214,7 @@ def _refine(score_fn, lo, hi, hist, rounds, batch, rng, last_it, exclusions, rad
     X, S = np.concatenate(hist[0]), np.concatenate(hist[1])
     best_x, best_s = X[int(np.argmax(S))].copy(), float(S.max())
     queue: list[int] = []
-    tried_all = False  # the queue was emptied once from this incumbent at this step, without a gain
+    tried_all = False  # a queue of all 2d moves was built from this incumbent at this step (run out = all failed)
     for r in range(1, rounds + 1):
         Xn = np.repeat(best_x[None], batch, axis=0)
         for j in range(batch):
