@@ -35,10 +35,10 @@ def grid_offsets(half: int, step_cm: float, step_deg: float) -> np.ndarray:
 
 def poses_from_offsets(pose, offsets: np.ndarray) -> np.ndarray:
     """World poses of ``offsets`` (forward, left, yaw) taken in the frame of ``pose`` (x, y, yaw)."""
+    from mobipi_pipeline.sim.geometry import local_to_world_xy
+
     x, y, yaw = np.asarray(pose, float)
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([x + c * offsets[:, 0] - s * offsets[:, 1], y + s * offsets[:, 0] + c * offsets[:, 1],
-                     yaw + offsets[:, 2]], axis=1)
+    return np.column_stack([local_to_world_xy((x, y), yaw, offsets[:, :2]), yaw + offsets[:, 2]])
 
 
 def neighbourhood_mean(k: np.ndarray) -> np.ndarray:
