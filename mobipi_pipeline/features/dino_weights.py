@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -124,9 +125,13 @@ def load_dinov2(local_path: str | Path | None = None, device: str = "cpu"):
     else:
         sd = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in onnx_to_state_dict(onnx_path).items()}
         cached.parent.mkdir(parents=True, exist_ok=True)
-        tmp = cached.with_suffix(".tmp")
-        torch.save(sd, tmp)
-        os.replace(tmp, cached)
+        # a temp name of this process's own: two workers of one run may convert at once into one cache
+        tmp = cached.with_name(f".{cached.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}")
+        try:
+            torch.save(sd, tmp)
+            os.replace(tmp, cached)
+        finally:
+            tmp.unlink(missing_ok=True)
     sd = _to_model_keys(sd, set(model.state_dict()))
     missing, unexpected = model.load_state_dict(sd, strict=False)
     if missing or unexpected:
