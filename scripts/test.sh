@@ -1,9 +1,24 @@
 #!/usr/bin/env bash
 # Runs the test suite in the project's environment. pytest's exit 5 ("no tests ran") is a failure here.
+# Test files run on several workers (pytest-xdist, one file per worker at a time, so a module's fixtures are
+# built once): MOBIPI_TEST_WORKERS, default min(nproc, 4); 1 runs them in this process. With more than one
+# worker each gets one math-library thread (OMP_NUM_THREADS=1 unless set): on 2 cores, 2 workers of 2 threads
+# each were slower than one process (1,269 s against 1,281 s), 2 workers of 1 thread took 743 s (NOTES, session 26).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
-.venv/bin/python -m pytest "$@"
+n="$(nproc 2>/dev/null || echo 1)"
+workers="${MOBIPI_TEST_WORKERS:-$(( n < 4 ? n : 4 ))}"
+if ! [[ "$workers" =~ ^[1-9][0-9]*$ ]]; then
+  echo "MOBIPI_TEST_WORKERS must be a positive whole number, got '$workers'" >&2
+  exit 2
+fi
+xdist=()
+if [ "$workers" -gt 1 ]; then
+  export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" MKL_NUM_THREADS="${MKL_NUM_THREADS:-1}"
+  xdist=(-n "$workers" --dist loadfile)
+fi
+.venv/bin/python -m pytest "${xdist[@]}" "$@"
 rc=$?
 if [ "$rc" -eq 5 ]; then
   echo "pytest collected no tests: failing" >&2
