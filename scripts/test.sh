@@ -3,7 +3,7 @@
 # Test files run on several workers (pytest-xdist, one file per worker at a time, so a module's fixtures are
 # built once): MOBIPI_TEST_WORKERS, default min(nproc, 4); 1 runs them in this process. With more than one
 # worker each gets one math-library thread (OMP_NUM_THREADS=1 unless set): on 2 cores, 2 workers of 2 threads
-# each were slower than one process (1,269 s against 1,281 s), 2 workers of 1 thread took 743 s (NOTES, session 26).
+# each were no faster than one process (1,269 s against 1,281 s), 2 workers of 1 thread took 743 s (NOTES, session 26).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
