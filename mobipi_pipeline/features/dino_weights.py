@@ -12,15 +12,15 @@ layer norm, which the tests compare against the converted model.
 from __future__ import annotations
 
 import hashlib
+import io
 import os
 import re
-import uuid
 from pathlib import Path
 
 import numpy as np
 
 from mobipi_pipeline.errors import InputError
-from mobipi_pipeline.io.data_lake import cache_root
+from mobipi_pipeline.io.data_lake import atomic_write_bytes, cache_root
 
 BACKBONE_OUTPUT = "/backbone/layernorm/Add_1_output_0"
 ONNX_INPUT_SIZE = 224
@@ -124,14 +124,10 @@ def load_dinov2(local_path: str | Path | None = None, device: str = "cpu"):
         sd = torch.load(cached, map_location="cpu", weights_only=True)
     else:
         sd = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in onnx_to_state_dict(onnx_path).items()}
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        # a temp name of this process's own: two workers of one run may convert at once into one cache
-        tmp = cached.with_name(f".{cached.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}")
-        try:
-            torch.save(sd, tmp)
-            os.replace(tmp, cached)
-        finally:
-            tmp.unlink(missing_ok=True)
+        # through a temp name of the writer's own: two workers of one run may convert at once into one cache
+        buf = io.BytesIO()
+        torch.save(sd, buf)
+        atomic_write_bytes(cached, buf.getvalue())
     sd = _to_model_keys(sd, set(model.state_dict()))
     missing, unexpected = model.load_state_dict(sd, strict=False)
     if missing or unexpected:
