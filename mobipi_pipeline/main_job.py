@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass
 
 from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.io.data_lake import atomic_write_bytes
 from mobipi_pipeline.profiles import get_profile
 
 
@@ -68,10 +69,7 @@ class Ledger:
         return json.loads(p.read_text()) if p.is_file() else None
 
     def put(self, asset, partition, entry: dict) -> None:
-        p = self._path(asset, partition)
-        tmp = p.with_suffix(".tmp")
-        tmp.write_text(json.dumps(entry, indent=2) + "\n")
-        tmp.replace(p)
+        atomic_write_bytes(self._path(asset, partition), (json.dumps(entry, indent=2) + "\n").encode())
 
 
 def expected_inputs(step: Step, code_version: str, ledger: Ledger) -> str | None:

@@ -7,11 +7,14 @@ mean patch before PCA; candidate views are projected with the same mean and basi
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from mobipi_pipeline.io.data_lake import atomic_write_bytes
 
 CAMERA_KEYS = ("agentview_left_image", "agentview_right_image")
 
@@ -62,10 +65,9 @@ class FeatureBank:
 
     def save(self, path: Path) -> None:
         """Write atomically (temp file, then rename)."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp")
-        torch.save({f.name: getattr(self, f.name) for f in fields(self)}, tmp)
-        tmp.replace(path)
+        buf = io.BytesIO()
+        torch.save({f.name: getattr(self, f.name) for f in fields(self)}, buf)
+        atomic_write_bytes(Path(path), buf.getvalue())
 
     @classmethod
     def load(cls, path: Path) -> "FeatureBank":
