@@ -48,7 +48,7 @@ def main() -> None:
     ap.add_argument("--bo-devices", nargs="+", choices=["cuda", "cpu"], default=None,
                     help="where --bo-only runs the GP (default: cuda when present, then cpu)")
     ap.add_argument("--bo-seeds", type=int, nargs="+", default=[0], help="the --bo-only searches' seeds")
-    ap.add_argument("--acq-maxiters", nargs="+", default=["none"], type=_maxiter,
+    ap.add_argument("--acq-maxiters", nargs="+", default=[None], type=_maxiter,
                     help="--bo-only: L-BFGS-B iteration caps of the acquisition to compare ('none' = BoTorch's)")
     a = ap.parse_args()
     import numpy as np
@@ -214,19 +214,13 @@ def _maxiter(text: str) -> int | None:
 
 
 def bo_only(iterations: int, devices: list[str] | None = None, seeds=(0,), maxiters=(None,)) -> None:
-    from types import SimpleNamespace
-
     import numpy as np
     import torch
 
     from mobipi_pipeline.search.bayes_opt import bayes_opt_search, pose_bounds
+    from mobipi_pipeline.search.closed_form import FLOOR, START_YAW, narrow_peak_score as score
 
-    def score(P):
-        s = np.exp(-((P[:, 0] - 1) ** 2 + (P[:, 1] - 0.5) ** 2) / 0.02) * np.cos(P[:, 2]) \
-            + 0.6 * np.exp(-((P[:, 0] - 3) ** 2 + (P[:, 1] - 2) ** 2) / 0.05)
-        return SimpleNamespace(scores=np.clip(s, 0, None), codes=np.zeros(len(P), int))
-
-    bounds = pose_bounds((0.0, 0.0, 4.0, 3.0), 0.3)
+    bounds = pose_bounds(FLOOR, START_YAW)
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, torch threads "
           f"{torch.get_num_threads()}, GPU: {gpu or 'none'}")

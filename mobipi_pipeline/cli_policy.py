@@ -18,6 +18,11 @@ def add_policy_parser(sub, parser_class) -> None:
     t.add_argument("--size", default=None, help="size preset: tiny, small, paper (default: the profile's)")
     t.add_argument("--device", default="auto", help="auto, cpu or cuda")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--augment", nargs="*", default=None, metavar="NAME",
+                   help="training-time image augmentations, any of crop, shift, color (default: the size preset's; "
+                        "none: no name)")
+    t.add_argument("--color-jitter", type=float, default=None, help="strength of the 'color' augmentation")
+    t.add_argument("--shift-pad", type=int, default=None, help="pixels of the 'shift' augmentation")
     t.add_argument("--no-mlflow", action="store_true", help="do not log to MLflow")
     e = psub.add_parser("eval", help="roll a checkpoint out in a scene; prints the success rate, writes records")
     e.add_argument("--checkpoint", required=True)
@@ -42,7 +47,7 @@ def cmd_policy(args) -> int:
 
 
 def _train(args) -> int:
-    from mobipi_pipeline.policies.config import ALGOS, preset, with_steps
+    from mobipi_pipeline.policies.config import ALGOS, preset, with_augment, with_steps
     from mobipi_pipeline.profiles import get_profile
 
     if args.algo not in ALGOS:
@@ -51,6 +56,9 @@ def _train(args) -> int:
         raise unknown_choice("device", args.device, ("auto", "cpu", "cuda"))
     size = args.size or get_profile().policy_size
     cfg = with_steps(preset(args.algo, size), args.steps)
+    if args.augment is not None or args.color_jitter is not None or args.shift_pad is not None:
+        aug = cfg.encoder.augment if args.augment is None else args.augment
+        cfg = with_augment(cfg, aug, args.color_jitter, args.shift_pad)  # checked before any data is read
     import dataclasses
 
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, seed=int(args.seed)))
@@ -76,6 +84,7 @@ def _train(args) -> int:
             summary = train_and_save(cfg, data, args.out, args.device, on_step=logger)
             logger.flush()
             mlflow.log_params({"algo": args.algo, "task": data.task, "size": size, "steps": cfg.train.steps,
+                               "augment": ",".join(cfg.encoder.augment) or "none",
                                "demos": len(data.demo_names), "dataset": str(args.demos)})
             mlflow.log_metrics({k: v for k, v in summary.items() if isinstance(v, (int, float))})
         print(f"MLflow: {tracking.run_url(run)}")

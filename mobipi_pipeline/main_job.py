@@ -28,6 +28,11 @@ class Step:
 
 
 def plan(profile) -> list[Step]:
+    """Every step of ``profile``'s graph in dependency order; the mobile demos and BC w/ Nav only where the
+    profile's benchmark runs a mobile method. An unknown method is an InputError before anything runs."""
+    from mobipi_pipeline.benchmark.methods import MOBILE_METHODS, profile_methods
+
+    mobile = any(m in MOBILE_METHODS for m in profile_methods(profile))
     scenes = list(dict.fromkeys([*profile.train_scenes, *profile.test_scenes]))
     tasks, tests = list(profile.tasks), list(profile.test_scenes)
     algo = f"{profile.policy_algo}_policy"
@@ -40,15 +45,17 @@ def plan(profile) -> list[Step]:
     for t in tasks:
         steps += [Step("dino_feature_banks", t, (("mimicgen_demos", t),)),
                   Step("bet_policy", t, (("mimicgen_demos", t),)), Step("diffusion_policy", t, (("mimicgen_demos", t),)),
-                  Step("manipulation_performance", t, ((algo, t), *(("kitchen_scenes", s) for s in scenes))),
-                  Step("mimicgen_nav_demos", t, tuple(x for s in profile.train_scenes
-                                                      for x in (("kitchen_scenes", s), ("occupancy_maps", s)))),
-                  Step("bc_with_nav_policy", t, (("mimicgen_nav_demos", t),))]
+                  Step("manipulation_performance", t, ((algo, t), *(("kitchen_scenes", s) for s in scenes)))]
+        if mobile:
+            steps += [Step("mimicgen_nav_demos", t, tuple(x for s in profile.train_scenes
+                                                          for x in (("kitchen_scenes", s), ("occupancy_maps", s)))),
+                      Step("bc_with_nav_policy", t, (("mimicgen_nav_demos", t),))]
     for t in tasks:
         for s in tests:
             up = (("dino_feature_banks", t), ("scene_splats", s), ("occupancy_maps", s))
             steps.append(Step("pose_optimisation_runs", f"{s}|{t}", up))
-            steps.append(Step("evaluation_runs", f"{s}|{t}", (*up, (algo, t), ("bc_with_nav_policy", t),
+            nav = (("bc_with_nav_policy", t),) if mobile else ()
+            steps.append(Step("evaluation_runs", f"{s}|{t}", (*up, (algo, t), *nav,
                                                               ("mimicgen_demos", t), ("kitchen_scenes", s))))
     steps.append(Step("benchmark_report", None, tuple([("evaluation_runs", f"{s}|{t}") for t in tasks for s in tests]
                                                       + [("manipulation_performance", t) for t in tasks])))

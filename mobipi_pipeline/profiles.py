@@ -40,7 +40,8 @@ class Profile:
     search_init: int = 64
     search_iterations: int = 4
     search_batch: int = 5
-    search_refine: int = 6           # local refinement rounds after BO (x search_batch poses; 0 = the paper's search)
+    search_refine: int = 6           # local refinement rounds after BO (x search_batch poses; 0 = BO alone). small and
+                                     # paper trade BO iterations for them at the same total (paper: 2,500 + 100 x 5)
     search_feasible_init: bool = True  # initial poses drawn inside the view cone and free footprint (paper: uniform)
     score_render_size: int = 224     # splat render side for K(p) (the reference's 224; smoke: 112, for CPU time)
     dino_input_size: int = 224       # DINO's input side for the bank and K_id (the reference's 224: 16 x 16 patches;
@@ -50,6 +51,7 @@ class Profile:
     eval_seeds: int = 1
     eval_horizon_scale: float = 1.0  # evaluation episodes run this share of the reference horizons (500 steps,
                                      # BC w/ Nav 800); smoke: 0.6, as its failed episodes dominate the CPU time
+    methods: tuple[str, ...] | None = None  # placement methods the benchmark runs (None: every registered one)
     feasibility_sigmas: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3)
     feasibility_episodes: int = 2
 
@@ -70,17 +72,19 @@ _TEST = tuple(f"test-{i}" for i in range(5))
 
 PROFILES: dict[str, Profile] = {
     "smoke": Profile(
-        name="smoke", description="2-core CPU in minutes: one task, two training and two test scenes, tiny sizes",
-        tasks=("close_drawer",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2], policy_train_steps=1_000,
-        splat_densify=False, nav_demos_per_task=4, search_refine=3, search_feasible_init=False, score_render_size=112,
-        dino_input_size=112, eval_horizon_scale=0.6,
+        name="smoke", description="2-core CPU in minutes: one task, two training and two test scenes, tiny sizes, "
+                                  "Mobi-pi against the default pose, nav_to_object and random_valid (8 episodes each)",
+        tasks=("close_door",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2], demos_per_task=16,
+        policy_train_steps=1_500, splat_densify=False, nav_demos_per_task=4, search_refine=3,
+        search_feasible_init=False, score_render_size=112, dino_input_size=112, eval_episodes=2, eval_seeds=2,
+        eval_horizon_scale=0.6, methods=("mobipi", "policy_default", "nav_to_object", "random_valid"),
     ),
     "small": Profile(
         name="small", description="one GPU in under an hour: two tasks, all scenes, reduced sizes",
         tasks=("close_drawer", "turn_on_stove"), train_scenes=_TRAIN, test_scenes=_TEST,
         demos_per_task=100, nav_demos_per_task=500, policy_train_steps=5_000, policy_size="small", scan_positions=100, scan_image_size=256, splat_steps=7_000,
         splat_init_points=None,
-        search_init=1_000, search_iterations=40, search_batch=5, search_refine=10, eval_episodes=4, eval_seeds=2,
+        search_init=1_000, search_iterations=35, search_batch=5, search_refine=15, eval_episodes=4, eval_seeds=2,
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=10,
     ),
     "paper": Profile(
@@ -89,7 +93,7 @@ PROFILES: dict[str, Profile] = {
         demos_per_task=300, nav_demos_per_task=1_500, policy_train_steps=100_000, policy_size="paper",
         scan_positions=250, scan_image_size=512, splat_steps=30_000,
         splat_init_points=None,
-        search_init=2_500, search_iterations=100, search_batch=5, search_refine=0, search_feasible_init=False,
+        search_init=2_500, search_iterations=80, search_batch=5, search_refine=20, search_feasible_init=False,
         eval_episodes=10, eval_seeds=3,
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=50,
     ),

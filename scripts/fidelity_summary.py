@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mobipi_pipeline.search.pipeline import REACH_TOLERANCE
+
 
 def load_runs(root: Path) -> dict[str, list[dict]]:
     by_task: dict[str, dict[tuple, dict]] = defaultdict(dict)
@@ -37,8 +39,9 @@ def med(rows, key, digits: int = 1):
 
 def table(by_task: dict[str, list[dict]]) -> str:
     lines = ["| task | searches (scenes x seeds) | chosen: median cm | chosen: median deg | random valid: median cm "
-             "| random valid: median deg | median best K | best K below K(training pose) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| random valid: median deg | median best K | best K below K(training pose) "
+             "| reaches K(training pose) - 0.01 |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for task, rows in sorted(by_task.items()):
         scenes = sorted({r["scene"] for r in rows})
         cm, n = med(rows, "distance_cm")
@@ -48,19 +51,36 @@ def table(by_task: dict[str, list[dict]]) -> str:
         k, _ = med(rows, "best_score", 3)
         known = [r for r in rows if r.get("training_pose_score") is not None]
         below = sum(r["best_score"] < r["training_pose_score"] for r in known)
+        flags = [reaches(r) for r in rows]
+        judged = [f for f in flags if f is not None]
         lines.append(f"| {task} | {n} ({len(scenes)} x {n // max(len(scenes), 1)}) | {cm} | {deg} | {rcm} | {rdeg} "
-                     f"| {k} | {f'{below} of {len(known)}' if known else '—'} |")
+                     f"| {k} | {f'{below} of {len(known)}' if known else '—'} "
+                     f"| {f'{sum(judged)} of {len(judged)} ({sum(judged) / len(judged):.0%})' if judged else '—'} |")
     lines += ["", "A search whose best K is below K at the training pose missed a better pose (the search's shortfall);",
               "one at or above it found the score's optimum elsewhere (the score's shortfall).", "",
               "| task | scene | seed | chosen cm | chosen deg | random valid median cm | best K | K(training pose) "
-              "| evals | s |", "|---|---|---|---|---|---|---|---|---|---|"]
+              "| reaches it | evals | s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for task, rows in sorted(by_task.items()):
         for r in sorted(rows, key=lambda r: (r["scene"], r["seed"])):
             lines.append(f"| {task} | {r['scene']} | {r['seed']} | {r['distance_cm']} | {r['yaw_error_deg']} "
                          f"| {r.get('random_valid_median_cm')} | {round(r['best_score'], 3)} "
-                         f"| {_train_k(r)} | {r['evaluations']} "
+                         f"| {_train_k(r)} | {_yes_no(reaches(r))} | {r['evaluations']} "
                          f"| {r['seconds']} |")
     return "\n".join(lines) + "\n"
+
+
+def reaches(r: dict) -> bool | None:
+    """A search record's ``reaches_training_k`` (``SearchRun.reaches_training_k``), recomputed for records
+    written before it existed; None where the training-relative pose was not scored or fails a check."""
+    if "reaches_training_k" in r:
+        return r["reaches_training_k"]
+    if r.get("training_pose_score") is None or r.get("training_pose_code"):
+        return None
+    return r["best_score"] >= r["training_pose_score"] - REACH_TOLERANCE
+
+
+def _yes_no(v: bool | None) -> str:
+    return "—" if v is None else ("yes" if v else "no")
 
 
 def _train_k(r: dict) -> str:

@@ -81,7 +81,9 @@ def train(lake, profile, task, algo, device, steps=None, name=None, demos_asset=
     cfg = with_steps(preset(algo, profile.policy_size), steps or profile.policy_train_steps)
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, seed=partition_seed(name, task)))
     if color_jitter is not None:
-        cfg = dataclasses.replace(cfg, encoder=dataclasses.replace(cfg.encoder, color_jitter=color_jitter))
+        from mobipi_pipeline.policies.config import with_augment
+
+        cfg = with_augment(cfg, tuple(cfg.encoder.augment) + ("color",), color_jitter)
     t = time.perf_counter()
     data = load_training_data(lake.require(demos_asset, task, "demos.hdf5"), cfg.encoder.cameras)
     load_s = time.perf_counter() - t

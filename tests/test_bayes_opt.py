@@ -74,7 +74,26 @@ def test_the_compass_refinement_climbs_a_narrow_peak():
     assert len(r.poses) == n + 12 * 5 and set(r.iteration[n:]) == set(range(2, 14))
     assert np.hypot(*(bo.best_pose[:2] - _G[:2])) > 0.05  # BO alone stops on the hill's flank
     assert np.hypot(*(r.best_pose[:2] - _G[:2])) < 0.01 and abs(r.best_pose[2] - _G[2]) < np.radians(1.0)
-    # every refinement pose is an earlier pose moved along one axis
+    # a refinement pose is an earlier pose moved along one axis, or (pattern and diagonal moves) along several
+    # by at most four first steps (24 cm, 24 deg) each
+    axis = 0
     for i in range(n, len(r.poses)):
-        moved = (np.abs(r.poses[:i] - r.poses[i]) > 1e-9).sum(1)
-        assert (moved == 1).any(), i
+        d = np.abs(r.poses[:i] - r.poses[i])
+        moved = (d > 1e-9).sum(1)
+        axis += bool((moved == 1).any())
+        assert (d <= np.array([0.24, 0.24, np.radians(24.0)]) + 1e-9).all(1).any(), i
+    assert axis >= 0.6 * (len(r.poses) - n)
+
+
+def _slope(P):
+    """K rising along x towards x = 2.8 m (a long flank)."""
+    return SimpleNamespace(scores=1.0 - 0.2 * np.abs(P[:, 0] - 2.8), codes=np.zeros(len(P), int))
+
+
+def test_pattern_moves_outrun_the_compass_on_a_slope():
+    # a compass moves the incumbent one 6 cm step a round at most (6 rounds: 36 cm); repeating, then doubling, a
+    # move that gained covers more ground in the same rounds
+    bo = bayes_opt_search(_slope, BOUNDS, n_init=2, iterations=0, batch=5, seed=0)
+    r = bayes_opt_search(_slope, BOUNDS, n_init=2, iterations=0, batch=5, seed=0, refine=6)
+    assert bo.best_pose[0] < 1.5  # the flank's foot, far from its top
+    assert r.best_pose[0] - bo.best_pose[0] > 0.5

@@ -74,3 +74,36 @@ def test_scene_spec_rejects_malformed(tmp_path):
     bad.write_text("{not json")
     with pytest.raises(InputError, match="not valid JSON"):
         SceneSpec.load(bad)
+
+
+def test_every_training_pose_sits_on_the_same_side_of_its_fixture(scenes):
+    """The demos' base pose relative to the target fixture is the same in every layout: for the drawer, beside
+    it on the fixture's local -x side (it used to switch sides where one was blocked)."""
+    import numpy as np
+
+    from mobipi_pipeline.sim.geometry import wrap_angle
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    for task in TASKS:
+        local = []
+        for key in CANONICAL_SCENES:
+            spec = scenes(key)
+            f = spec.fixture(spec.targets[task])
+            p = training_base_pose(spec, task)
+            c, s = np.cos(f.yaw), np.sin(f.yaw)
+            dx, dy = p[0] - f.x, p[1] - f.y
+            local.append((c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(p[2] - f.yaw))))
+        local = np.asarray(local)
+        assert np.all(np.abs(local[:, 2] - np.pi / 2) < 1e-6), task  # facing the fixture
+        if task == "close_drawer":
+            assert np.all(local[:, 0] < -0.3), local[:, 0]
+        else:
+            assert np.ptp(local[:, 0]) < 1e-6 and np.ptp(local[:, 1]) < 1e-6, (task, local)
+
+
+def test_a_layout_that_cannot_host_a_training_pose_is_rejected_with_the_reason():
+    # layout seed 2's first draw blocks the drawer's training pose: one attempt only -> the error says so
+    with pytest.raises(InputError, match=r"layout seed 2: .*training-relative pose \(blocked: close_drawer in 1\)"):
+        generate_scene(2, 0, max_attempts=1)
+    spec = generate_scene(2, 0)  # the next draw hosts every task
+    assert spec.layout_seed == 2

@@ -265,3 +265,58 @@ def test_cli_train_logs_to_mlflow_and_eval_writes_records(demo_file, tmp_path, t
     assert "success 0/2" in capsys.readouterr().out
     df = pd.read_parquet(records)
     assert len(df) == 2 and (df["sigma"] == 0.05).all() and (df["steps"] == 4).all()
+
+
+def test_random_shift_is_seeded_and_moves_the_image_by_at_most_its_pad():
+    from mobipi_pipeline.policies.encoder import shift_images
+
+    img = torch.zeros(6, 20, 20, 3, dtype=torch.uint8)
+    img[:, 8:12, 8:12] = 255  # a bright square in the middle: the shift moves it, the edges pad it
+    a = shift_images(img, 3, torch.Generator().manual_seed(1))
+    b = shift_images(img, 3, torch.Generator().manual_seed(1))
+    assert torch.equal(a, b) and a.shape == img.shape and a.dtype == torch.uint8
+    assert torch.equal(shift_images(img, 0), img)
+    for k in range(len(a)):
+        ys, xs = np.nonzero(a[k, :, :, 0].numpy())
+        assert len(ys) == 16  # the whole square, moved: nothing stretched or cut
+        assert abs(ys.min() - 8) <= 3 and abs(xs.min() - 8) <= 3
+    assert len({(int(np.nonzero(a[k, :, :, 0].numpy())[0].min()), int(np.nonzero(a[k, :, :, 0].numpy())[1].min()))
+                for k in range(len(a))}) > 1  # per-image offsets
+
+
+def test_augmentations_by_name_train_and_round_trip(demo_file, tmp_path):
+    from mobipi_pipeline.policies.config import config_from_dict, config_to_dict, with_augment
+
+    cfg = with_augment(with_steps(preset("bet", "tiny"), 3), ["crop", "shift", "color"], shift_pad=2)
+    assert cfg.encoder.augment == ("crop", "shift", "color") and cfg.encoder.color_jitter > 0
+    data = load_training_data(demo_file, cfg.encoder.cameras, mask=None)
+    res = train_policy(cfg, data, device="cpu", progress=False)
+    path = save_policy(res.policy, tmp_path / "aug", extra={"camera_size": SIZE})
+    assert load_policy(path).cfg.encoder == cfg.encoder
+    # small and paper presets augment; a checkpoint written before named augmentations keeps its crop
+    for size in ("small", "paper"):
+        assert set(preset("bet", size).encoder.augment) == {"crop", "shift", "color"}
+    old = config_to_dict(preset("bet", "tiny"))
+    del old["encoder"]["augment"]
+    assert config_from_dict(old).encoder.augment == ("crop",)
+    # eval mode is deterministic whatever the training augmentations (the centre crop only)
+    pol = res.policy.eval()
+    imgs = {c: torch.as_tensor(data.images[c][:4]) for c in cfg.encoder.cameras}
+    low = torch.as_tensor(data.lowdim[:4])
+    assert torch.equal(pol.encode(imgs, low), pol.encode(imgs, low))
+
+
+def test_bad_augmentations_are_refused_before_training(demo_file, tmp_path, capsys):
+    from mobipi_pipeline.policies.config import EncoderConfig, with_augment
+
+    with pytest.raises(InputError, match=r"unknown image augmentation 'blur'; valid choices: crop, shift, color"):
+        with_augment(preset("bet", "tiny"), ["crop", "blur"])
+    with pytest.raises(InputError, match="crop size 60 must be between 1 and the image side 48 px"):
+        EncoderConfig(image_size=48, crop_size=60)
+    for argv, what in ((["--augment", "crop", "blur"], "'blur'"), (["--shift-pad", "40"], "shift_pad 40")):
+        out = tmp_path / "never"
+        assert main(["policy", "train", "--algo", "bet", "--demos", str(demo_file), "--out", str(out), "--size",
+                     "tiny", "--no-mlflow", *argv]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and what in err, err
+        assert not out.exists()

@@ -43,3 +43,15 @@ def test_extra_scenes_file(tmp_path, monkeypatch):
     f.write_text("[1, 2]")
     with pytest.raises(InputError, match="malformed"):
         scene_registry.extra_scenes()
+
+
+def test_smoke_runs_enough_episodes_of_the_methods_its_report_compares():
+    from mobipi_pipeline.benchmark.methods import method_names, profile_methods
+
+    smoke = get_profile("smoke")
+    assert set(profile_methods(smoke)) == {"mobipi", "policy_default", "nav_to_object", "random_valid"}
+    assert len(smoke.test_scenes) * smoke.eval_seeds * smoke.eval_episodes >= 8  # episodes per method
+    for name in ("small", "paper"):  # every method, ablations and BC w/ Nav included
+        assert profile_methods(get_profile(name)) == method_names()
+    with pytest.raises(InputError, match="runs no placement method"):
+        profile_methods(dataclasses.replace(smoke, methods=()))

@@ -54,7 +54,13 @@ def test_report_builds_from_stored_records(tmp_path, scenes):
         assert (root / name).is_file(), name
     table = pd.read_csv(root / "success_table.csv")
     row = table[(table.method == "policy_default")].iloc[0]
-    assert row["episodes"] == 10 and row["seeds"] == 2 and 0.0 <= row["mean"] <= 1.0
+    assert row["episodes"] == 10 and row["seeds"] == 2 and row["mean"] == row["successes"] / 10
+    assert row["ci_low"] <= row["mean"] <= row["ci_high"] and row["ci_high"] - row["ci_low"] > 0.2  # 10 episodes
+    # every cell: successes/episodes = rate [Wilson 95 %]; mobipi's also its ratio to policy_default
+    recs = _records("close_drawer", "test-0", rates)
+    k = {m: int(g["success"].sum()) for m, g in recs.groupby("method")}
+    assert f"| {k['mobipi']}/10 = {k['mobipi'] / 10:.2f} [" in md
+    assert f"{k['mobipi'] / k['policy_default']:.2f} × policy_default" in md
     assert seen and seen[0][0] == "close_drawer" and set(seen[0][2]) == set(rates)
     assert out["flags"] == []
     # a rerun with very different results is flagged against the previous report
@@ -69,6 +75,20 @@ def test_report_builds_from_stored_records(tmp_path, scenes):
     assert "Episodes stop after 120 steps (BC w/ Nav 200)" in out2["markdown"]
     with pytest.raises(InputError, match="no evaluation_runs partition"):
         build_report(DataLake(tmp_path / "empty"), prof)
+
+
+def test_success_intervals_are_wilson_95():
+    from mobipi_pipeline.benchmark.report import ratio_to_default
+
+    rows = [{"task": "t", "method": m, "eval_seed": e % 2, "success": e < k}
+            for m, k in (("mobipi", 7), ("policy_default", 10)) for e in range(12)]
+    t = success_table(pd.DataFrame(rows))
+    r = t[t.method == "mobipi"].iloc[0]
+    # Wilson score interval of 7/12 at z = 1.96 (by hand: centre 0.5631, half-width 0.2436)
+    assert r["ci_low"] == pytest.approx(0.3195, abs=2e-4) and r["ci_high"] == pytest.approx(0.8067, abs=2e-4)
+    d = t[t.method == "policy_default"].iloc[0]
+    assert d["ci_high"] < 1.0 and d["ci_low"] == pytest.approx(0.5520, abs=2e-4)
+    assert ratio_to_default(t, "t") == pytest.approx(0.7) and ratio_to_default(t, "other") is None
 
 
 def test_drift_flags_ignore_noise():
@@ -87,12 +107,17 @@ def test_main_job_second_run_materialises_nothing(tmp_path, monkeypatch):
     monkeypatch.setitem(profiles.PROFILES, "jobtest", tiny)
     monkeypatch.setenv("MOBIPI_DATA_LAKE", str(tmp_path / "lake"))
     monkeypatch.setenv("MOBIPI_PROFILE", "jobtest")
-    full = main_job.plan(tiny)
+    # smoke's benchmark runs no mobile method: no mobile demos, no BC w/ Nav
+    assert not {"mimicgen_nav_demos", "bc_with_nav_policy"} & {s.asset for s in main_job.plan(tiny)}
+    full = main_job.plan(dataclasses.replace(tiny, methods=None))  # every method
     assert [s.asset for s in full][-1] == "benchmark_report" and len(full) == 17
     order = [s.asset for s in full]
     # the training layout is scanned for its occupancy grid, which plans the mobile demos' drives
     assert ("occupancy_maps", "train-0") in [(s.asset, s.partition) for s in full]
     assert order.index("mimicgen_nav_demos") < order.index("bc_with_nav_policy") < order.index("evaluation_runs")
+    with pytest.raises(InputError, match=r"unknown placement method in profile 'jobtest' 'teleport'; valid choices: "
+                                         r"mobipi, policy_default"):
+        main_job.plan(dataclasses.replace(tiny, methods=("mobipi", "teleport")))
     # the two scenes and one scan: real steps (one with an upstream) without the slow tail of demos and policies
     sub = [s for s in full if s.asset == "kitchen_scenes" or (s.asset, s.partition) == ("scene_scans", "test-0")]
     assert [s.asset for s in sub] == ["kitchen_scenes", "kitchen_scenes", "scene_scans"]

@@ -18,7 +18,7 @@ from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 PROFILE = get_profile()
 
 
-@dg.asset(partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v9-{PROFILE.name}",
+@dg.asset(partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v10-{PROFILE.name}",
           deps=[dg.AssetDep(POLICY_ASSETS[PROFILE.policy_algo], partition_mapping=BY_TASK),
                 dg.AssetDep(bc_with_nav_policy, partition_mapping=BY_TASK),
                 dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
@@ -30,7 +30,7 @@ PROFILE = get_profile()
                       "(Mobi-pi, ablations, baselines), navigation on the occupancy grid, then the policy.")
 def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
     from mobipi_pipeline.benchmark.evaluation import evaluate_partition
-    from mobipi_pipeline.benchmark.methods import method_names
+    from mobipi_pipeline.benchmark.methods import profile_methods
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
 
@@ -38,7 +38,7 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
     task, scene = keys["task"], keys["scene"]
     profile = get_profile(data_lake.profile)
     lake = data_lake.lake()
-    summary = evaluate_partition(lake, profile, task, scene, method_names(), DenseDino(load_dinov2()),
+    summary = evaluate_partition(lake, profile, task, scene, profile_methods(profile), DenseDino(load_dinov2()),
                                  workers=max(1, min(os.cpu_count() or 1, 16)), log=context.log.info)
     table = "| method | success | episodes |\n|---|---|---|\n" + "\n".join(
         f"| {m} | {v:.2f} | {summary['episodes'][m]} |" for m, v in summary["success"].items())
@@ -50,8 +50,8 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
         "nav_collisions": summary["nav_collisions"]})
 
 
-@dg.asset(group_name="benchmark", code_version=f"report-v2-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
-          description="The benchmark report: success table (mean +- std over seeds), ablations, phi and S_v per task, "
+@dg.asset(group_name="benchmark", code_version=f"report-v3-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
+          description="The benchmark report: success table (successes / episodes, Wilson 95 % intervals), ablations, phi and S_v per task, "
                       "the paper's numbers, bar chart, reached-pose maps, drift flags against the previous report.")
 def benchmark_report(context: dg.AssetExecutionContext, data_lake: DataLakeResource,
                      mlflow: MlflowTracking) -> dg.MaterializeResult:

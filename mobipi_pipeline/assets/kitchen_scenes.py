@@ -14,7 +14,7 @@ from mobipi_pipeline.sim.scene_artifacts import CHECK_CAMERA, write_scene
 ASSET = "kitchen_scenes"
 
 
-@dg.asset(partitions_def=scene_partitions, code_version="kitchen-v1", group_name="simulation",
+@dg.asset(partitions_def=scene_partitions, code_version="kitchen-v2", group_name="simulation",
           description="Procedural kitchen: scene spec JSON, MJCF, top-down image and a robot view per task.")
 def kitchen_scenes(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
     key = context.partition_key

@@ -45,7 +45,7 @@ def _policy_asset(algo: str, name: str | None = None, demos=mimicgen_demos, desc
                                   "task's demos from the fixed training pose (self-describing checkpoint folder).")
 
     @dg.asset(name=name, partitions_def=task_partitions, deps=[demos], group_name="policies",
-              code_version=f"{algo}-v2-{PROFILE.name}", description=description)
+              code_version=f"{algo}-v3-{PROFILE.name}", description=description)
     def _asset(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
         import dataclasses
 
@@ -68,7 +68,8 @@ def _policy_asset(algo: str, name: str | None = None, demos=mimicgen_demos, desc
         with mlflow.start_run("policies", run_name=f"{name} {task}", context=context,
                               tags={"profile": profile.name, "task": task, "algo": algo, "asset": name}) as run:
             mlf.log_params({"algo": algo, "task": task, "size": profile.policy_size, "steps": cfg.train.steps,
-                            "batch_size": cfg.train.batch_size, "demos": len(data.demo_names)})
+                            "batch_size": cfg.train.batch_size, "demos": len(data.demo_names),
+                            "augment": ",".join(cfg.encoder.augment) or "none"})
             logger = StepMetricLogger(run)
             with lake.writing(name, task) as tmp:
                 summary = train_and_save(cfg, data, tmp / "checkpoint", on_step=logger, progress=True)
@@ -96,7 +97,7 @@ bc_with_nav_policy = _policy_asset(
     "start pose + manipulation), 10-D actions (arm + base), run from the start pose with horizon 800.")
 
 
-@dg.asset(partitions_def=task_partitions, group_name="policies", code_version=f"performance-v3-{PROFILE.name}",
+@dg.asset(partitions_def=task_partitions, group_name="policies", code_version=f"performance-v4-{PROFILE.name}",
           deps=[POLICY_ASSETS[PROFILE.policy_algo], dg.AssetDep(kitchen_scenes, partition_mapping=ALL_SCENE_MAPPING)],
           description="The profile's policy at its training pose, under N(0, sigma^2) base-pose noise (phi fit) "
                       "and at the training-relative pose of the test scenes; per-episode records as parquet.")

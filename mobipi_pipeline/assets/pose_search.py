@@ -17,7 +17,7 @@ BY_TASK = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="ta
 BY_SCENE = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="scene")
 
 
-@dg.asset(partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v7-{PROFILE.name}",
+@dg.asset(partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v8-{PROFILE.name}",
           deps=[dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
                 dg.AssetDep(scene_splats, partition_mapping=BY_SCENE),
                 dg.AssetDep(occupancy_maps, partition_mapping=BY_SCENE)],

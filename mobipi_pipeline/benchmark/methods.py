@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from mobipi_pipeline.errors import unknown_choice
+from mobipi_pipeline.errors import InputError, unknown_choice
 from mobipi_pipeline.score.kscore import ScoreConfig
 
 NAV_STANDOFF = (0.55, 0.65, 0.75, 0.9, 1.1)   # metres from the target's centre, tried in order
@@ -200,4 +200,18 @@ def method_names(ablations: bool = True) -> list[str]:
     return base + (list(ABLATIONS) if ablations else [])
 
 
-__all__ = ["METHODS", "ABLATIONS", "SEARCH_METHODS", "MOBILE_METHODS", "MethodContext", "Placement", "choose", "method_names", "register"]
+def profile_methods(profile) -> list[str]:
+    """The methods a profile's benchmark runs (``Profile.methods``; None = every one), or an InputError naming
+    the first unknown one and the valid choices."""
+    if profile.methods is None:
+        return method_names()
+    for m in profile.methods:
+        if m not in METHODS:
+            raise unknown_choice(f"placement method in profile {profile.name!r}", m, method_names())
+    if not profile.methods:
+        raise InputError(f"profile {profile.name!r} runs no placement method (methods is empty)")
+    return list(profile.methods)
+
+
+__all__ = ["METHODS", "ABLATIONS", "SEARCH_METHODS", "MOBILE_METHODS", "MethodContext", "Placement", "choose", "method_names", "profile_methods",
+           "register"]

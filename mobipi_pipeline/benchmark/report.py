@@ -1,4 +1,5 @@
-"""The benchmark report: success table (mean +- std over seeds, per task x method, ablations included), phi and
+"""The benchmark report: success table (successes / episodes with a Wilson 95 % interval per task x method,
+ablations included, mobipi's ratio to policy_default), phi and
 S_v per task, the paper's numbers beside ours, a bar chart, maps of reached poses per method (opaque =
 success), and a comparison with the previous report that flags changes beyond noise."""
 
@@ -22,14 +23,37 @@ PAPER_ABLATION_MEAN = {"mobipi": 0.422, "mobipi_no_kid": 0.006, "mobipi_no_kcol"
 DRIFT_Z = 2.5   # |z| of a two-proportion test above which a change between reports is flagged
 
 
+CI_Z = 1.96  # the success cells' Wilson score interval: 95 %
+
+
 def success_table(records: pd.DataFrame) -> pd.DataFrame:
-    """Rows (task, method): mean and std over evaluation seeds of the per-seed success rate, episodes."""
-    per_seed = records.groupby(["task", "method", "eval_seed"])["success"].mean().reset_index()
-    t = per_seed.groupby(["task", "method"])["success"].agg(["mean", "std", "count"]).reset_index()
-    n = records.groupby(["task", "method"])["success"].agg(["size", "sum"]).reset_index()
-    t = t.merge(n, on=["task", "method"]).rename(columns={"count": "seeds", "size": "episodes", "sum": "successes"})
-    t["std"] = t["std"].fillna(0.0)
+    """Rows (task, method): episodes, successes, the pooled success rate ``mean`` and its Wilson 95 % interval
+    (``ci_low``, ``ci_high``), and how many evaluation seeds the episodes came from."""
+    from mobipi_pipeline.evaluation.feasibility import binomial_interval
+
+    t = records.groupby(["task", "method"]).agg(episodes=("success", "size"), successes=("success", "sum"),
+                                                seeds=("eval_seed", "nunique")).reset_index()
+    t["successes"] = t["successes"].astype(int)
+    t["mean"] = t["successes"] / t["episodes"]
+    lo, hi = binomial_interval(t["successes"].to_numpy(), t["episodes"].to_numpy(), z=CI_Z)
+    t["ci_low"], t["ci_high"] = lo, hi
     return t
+
+
+def ratio_to_default(table: pd.DataFrame, task: str, method: str = "mobipi") -> float | None:
+    """``method``'s success rate over policy_default's on ``task`` (None where either is missing or the
+    default's rate is 0)."""
+    m = table[(table.task == task) & (table.method == method)]
+    d = table[(table.task == task) & (table.method == "policy_default")]
+    if m.empty or d.empty or d["mean"].iloc[0] == 0:
+        return None
+    return float(m["mean"].iloc[0] / d["mean"].iloc[0])
+
+
+def success_cell(row) -> str:
+    """"7/12 = 0.58 [0.32, 0.81]": successes of episodes, the rate, its Wilson 95 % interval."""
+    return (f"{int(row['successes'])}/{int(row['episodes'])} = {row['mean']:.2f} "
+            f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}]")
 
 
 def drift_flags(current: pd.DataFrame, previous: pd.DataFrame | None) -> list[dict]:
@@ -60,28 +84,34 @@ def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profi
     limit = "" if horizons is None else (f" Episodes stop after {horizons[0]} steps (BC w/ Nav {horizons[1]}); "
                                          f"the paper's horizons are {HORIZON} ({BC_NAV_HORIZON}).")
     lines = [f"# Mobi-pi benchmark report ({profile} profile)", "",
-             "Success rate, mean ± std over evaluation seeds (episodes in brackets). Paper: Ours / policy at "
-             f"its default pose.{limit}", "", "| task | " + " | ".join(methods) + " | paper (Ours / default) |",
+             "Success: successes/episodes = rate [Wilson 95 % interval], pooled over test scenes and evaluation "
+             "seeds; mobipi's cell also gives its ratio to policy_default's rate. Paper: Ours / policy at its "
+             f"default pose.{limit}", "", "| task | " + " | ".join(methods) + " | paper (Ours / default) |",
              "|---|" + "---|" * (len(methods) + 1)]
     for task in sorted(table["task"].unique()):
         cells = []
         for m in methods:
             r = table[(table.task == task) & (table.method == m)]
-            cells.append("—" if r.empty else f"{r['mean'].iloc[0]:.2f} ± {r['std'].iloc[0]:.2f} ({int(r['episodes'].iloc[0])})")
+            cell = "—" if r.empty else success_cell(r.iloc[0])
+            ratio = ratio_to_default(table, task) if m == "mobipi" else None
+            cells.append(cell + ("" if ratio is None else f", {ratio:.2f} × policy_default"))
         ps = PAPER_SUCCESS.get(task)
-        paper = f"{ps[0]:.2f} / {ps[1]:.2f}" if ps else "—"
+        paper = f"{ps[0]:.2f} / {ps[1]:.2f} ({ps[0] / ps[1]:.2f} ×)" if ps else "—"
         lines.append(f"| {task} | " + " | ".join(cells) + f" | {paper} |")
     lines += ["", "| task | φ (ours) | φ (paper) | S_v (ours) |", "|---|---|---|---|"]
     for task in sorted(table["task"].unique()):
         f = phi.get(task)
         lines.append(f"| {task} | {'—' if f is None else f'{f:.3f}'} | {PAPER_PHI.get(task, float('nan')):.3f} | "
                      f"{'—' if s_v.get(task) is None else f'{s_v[task]:.3f}'} |")
-    abl = table.groupby("method")["mean"].mean()
-    lines += ["", "Ablations, mean success over tasks (paper beside):", "", "| method | ours | paper |", "|---|---|---|"]
-    for m in ["mobipi", *ABLATIONS]:
-        if m in abl.index:
-            paper = PAPER_ABLATION_MEAN.get(m)
-            lines.append(f"| {m} | {abl[m]:.3f} | {'—' if paper is None else f'{paper:.3f}'} |")
+    abl = table.groupby("method").agg(mean=("mean", "mean"), episodes=("episodes", "sum"))
+    if any(m in abl.index for m in ABLATIONS):
+        lines += ["", "Ablations, mean success over tasks (paper beside):", "", "| method | ours | episodes | paper |",
+                  "|---|---|---|---|"]
+        for m in ["mobipi", *ABLATIONS]:
+            if m in abl.index:
+                paper = PAPER_ABLATION_MEAN.get(m)
+                lines.append(f"| {m} | {abl.loc[m, 'mean']:.3f} | {int(abl.loc[m, 'episodes'])} | "
+                             f"{'—' if paper is None else f'{paper:.3f}'} |")
     lines += ["", "Changes since the previous report beyond noise (two-proportion |z| > "
               f"{DRIFT_Z}): " + ("none" if not flags else ", ".join(
                   f"{f['task']}/{f['method']} {f['previous']:.2f} → {f['current']:.2f} (z = {f['z']:.1f})" for f in flags))]
@@ -96,12 +126,14 @@ def bar_chart(table: pd.DataFrame) -> bytes:
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(tasks) * len(methods) / 4), 3.6), dpi=110)
     w = 0.8 / len(methods)
     for i, m in enumerate(methods):
-        vals = [table[(table.task == t) & (table.method == m)]["mean"].sum() for t in tasks]
-        errs = [table[(table.task == t) & (table.method == m)]["std"].sum() for t in tasks]
-        ax.bar(np.arange(len(tasks)) + i * w, vals, w, yerr=errs, capsize=2, label=m)
+        rows = [table[(table.task == t) & (table.method == m)] for t in tasks]
+        vals = np.array([r["mean"].sum() for r in rows])
+        lo = np.array([r["ci_low"].sum() if len(r) else 0.0 for r in rows])
+        hi = np.array([r["ci_high"].sum() if len(r) else 0.0 for r in rows])
+        ax.bar(np.arange(len(tasks)) + i * w, vals, w, yerr=np.vstack([vals - lo, hi - vals]), capsize=2, label=m)
     ax.set_xticks(np.arange(len(tasks)) + 0.4 - w / 2)
     ax.set_xticklabels(tasks)
-    ax.set_ylabel("success rate")
+    ax.set_ylabel("success rate (Wilson 95 % interval)")
     ax.set_ylim(0, 1.05)
     ax.legend(fontsize=6, ncol=3)
     fig.tight_layout()

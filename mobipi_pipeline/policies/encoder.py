@@ -1,9 +1,9 @@
 """ResNet-18-style image encoder with spatial-softmax keypoints, one per camera, plus the low-dim input.
 
 GroupNorm instead of BatchNorm (batch statistics do not survive small batches and EMA). Images enter as uint8
-(B, H, W, 3); the crop is random per sample in training and centred in eval mode. With ``color_jitter`` > 0,
-training images also get a random brightness, contrast, saturation and per-channel gain each (the scenes'
-floors, walls and lights differ in colour; a policy should not key on them).
+(B, H, W, 3). In training, the config's ``augment`` names what is applied per sample: "shift" (DrQ's padded
+random shift), "crop" (a random crop; otherwise, and always in eval mode, the centre crop) and "color" (random
+brightness, contrast, saturation and per-channel gains: the scenes' floors, walls and lights differ in colour).
 """
 
 from __future__ import annotations
@@ -73,6 +73,21 @@ class ResNetEncoder(nn.Module):
         return self.out(self.pool(self.layers(self.stem(x))))
 
 
+def shift_images(images: torch.Tensor, pad: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    """DrQ's random shift: (N, H, W, 3) uint8 padded by ``pad`` edge pixels on each side, then cropped back to
+    H x W at a random offset per image (a shift of up to ``pad`` pixels either way)."""
+    if pad <= 0:
+        return images
+    N, H, W, _ = images.shape
+    x = F.pad(images.permute(0, 3, 1, 2).float(), (pad, pad, pad, pad), mode="replicate")
+    tops = torch.randint(0, 2 * pad + 1, (N,), device=images.device, generator=generator)
+    lefts = torch.randint(0, 2 * pad + 1, (N,), device=images.device, generator=generator)
+    n = torch.arange(N, device=images.device)[:, None, None]
+    rows = (tops[:, None] + torch.arange(H, device=images.device))[:, :, None]
+    cols = (lefts[:, None] + torch.arange(W, device=images.device))[:, None, :]
+    return x.permute(0, 2, 3, 1)[n, rows, cols].to(torch.uint8)
+
+
 def crop_images(images: torch.Tensor, crop: int, train: bool, generator: torch.Generator | None = None) -> torch.Tensor:
     """(N, H, W, 3) uint8 -> (N, 3, crop, crop) float in [-1, 1]; random crop per image when ``train``."""
     N, H, W, _ = images.shape
@@ -124,8 +139,11 @@ class ObservationEncoder(nn.Module):
             img = images[c]
             if img.shape[1] != self.cfg.image_size:
                 img = resize_uint8(img, self.cfg.image_size)
-            x = crop_images(img, self.cfg.crop_size, self.training, generator)
-            if self.training:
+            aug = self.cfg.augment if self.training else ()
+            if "shift" in aug:
+                img = shift_images(img, self.cfg.shift_pad, generator)
+            x = crop_images(img, self.cfg.crop_size, "crop" in aug, generator)
+            if "color" in aug:
                 x = jitter_colors(x, self.cfg.color_jitter, generator)
             feats.append(enc(x))
         feats.append(lowdim)

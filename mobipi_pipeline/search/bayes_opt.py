@@ -78,7 +78,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     ``gp_device``: where the GP and the acquisition run (default: CUDA when present, else the CPU).
     ``refine``: rounds of local refinement after the BO iterations (an extension; 0 = the paper's method):
     a compass search from the best pose so far, ``batch`` poses a round, each the incumbent moved one step
-    along one axis (6 cm, 6 cm, 6 deg at first, halved once every move of a step failed). K near the
+    along one axis (6 cm, 6 cm, 6 deg at first, halved once every move of a step failed), with pattern and
+    diagonal moves after a round that gained (``_refine``). K near the
     training-relative pose peaks within a few centimetres and degrees (``scripts/score_landscape.py``), finer
     than the GP resolves from a few thousand samples of the whole room.
     ``feasible(poses) -> bool mask``: the initial design is drawn uniformly from the poses it accepts (the cheap
@@ -204,10 +205,13 @@ REFINE_STEP = (0.06, 0.06, math.radians(6.0))  # the compass's first step (m, m,
 
 
 def _refine(score_fn, lo, hi, hist, rounds, batch, rng, last_it, exclusions, radius) -> None:
-    """Local refinement around the incumbent (see ``bayes_opt_search``), a compass search: ``rounds`` x ``batch``
-    poses, ``batch`` a round; appends to the history. The candidates are the incumbent moved one step either way
-    along each axis, in a seeded order. The incumbent moves to the best candidate of a round that beats it; once
-    all 2d moves of a step have been scored from one incumbent without a gain, the step halves."""
+    """Local refinement around the incumbent (see ``bayes_opt_search``), a compass search with pattern moves:
+    ``rounds`` x ``batch`` poses, ``batch`` a round; appends to the history. A round's poses are the incumbent
+    moved one step either way along one axis, in a seeded order; after a round that improved, the next round
+    also tries, first, the same displacement once more (a pattern move, doubled after it succeeds, up to 4
+    steps) and, where moves along two or more axes improved, their sum (a diagonal: K's ridges run across
+    axes, e.g. left and yaw). The incumbent moves to the best pose of a round that beats it; once all 2d axis
+    moves of a step have been scored from one incumbent without a gain, the step halves."""
     span = hi - lo
     step = np.array([REFINE_STEP[i] if i < 3 else 0.03 * span[i] for i in range(len(lo))]) / np.maximum(span, 1e-12)
     d = len(lo)
@@ -215,19 +219,43 @@ def _refine(score_fn, lo, hi, hist, rounds, batch, rng, last_it, exclusions, rad
     best_x, best_s = X[int(np.argmax(S))].copy(), float(S.max())
     queue: list[int] = []
     tried_all = False  # a queue of all 2d moves was built from this incumbent at this step (run out = all failed)
+    extras: list[tuple[np.ndarray, np.ndarray]] = []  # (pose, displacement) of pattern / diagonal moves to try
     for r in range(1, rounds + 1):
-        Xn = np.repeat(best_x[None], batch, axis=0)
-        for j in range(batch):
+        cand, disp, axis_moves = [], [], []
+        for x, dx in extras[: max(1, batch // 2)]:
+            if np.all((x >= 0.0) & (x <= 1.0)):
+                cand.append(x)
+                disp.append(dx)
+        while len(cand) < batch:
             if not queue:  # (mid-round too: the moves already in this round keep the step they were made with)
                 if tried_all:
                     step = step * 0.5
                 queue, tried_all = [int(m) for m in rng.permutation(2 * d)], True
             m = queue.pop()
-            Xn[j, m // 2] += step[m // 2] * (1.0 if m % 2 == 0 else -1.0)
-        Xn = np.clip(Xn, 0.0, 1.0)
+            dx = np.zeros(d)
+            dx[m // 2] = step[m // 2] * (1.0 if m % 2 == 0 else -1.0)
+            cand.append(np.clip(best_x + dx, 0.0, 1.0))
+            disp.append(dx)
+            axis_moves.append(len(cand) - 1)
+        Xn = np.stack(cand)
         sc = _score_batch(score_fn, lo, hi, Xn, last_it + r, hist, exclusions, radius)
         j = int(np.argmax(sc))
+        extras = []
         if sc[j] > best_s:
+            # the same displacement again (doubled when it was itself a pattern move), then the diagonal
+            grow = 2.0 if j not in axis_moves else 1.0
+            dx = disp[j] * grow
+            if np.all(np.abs(dx) <= 4.0 * step + 1e-12):
+                extras.append((Xn[j] + dx, dx))
+            per_axis: dict[int, tuple[float, np.ndarray]] = {}
+            for i in axis_moves:
+                if sc[i] > best_s:
+                    a = int(np.flatnonzero(disp[i])[0])
+                    if a not in per_axis or sc[i] > per_axis[a][0]:
+                        per_axis[a] = (float(sc[i]), disp[i])
+            if len(per_axis) >= 2:
+                diag = sum(v[1] for v in per_axis.values())
+                extras.append((best_x + diag, diag))
             best_x, best_s = Xn[j].copy(), float(sc[j])
             queue, tried_all = [], False
 

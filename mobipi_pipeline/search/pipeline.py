@@ -46,6 +46,9 @@ def run_budget(scorer: PoseScorer, spec, task: str, seed: int, budget: SearchBud
                       refine=b.refine, feasible_init=b.feasible_init, score_training_pose=score_training_pose)
 
 
+REACH_TOLERANCE = 0.01  # K below the training-relative pose's that still counts as reaching it
+
+
 @dataclass
 class SearchRun:
     task: str
@@ -85,7 +88,16 @@ class SearchRun:
                 # a miss with best_score >= training_score is the score's (its optimum lies elsewhere); one below
                 # it is the search's (a better pose was there to find)
                 "training_pose_score": None if self.training_score is None else round(self.training_score, 4),
-                "training_pose_code": self.training_code, "kobj": self.kobj}
+                "training_pose_code": self.training_code, "kobj": self.kobj,
+                "reaches_training_k": self.reaches_training_k}
+
+    @property
+    def reaches_training_k(self) -> bool | None:
+        """Whether the best K found is at least K at the training-relative pose less ``REACH_TOLERANCE``; None
+        where that pose was not scored or fails a check (then there is no peak there to reach)."""
+        if self.training_score is None or self.training_code:
+            return None
+        return bool(self.result.best_score >= self.training_score - REACH_TOLERANCE)
 
 
 def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=None, render_size: int = 224,

@@ -16,8 +16,10 @@ import re
 import numpy as np
 
 from mobipi_pipeline.errors import InputError, unknown_choice
-from mobipi_pipeline.sim.scene_spec import FixtureSpec, JointSpec, SceneSpec
+from mobipi_pipeline.sim.footprint import footprint_free, initial_fixture_state
+from mobipi_pipeline.sim.scene_spec import MICROWAVE_SETBACK, FixtureSpec, JointSpec, SceneSpec
 from mobipi_pipeline.sim.style import TEST_STYLE_BASE, TRAIN_STYLE_BASE, make_style
+from mobipi_pipeline.sim.tasks import TASKS, training_base_pose
 
 SHAPES = ("one_wall", "L", "galley", "U")
 COUNTER_HEIGHT = 0.90
@@ -27,7 +29,6 @@ WALL_CABINET_BOTTOM = 1.45
 WALL_CABINET_DEPTH = 0.35
 WALL_CABINET_HEIGHT = 0.70
 CORNER = COUNTER_DEPTH
-MICROWAVE_SETBACK = 0.15  # microwave front this far behind the counter's front edge
 
 # Canonical scenes: layout seeds and style seeds of the five training and five test kitchens.
 TRAIN_LAYOUT_BASE = 10
@@ -286,25 +287,24 @@ def _materialise(key: str, layout_seed: int, style_seed: int, draw: dict) -> Sce
 
 
 def generate_scene(layout_seed: int, style_seed: int, key: str | None = None, max_attempts: int = 64) -> SceneSpec:
-    """Build the spec of a kitchen from its seeds. Same seeds -> identical spec."""
-    from mobipi_pipeline.sim.tasks import TASKS, training_base_pose  # local import: tasks needs layout
-    from mobipi_pipeline.sim.footprint import footprint_free, initial_fixture_state
-
+    """Build the spec of a kitchen from its seeds. Same seeds -> identical spec. A drawn layout is rejected, and
+    the next attempt drawn, while a task's training-relative pose is blocked (every task's demos come from that
+    pose, on the same side of its fixture in every layout); after ``max_attempts`` the error names the tasks."""
     if int(layout_seed) < 0 or int(style_seed) < 0:
         raise InputError(f"scene seeds must be non-negative, got layout {layout_seed}, style {style_seed}")
     key = key or procedural_key(layout_seed, style_seed)
+    blocked: dict[str, int] = {}
     for attempt in range(max_attempts):
         spec = _materialise(key, layout_seed, style_seed, _draw_layout(layout_seed, attempt))
-        ok = True
-        for task in TASKS.values():
-            pose = training_base_pose(spec, task.name)
-            state = initial_fixture_state(spec, task.name)
-            if not footprint_free(spec, np.asarray([pose]), fixture_state=state, margin=0.01)[0]:
-                ok = False
-                break
-        if ok:
+        bad = [t for t in TASKS if not footprint_free(spec, np.asarray([training_base_pose(spec, t)]),
+                                                      fixture_state=initial_fixture_state(spec, t), margin=0.01)[0]]
+        if not bad:
             return spec
-    raise RuntimeError(f"layout seed {layout_seed}: no valid layout in {max_attempts} attempts")
+        for t in bad:
+            blocked[t] = blocked.get(t, 0) + 1
+    why = ", ".join(f"{t} in {n}" for t, n in sorted(blocked.items()))
+    raise InputError(f"layout seed {layout_seed}: no layout in {max_attempts} attempts hosts every task's "
+                     f"training-relative pose (blocked: {why})")
 
 
 def scene_for_key(key: str, extra: dict[str, tuple[int, int]] | None = None) -> SceneSpec:

@@ -17,6 +17,7 @@ from typing import Any
 from mobipi_pipeline.errors import InputError
 
 SPEC_VERSION = 1
+MICROWAVE_SETBACK = 0.15  # microwave front this far behind the counter's front edge
 
 FIXTURE_KINDS = (
     "counter",         # plain base cabinet with a countertop (fixed fronts)

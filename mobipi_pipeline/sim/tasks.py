@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from mobipi_pipeline.errors import unknown_choice
-from mobipi_pipeline.sim.footprint import footprint_free, initial_fixture_state
+from mobipi_pipeline.sim.footprint import initial_fixture_state
 from mobipi_pipeline.sim.geometry import local_to_world_xy, wrap_angle
-from mobipi_pipeline.sim.scene_spec import SceneSpec
+from mobipi_pipeline.sim.scene_spec import MICROWAVE_SETBACK, SceneSpec
 
 HORIZON = 500
 CONTROL_FREQ = 20
@@ -68,17 +68,13 @@ def training_base_pose(spec: SceneSpec, task: str) -> np.ndarray:
     get_task(task)
     f = spec.fixture(spec.targets[task])
     if task in ("close_door", "turn_on_microwave"):
-        from mobipi_pipeline.sim.layout import MICROWAVE_SETBACK
-
         # close_door: shifted towards the control panel so the door's swing (hinge on the left) clears the arm
         lx = CLOSE_DOOR_SIDE_SHIFT if task == "close_door" else 0.0
         return _pose_in_front(spec, f, lx, -MICROWAVE_SETBACK - BACK_FROM_COUNTER)
     if task == "close_drawer":
-        side = f.width / 2 + DRAWER_SIDE_EXTRA
-        state = initial_fixture_state(spec, task)
-        cands = [_pose_in_front(spec, f, s * side, -DRAWER_BACK) for s in (1.0, -1.0)]
-        free = footprint_free(spec, np.asarray(cands), fixture_state=state, margin=0.01)
-        return cands[0] if free[0] or not free[1] else cands[1]
+        # beside the open drawer, always on the same side (the fixture's local -x): with the side alternating
+        # across training layouts only the images could tell the policy which way to reach
+        return _pose_in_front(spec, f, -(f.width / 2 + DRAWER_SIDE_EXTRA), -DRAWER_BACK)
     return _pose_in_front(spec, f, 0.0, -BACK_FROM_COUNTER)
 
 

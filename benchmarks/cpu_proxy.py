@@ -1,0 +1,213 @@
+"""The benchmark's success table on the CPU, with simulator renders in the splat's place: per task, the task's
+demos over the five training layouts, a tiny BeT and the demos' feature bank; then for each test scene, seed
+and episode the seeded start pose, each method's chosen pose (Mobi-pi's search scores MuJoCo renders of the
+base cameras), navigation on the scene's occupancy grid and the policy's rollout, as ``evaluation_runs`` runs
+them. A proxy for the GPU table (splat renders): the score sees the real scene, a perfect reconstruction.
+
+    .venv/bin/python benchmarks/cpu_proxy.py [--tasks close_door turn_on_stove close_drawer] \
+        [--scenes test-0 ... test-4] [--seeds 2] [--episodes 2] [--methods mobipi policy_default ...] \
+        [--demos 100] [--policy-steps 3000] [--budget 1000 35 5 15] [--workers 2] [--work .proxy] [--out DIR]
+
+Demos, policy and bank are built once per task under ``--work`` (reused while their settings match) from the
+library's own steps (``generate_demos``, ``train_and_save``, ``bank_from_demos``). Writes
+``DIR/records.parquet`` and ``DIR/summary.md``: per task and method successes / episodes with a Wilson 95 %
+interval, Mobi-pi's ratio to policy_default (the limit this benchmark measures against: the target is >= 0.9
+of it, and above nav_to_object), and how far each method's chosen poses lie from the training-relative pose.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+DEFAULT_TASKS = ("close_door", "turn_on_stove", "close_drawer")
+DEFAULT_METHODS = ("mobipi", "policy_default", "nav_to_object", "random_valid")
+TARGET_RATIO = 0.9
+
+
+def task_inputs(task: str, work: Path, demos: int, steps: int, workers: int, log=print) -> tuple[Path, Path]:
+    """(policy checkpoint folder, bank file) of ``task``, built under ``work/<task>-<settings hash>/`` if absent."""
+    from mobipi_pipeline.demos.dataset import write_dataset
+    from mobipi_pipeline.demos.mimicgen import generate_demos
+    from mobipi_pipeline.features.bank import bank_from_demos
+    from mobipi_pipeline.features.dense import DenseDino
+    from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.policies.config import preset, with_steps
+    from mobipi_pipeline.policies.data import load_training_data
+    from mobipi_pipeline.policies.pipeline import train_and_save
+    from mobipi_pipeline.scene_registry import load_scene
+    from mobipi_pipeline.seeds import partition_seed
+    from mobipi_pipeline.sim.layout import TRAIN_SCENES
+
+    settings = {"task": task, "demos": demos, "steps": steps, "policy": "bet tiny", "bank_input": 112}
+    folder = work / f"{task}-{hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:8]}"
+    folder.mkdir(parents=True, exist_ok=True)
+    demos_path, ckpt, bank_path = folder / "demos.hdf5", folder / "policy", folder / "bank.pt"
+    if not demos_path.is_file():
+        t = time.perf_counter()
+        rep = generate_demos(task, [load_scene(k) for k in TRAIN_SCENES], demos, seed=partition_seed("proxy", task),
+                             workers=workers, progress=True)
+        write_dataset(demos_path, task, rep.episodes)
+        log(f"{task}: {rep.successes} demos ({rep.attempts} attempts) in {time.perf_counter() - t:.0f} s")
+    if not (ckpt / "policy.json").is_file():
+        cfg = with_steps(preset("bet", "tiny"), steps)
+        s = train_and_save(cfg, load_training_data(demos_path, cfg.encoder.cameras), ckpt, device="cpu")
+        log(f"{task}: BeT tiny {s['steps']} steps in {s['seconds']:.0f} s, loss {s['loss_first']:.3f} -> "
+            f"{s['loss_last']:.3f}")
+    if not bank_path.is_file():
+        bank_from_demos(demos_path, DenseDino(load_dinov2(), input_size=112), seed=partition_seed("bank", task)) \
+            .save(bank_path)
+    (folder / "settings.json").write_text(json.dumps(settings, indent=2) + "\n")
+    return ckpt, bank_path
+
+
+def evaluate_task(task, ckpt, bank_path, scenes, methods, seeds, episodes, budget, workers, horizon, log=print):
+    """Every (scene, seed, episode, method) episode of ``task``: the records, as ``evaluation_runs`` writes them."""
+    from mobipi_pipeline.benchmark.evaluation import evaluation_seeds, run_mobile_evaluation
+    from mobipi_pipeline.features.bank import FeatureBank
+    from mobipi_pipeline.features.dense import DenseDino
+    from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.scans.quick_occupancy import quick_occupancy
+    from mobipi_pipeline.scene_registry import load_scene
+    from mobipi_pipeline.score.renderers import SimRenderer
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+
+    bank = FeatureBank.load(bank_path)
+    dino = DenseDino(load_dinov2(), input_size=bank.dino_input_size)
+    records = []
+    for key in scenes:
+        t = time.perf_counter()
+        spec = load_scene(key)
+        occ, _ = quick_occupancy(spec)
+        occ_path = bank_path.parent / f"occupancy_{key}.npz"
+        occ.to_npz(occ_path)
+        env = KitchenTaskEnv(spec, task, camera_names=[])
+        env.reset_episode(0)
+        try:
+            recs = run_mobile_evaluation(task, spec, ckpt, occ, occ_path, None, bank, None, dino, list(methods),
+                                         evaluation_seeds(task, key, seeds), episodes, budget, workers=workers,
+                                         render_size=bank.dino_input_size, max_steps=horizon, log=lambda _m: None,
+                                         renderer=SimRenderer(env, size=bank.dino_input_size))
+        finally:
+            env.close()
+        records += recs
+        ok = {m: sum(r["success"] for r in recs if r["method"] == m) for m in methods}
+        log(f"{task} {key}: {len(recs)} episodes in {time.perf_counter() - t:.0f} s; successes {ok}")
+    return records
+
+
+def summary(records, tasks, methods) -> str:
+    """Markdown: per task, each method's successes with the Wilson 95 % interval, Mobi-pi's ratio to
+    policy_default, the chosen poses' median distance to the training-relative pose, and the target's verdict."""
+    import numpy as np
+    import pandas as pd
+
+    from mobipi_pipeline.benchmark.report import ratio_to_default, success_cell, success_table
+    from mobipi_pipeline.scene_registry import load_scene
+    from mobipi_pipeline.search.plots import pose_distance
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    df = pd.DataFrame(records)
+    table = success_table(df)
+    specs = {k: load_scene(k) for k in df["scene"].unique()}
+    lines = ["| task | method | success [Wilson 95 %] | chosen: median cm | chosen: median deg |", "|---|---|---|---|---|"]
+    verdicts = []
+    for task in tasks:
+        for m in methods:
+            row = table[(table.task == task) & (table.method == m)]
+            if row.empty:
+                continue
+            g = df[(df.task == task) & (df.method == m)]
+            pos, yaw = pose_distance(g[["base_x", "base_y", "base_yaw"]].to_numpy(),
+                                     np.stack([training_base_pose(specs[s], task) for s in g["scene"]]))
+            lines.append(f"| {task} | {m} | {success_cell(row.iloc[0])} | {100 * np.median(pos):.1f} | "
+                         f"{np.degrees(np.median(yaw)):.1f} |")
+        ratio = ratio_to_default(table, task)
+        rate = {m: table[(table.task == task) & (table.method == m)]["mean"].sum() for m in ("mobipi", "nav_to_object")}
+        met = ratio is not None and ratio >= TARGET_RATIO and rate["mobipi"] > rate["nav_to_object"]
+        verdicts.append(f"- {task}: mobipi / policy_default = {'—' if ratio is None else f'{ratio:.2f}'}, "
+                        f"mobipi {rate['mobipi']:.2f} vs nav_to_object {rate['nav_to_object']:.2f}: "
+                        f"{'target met' if met else 'short of the target'}")
+    return "\n".join(lines + ["", f"Target: mobipi >= {TARGET_RATIO} x policy_default and above nav_to_object.",
+                              *verdicts]) + "\n"
+
+
+def main(argv=None) -> int:
+    from mobipi_pipeline.benchmark.methods import METHODS, MOBILE_METHODS
+    from mobipi_pipeline.errors import InputError
+    from mobipi_pipeline.profiles import get_profile
+    from mobipi_pipeline.scene_registry import load_scene
+    from mobipi_pipeline.search.pipeline import SearchBudget
+    from mobipi_pipeline.sim.tasks import TASKS
+
+    small = get_profile("small")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS))
+    ap.add_argument("--scenes", nargs="+", default=[f"test-{i}" for i in range(5)])
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--episodes", type=int, default=2, help="episodes (start poses) per scene and seed")
+    ap.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS))
+    ap.add_argument("--demos", type=int, default=100)
+    ap.add_argument("--policy-steps", type=int, default=3000)
+    ap.add_argument("--budget", type=int, nargs=4, metavar=("INIT", "ITERS", "BATCH", "REFINE"),
+                    default=[small.search_init, small.search_iterations, small.search_batch, small.search_refine],
+                    help="the search budget (default: the small profile's)")
+    ap.add_argument("--horizon", type=int, default=500, help="step limit of an episode")
+    ap.add_argument("--workers", type=int, default=max(1, min(os.cpu_count() or 1, 16)))
+    ap.add_argument("--work", type=Path, default=Path(".proxy"), help="cache of each task's demos, policy, bank")
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/cpu_proxy"))
+    a = ap.parse_args(argv)
+    # every input checked before any demo or episode
+    available = [m for m in METHODS if m not in MOBILE_METHODS and m != "mobipi_policy_encoder"]
+    problems = [f"--tasks: unknown task {t!r} (valid: {', '.join(TASKS)})" for t in a.tasks if t not in TASKS]
+    problems += [f"--methods: {m!r} is not available here (valid: {', '.join(available)})"
+                 for m in a.methods if m not in available]
+    for flag, v in (("--seeds", a.seeds), ("--episodes", a.episodes), ("--demos", a.demos),
+                    ("--policy-steps", a.policy_steps), ("--horizon", a.horizon), ("--workers", a.workers)):
+        if v < 1:
+            problems.append(f"{flag}: expected a whole number >= 1, got {v}")
+    try:
+        for k in a.scenes:
+            load_scene(k)
+    except InputError as e:
+        problems.append(f"--scenes: {e}")
+    if problems:
+        print(problems[0], file=sys.stderr)
+        return 2
+    budget = SearchBudget(*a.budget, feasible_init=True)
+    t0 = time.perf_counter()
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus; tasks {a.tasks}, "
+          f"{len(a.scenes)} scenes x {a.seeds} seeds x {a.episodes} episodes per method, budget {a.budget}", flush=True)
+
+    def log(msg):
+        print(f"[{time.perf_counter() - t0:6.0f} s] {msg}", flush=True)
+
+    records = []
+    for task in a.tasks:
+        ckpt, bank = task_inputs(task, a.work, a.demos, a.policy_steps, a.workers, log)
+        records += evaluate_task(task, ckpt, bank, a.scenes, a.methods, a.seeds, a.episodes, budget, a.workers,
+                                 a.horizon, log)
+    from mobipi_pipeline.evaluation.rollout import write_records
+    from mobipi_pipeline.io.data_lake import atomic_write_bytes
+
+    a.out.mkdir(parents=True, exist_ok=True)
+    write_records(records, a.out / "records.parquet")
+    md = (f"CPU proxy (simulator renders): {len(a.scenes)} test scenes x {a.seeds} seeds x {a.episodes} episodes "
+          f"per method, step limit {a.horizon}, search budget {a.budget}, {a.demos} demos and a {a.policy_steps}-step "
+          f"tiny BeT per task; {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "
+          f"{time.perf_counter() - t0:.0f} s\n\n" + summary(records, a.tasks, a.methods))
+    atomic_write_bytes(a.out / "summary.md", md.encode())
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
