@@ -38,13 +38,15 @@ def plan(profile) -> list[Step]:
     algo = f"{profile.policy_algo}_policy"
     steps = [Step("kitchen_scenes", s, ()) for s in scenes]
     steps += [Step("mimicgen_demos", t, tuple(("kitchen_scenes", s) for s in profile.train_scenes)) for t in tasks]
-    for s in scenes:  # training layouts need occupancy (mobile demos), test scenes splats too
+    for s in scenes:  # test scenes need scans, occupancy and splats; training layouts occupancy for mobile demos
+        if s not in tests and not mobile:
+            continue
         steps += [Step("scene_scans", s, (("kitchen_scenes", s),)), Step("occupancy_maps", s, (("scene_scans", s),))]
         if s in tests:
             steps.append(Step("scene_splats", s, (("scene_scans", s),)))
     for t in tasks:
         steps += [Step("dino_feature_banks", t, (("mimicgen_demos", t),)),
-                  Step("bet_policy", t, (("mimicgen_demos", t),)), Step("diffusion_policy", t, (("mimicgen_demos", t),)),
+                  *(Step(f"{a}_policy", t, (("mimicgen_demos", t),)) for a in profile.policy_algos),
                   Step("manipulation_performance", t, ((algo, t), *(("kitchen_scenes", s) for s in scenes)))]
         if mobile:
             steps += [Step("mimicgen_nav_demos", t, tuple(x for s in profile.train_scenes

@@ -10,7 +10,7 @@ import dataclasses
 import os
 from dataclasses import dataclass
 
-from mobipi_pipeline.errors import unknown_choice
+from mobipi_pipeline.errors import InputError, unknown_choice
 
 ALL_TASKS = ("close_door", "turn_on_faucet", "turn_on_microwave", "close_drawer", "turn_on_stove")
 
@@ -30,6 +30,7 @@ class Profile:
     policy_train_steps: int = 200
     policy_size: str = "tiny"        # size preset of policies.config (tiny, small, paper)
     policy_algo: str = "bet"         # the policy the benchmark evaluates (bet or diffusion)
+    policy_algos: tuple[str, ...] = ("bet", "diffusion")  # the policies `mobipi run` trains (policy_algo among them)
     # scans / splats
     scan_positions: int = 8          # random base positions; x 4 cameras each
     scan_image_size: int = 64
@@ -56,6 +57,14 @@ class Profile:
     feasibility_episodes: int = 2
 
     def __post_init__(self):
+        from mobipi_pipeline.policies.config import ALGOS
+
+        for algo in (self.policy_algo, *self.policy_algos):
+            if algo not in ALGOS:
+                raise unknown_choice(f"policy algorithm in profile {self.name!r}", algo, ALGOS)
+        if self.policy_algo not in self.policy_algos:
+            raise InputError(f"profile {self.name!r}: policy_algo {self.policy_algo!r} is not among policy_algos "
+                             f"{list(self.policy_algos)}")
         if not 0.0 < self.eval_horizon_scale <= 1.0:
             raise ValueError(f"profile {self.name!r}: eval_horizon_scale must be in (0, 1], got {self.eval_horizon_scale}")
 
@@ -78,6 +87,7 @@ PROFILES: dict[str, Profile] = {
         policy_train_steps=1_500, splat_densify=False, nav_demos_per_task=4, search_refine=3,
         search_feasible_init=False, score_render_size=112, dino_input_size=112, eval_episodes=2, eval_seeds=2,
         eval_horizon_scale=0.6, methods=("mobipi", "policy_default", "nav_to_object", "random_valid"),
+        policy_algos=("bet",),
     ),
     "small": Profile(
         name="small", description="one GPU in under an hour: two tasks, all scenes, reduced sizes",

@@ -55,3 +55,10 @@ def test_smoke_runs_enough_episodes_of_the_methods_its_report_compares():
         assert profile_methods(get_profile(name)) == method_names()
     with pytest.raises(InputError, match="runs no placement method"):
         profile_methods(dataclasses.replace(smoke, methods=()))
+
+
+def test_a_profile_trains_the_policy_it_evaluates():
+    with pytest.raises(InputError, match="policy_algo 'diffusion' is not among policy_algos"):
+        dataclasses.replace(get_profile("smoke"), name="x", policy_algo="diffusion", policy_algos=("bet",))
+    with pytest.raises(InputError, match="unknown policy algorithm in profile 'x' 'gpt'"):
+        dataclasses.replace(get_profile("smoke"), name="x", policy_algos=("bet", "gpt"))

@@ -107,9 +107,12 @@ def test_main_job_second_run_materialises_nothing(tmp_path, monkeypatch):
     monkeypatch.setitem(profiles.PROFILES, "jobtest", tiny)
     monkeypatch.setenv("MOBIPI_DATA_LAKE", str(tmp_path / "lake"))
     monkeypatch.setenv("MOBIPI_PROFILE", "jobtest")
-    # smoke's benchmark runs no mobile method: no mobile demos, no BC w/ Nav
-    assert not {"mimicgen_nav_demos", "bc_with_nav_policy"} & {s.asset for s in main_job.plan(tiny)}
-    full = main_job.plan(dataclasses.replace(tiny, methods=None))  # every method
+    # smoke's benchmark runs no mobile method: no mobile demos, no BC w/ Nav, no scan of a training layout
+    lean = main_job.plan(tiny)
+    assert not {"mimicgen_nav_demos", "bc_with_nav_policy"} & {s.asset for s in lean}
+    assert ("scene_scans", "train-0") not in [(s.asset, s.partition) for s in lean] and len(lean) == 12
+    assert "diffusion_policy" not in {s.asset for s in lean}  # smoke trains the policy its benchmark runs only
+    full = main_job.plan(dataclasses.replace(tiny, methods=None, policy_algos=("bet", "diffusion")))
     assert [s.asset for s in full][-1] == "benchmark_report" and len(full) == 17
     order = [s.asset for s in full]
     # the training layout is scanned for its occupancy grid, which plans the mobile demos' drives

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from mobipi_pipeline.benchmark.methods import ABLATIONS, BC_NAV_HORIZON
+from mobipi_pipeline.benchmark.methods import ABLATIONS, BC_NAV_HORIZON, method_names
 from mobipi_pipeline.plotting import figure_png, pyplot
 from mobipi_pipeline.sim.tasks import HORIZON
 
@@ -80,7 +80,9 @@ def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profi
              horizons: tuple[int | str, int | str] | None = None) -> str:
     """The report's text. ``horizons``: the episodes' step limits (policy, BC w/ Nav), stated when given (a
     number, or a range such as "300-500" where partitions ran with different limits)."""
-    methods = [m for m in table["method"].unique() if m not in ABLATIONS] + [m for m in ABLATIONS if m in set(table["method"])]
+    present = set(table["method"])
+    order = [m for m in method_names() if m in present]  # mobipi first, then the baselines, then the ablations
+    methods = order + sorted(present - set(order))
     limit = "" if horizons is None else (f" Episodes stop after {horizons[0]} steps (BC w/ Nav {horizons[1]}); "
                                          f"the paper's horizons are {HORIZON} ({BC_NAV_HORIZON}).")
     lines = [f"# Mobi-pi benchmark report ({profile} profile)", "",
