@@ -84,8 +84,8 @@ PROFILES: dict[str, Profile] = {
         name="smoke", description="2-core CPU in minutes: one task, two training and two test scenes, tiny sizes, "
                                   "Mobi-pi against the default pose, nav_to_object and random_valid (8 episodes each)",
         tasks=("close_door",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2], demos_per_task=16,
-        policy_train_steps=1_500, splat_densify=False, nav_demos_per_task=4, search_refine=3,
-        search_feasible_init=False, score_render_size=112, dino_input_size=112, eval_episodes=2, eval_seeds=2,
+        policy_train_steps=2_500, splat_densify=False, nav_demos_per_task=4, search_refine=6,
+        score_render_size=112, dino_input_size=112, eval_episodes=2, eval_seeds=2,
         eval_horizon_scale=0.6, methods=("mobipi", "policy_default", "nav_to_object", "random_valid"),
         policy_algos=("bet",),
     ),
