@@ -214,7 +214,6 @@ def _maxiter(text: str) -> int | None:
 
 
 def bo_only(iterations: int, devices: list[str] | None = None, seeds=(0,), maxiters=(None,)) -> None:
-    import numpy as np
     import torch
 
     from mobipi_pipeline.search.bayes_opt import bayes_opt_search, pose_bounds
