@@ -97,3 +97,14 @@ def test_pattern_moves_outrun_the_compass_on_a_slope():
     r = bayes_opt_search(_slope, BOUNDS, n_init=2, iterations=0, batch=5, seed=0, refine=6)
     assert bo.best_pose[0] < 1.5  # the flank's foot, far from its top
     assert r.best_pose[0] - bo.best_pose[0] > 0.5
+
+
+def test_a_search_that_scores_nothing_returns_a_pose_that_passed_the_most_checks():
+    # no pose sees the target (K = 0 everywhere): the choice is the first pose outside collision, not pose 0
+    def nothing(P):
+        codes = np.where(P[:, 0] < 1.5, -2, -1)  # the room's left half is in collision, the right half blind
+        return SimpleNamespace(scores=np.zeros(len(P)), codes=codes)
+
+    r = bayes_opt_search(nothing, BOUNDS, n_init=12, iterations=1, batch=3, seed=0, refine=1)
+    assert r.best_score == 0.0 and r.best_pose[0] >= 1.5
+    assert r.poses[0][0] < 1.5  # pose 0, the old choice, is in collision

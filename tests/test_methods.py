@@ -50,7 +50,7 @@ def ctx(scenes, tmp_path_factory):
     start = sample_start_pose(spec, TASK, seed=0, episode=0)
     return MethodContext(task=TASK, spec=spec, start_pose=start, seed=0, occupancy=build_occupancy(scan),
                          splat_dir=root / "splat", bank=bank, bank_frames=frames, dino=dino,
-                         policy_checkpoint=root / "policy", search_budget=(12, 1, 3), render_size=64)
+                         policy_checkpoint=root / "policy", search_budget=(12, 1, 3, 0, True), render_size=64)
 
 
 def test_every_registered_method_returns_a_valid_pose(ctx):

@@ -157,11 +157,24 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
         spent["score"] += time.perf_counter() - t
     X_all, S, C, I = (np.concatenate(h) for h in hist)
     P_all = lo + X_all * (hi - lo)
-    best = int(np.argmax(S))
+    best = best_index(S, C)
     return SearchResult(best_pose=P_all[best], best_score=float(S[best]), poses=P_all, scores=S, codes=C,
                         iteration=I, seconds=time.perf_counter() - t0,
                         method="bo_qucb" + ("+refine" if refine else ""),
                         extra={f"seconds_{k}": round(v, 3) for k, v in spent.items()})
+
+
+# ties in K (all zeros, say, where no pose sees the target) go to the pose that failed the least: passed every
+# check, then target not visible, then outside the cone, then in collision
+_CODE_RANK = {-2: 0, -3: 1, -1: 2}
+
+
+def best_index(scores: np.ndarray, codes: np.ndarray) -> int:
+    """The index of the best score; among equal scores the first whose rejection code is the mildest."""
+    scores, codes = np.asarray(scores, float), np.asarray(codes, float)
+    rank = np.array([_CODE_RANK.get(int(c), 3) if c < 0 else 3 for c in codes])
+    top = np.flatnonzero(scores == scores.max())
+    return int(top[np.argmax(rank[top])])
 
 
 def _fit_subset(y: np.ndarray, m: int, rng) -> np.ndarray:
@@ -270,9 +283,9 @@ def random_search(score_fn, bounds: np.ndarray, evaluations: int, seed: int, bat
         r = score_fn(P[i:i + batch])
         S.append(r.scores)
         C.append(r.codes)
-    S = np.concatenate(S)
-    best = int(np.argmax(S))
-    return SearchResult(best_pose=P[best], best_score=float(S[best]), poses=P, scores=S, codes=np.concatenate(C),
+    S, C = np.concatenate(S), np.concatenate(C)
+    best = best_index(S, C)
+    return SearchResult(best_pose=P[best], best_score=float(S[best]), poses=P, scores=S, codes=C,
                         iteration=np.zeros(len(P), int), seconds=time.perf_counter() - t0, method="random")
 
 
@@ -302,7 +315,7 @@ def cma_search(score_fn, bounds: np.ndarray, evaluations: int, seed: int, popsiz
         it_all.extend([it] * len(X))
         it += 1
     S = np.asarray(S_all)
-    best = int(np.argmax(S))
+    best = best_index(S, np.asarray(C_all))
     P_all = np.asarray(P_all)
     return SearchResult(best_pose=P_all[best], best_score=float(S[best]), poses=P_all, scores=S, codes=np.asarray(C_all),
                         iteration=np.asarray(it_all), seconds=time.perf_counter() - t0, method="cma_es")
