@@ -93,19 +93,19 @@ def expected_inputs(step: Step, code_version: str, ledger: Ledger) -> str | None
 
 class _Materializer:
     """Materialises one step through the Dagster instance: in this process, or in a worker of the main job's
-    process pool (each worker imports the definitions once)."""
+    process pool (each worker imports the asset graph once)."""
 
     def __init__(self, profile, instance_ref=None):
         import dagster as dg
 
         os.environ["MOBIPI_PROFILE"] = profile.name
-        from mobipi_pipeline.definitions import defs  # after MOBIPI_PROFILE: code versions and deps follow the profile
+        from mobipi_pipeline.assets import graph  # after MOBIPI_PROFILE: code versions and deps follow the profile
 
         self.profile = profile
         self.instance = dg.DagsterInstance.from_ref(instance_ref) if instance_ref is not None else dg.DagsterInstance.get()
-        self.assets = {a.key.to_user_string(): a for a in defs.assets}
-        self.checks = {next(iter(c.check_keys)).asset_key.to_user_string(): c for c in (defs.asset_checks or [])}
-        self.resources = defs.resources
+        self.assets = {a.key.to_user_string(): a for a in graph.ASSETS}
+        self.checks = {next(iter(c.check_keys)).asset_key.to_user_string(): c for c in graph.ASSET_CHECKS}
+        self.resources = graph.resources()
 
     def code_version(self, asset: str) -> str:
         a = self.assets[asset]

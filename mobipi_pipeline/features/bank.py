@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mobipi_pipeline.features.cameras import CAMERA_KEYS
 from mobipi_pipeline.io.data_lake import atomic_write_bytes
 
-CAMERA_KEYS = ("agentview_left_image", "agentview_right_image")
+__all__ = ["CAMERA_KEYS", "FeatureBank", "bank_from_demos", "build_bank", "demo_first_frames", "k_id", "k_id_cls"]
 
 
 @dataclass

@@ -39,7 +39,7 @@ def demo_target_masks(demos_path, grid: int, progress: bool = True) -> torch.Ten
     """(M, cams, grid, grid) target coverage of the first frame of every demo (in ``DemoDataset`` order), for
     the base cameras of ``features.bank.CAMERA_KEYS``."""
     from mobipi_pipeline.demos.dataset import DemoDataset
-    from mobipi_pipeline.features.bank import CAMERA_KEYS
+    from mobipi_pipeline.features.cameras import CAMERA_KEYS
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
     from mobipi_pipeline.sim.scene_spec import SceneSpec
 
