@@ -90,13 +90,14 @@ def cmd_search(args) -> int:
     for flag, path, name in (("--splat", args.splat, "splat.json"), ("--occupancy", args.occupancy, "occupancy.npz")):
         if not (Path(path) / name).is_file():
             raise InputError(f"{flag} {path!r} has no {name}")
-    if not Path(args.bank).is_file():
-        raise InputError(f"--bank {args.bank!r} does not exist")
     map_path = Path(args.map or f"search_{args.task}_{args.scene}_seed{args.seed}.png")
     if map_path.suffix.lower() != ".png":
         raise InputError(f"--map {str(map_path)!r} must be a .png file")
     spec = scene_registry.load_scene(args.scene)
-    bank = FeatureBank.load(Path(args.bank))
+    try:
+        bank = FeatureBank.load(Path(args.bank))
+    except InputError as e:
+        raise InputError(f"--bank: {e}") from e
     if args.kobj == "placement" and bank.target_masks is None:
         raise InputError(f"--bank {args.bank!r} has no target masks, which --kobj placement needs: rebuild it with "
                          "`mobipi bank build`, or pass --kobj visible")

@@ -134,6 +134,13 @@ def test_corruptions_are_caught(generated, tmp_path):
         DemoDataset(nan)
     assert main(["demos", "validate", str(nan)]) == 2
     assert main(["demos", "validate", str(path)]) == 0
+    inf = _copy(path, tmp_path, "inf.hdf5")
+    with h5py.File(inf, "a") as f:
+        f["data/demo_0/states"][5, 0] = np.inf
+    with pytest.raises(DatasetError, match="demo_0/states has a non-finite value at step 5"):
+        DemoDataset(inf)
+    with pytest.raises(DatasetError, match="is a folder, not an HDF5 file"):
+        DemoDataset(tmp_path)
 
 
 def test_first_frame_target_masks_re_render_from_the_recorded_states(generated, tmp_path):

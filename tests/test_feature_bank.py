@@ -203,3 +203,17 @@ def test_reset_view_bank_is_the_bank_of_the_training_pose_views(bank_and_dino, s
         reset_view_bank([], TASK, dino)
     with pytest.raises(ValueError, match="repeat must be >= 1, got 0"):
         reset_view_bank([scenes("train-0")], TASK, dino, repeat=0)
+
+
+def test_a_file_that_is_not_a_bank_is_named_in_one_line(tmp_path):
+    from mobipi_pipeline.errors import InputError
+
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a pickle at all")
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(3)}, other)
+    for path, why in ((junk, "is not a bank file"), (other, "no bank fields"), (tmp_path, "is a folder"),
+                      (tmp_path / "missing.pt", "does not exist")):
+        with pytest.raises(InputError, match=why) as e:
+            FeatureBank.load(path)
+        assert str(path) in str(e.value) and "\n" not in str(e.value)

@@ -141,6 +141,8 @@ class DemoDataset:
 
     def __init__(self, path: str | Path, validate: bool = True):
         self.path = Path(path)
+        if self.path.is_dir():
+            raise DatasetError(f"dataset {self.path} is a folder, not an HDF5 file")
         if not self.path.is_file():
             raise DatasetError(f"dataset {self.path} does not exist")
         try:
@@ -208,6 +210,10 @@ class DemoDataset:
             for field in ("states", "rewards", "dones"):
                 if g[field].shape[0] != T:
                     raise DatasetError(f"{where}: {name}/{field} has {g[field].shape[0]} steps, actions have {T}")
+            states = g["states"][()]
+            if np.issubdtype(states.dtype, np.number) and not np.isfinite(states).all():
+                bad = int(np.argwhere(~np.isfinite(states))[0][0])
+                raise DatasetError(f"{where}: {name}/states has a non-finite value at step {bad}")
             for k in IMAGE_KEYS:
                 if k not in g["obs"]:
                     raise DatasetError(f"{where}: {name} is missing 'obs/{k}'")

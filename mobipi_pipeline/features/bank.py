@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.features.cameras import CAMERA_KEYS
 from mobipi_pipeline.io.data_lake import atomic_write_bytes
 
@@ -72,7 +73,23 @@ class FeatureBank:
 
     @classmethod
     def load(cls, path: Path) -> "FeatureBank":
-        d = torch.load(path, map_location="cpu", weights_only=False)
+        """The bank saved at ``path``; an InputError naming the path where it is missing, a folder, or not a
+        bank file."""
+        import pickle
+        import zipfile
+
+        path = Path(path)
+        if path.is_dir():
+            raise InputError(f"feature bank {path} is a folder, not a bank file (.pt)")
+        if not path.is_file():
+            raise InputError(f"feature bank {path} does not exist")
+        try:
+            d = torch.load(path, map_location="cpu", weights_only=False)
+        except (pickle.UnpicklingError, zipfile.BadZipFile, EOFError, RuntimeError, ValueError) as e:
+            raise InputError(f"feature bank {path} is not a bank file ({type(e).__name__})") from e
+        names = {f.name for f in fields(cls)}
+        if not isinstance(d, dict) or not {"task", "dense"} <= set(d) or not set(d) <= names:
+            raise InputError(f"feature bank {path} is not a bank file (no bank fields in it)")
         return cls(**d)
 
 
