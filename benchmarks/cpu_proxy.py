@@ -6,7 +6,7 @@ them. A proxy for the GPU table (splat renders): the score sees the real scene, 
 
     .venv/bin/python benchmarks/cpu_proxy.py [--tasks close_door turn_on_stove close_drawer] \
         [--scenes test-0 ... test-4] [--seeds 2] [--episodes 2] [--methods mobipi policy_default ...] \
-        [--demos 100] [--policy-steps 3000] [--budget 1000 35 5 15] [--workers 2] [--work .proxy] [--out DIR]
+        [--demos 100] [--policy-steps 3000] [--budget 1000 35 5 15] [--workers 2] [--work DIR] [--out DIR]
 
 Demos, policy and bank are built once per task under ``--work`` (reused while their settings match) from the
 library's own steps (``generate_demos``, ``train_and_save``, ``bank_from_demos``). Writes
@@ -162,8 +162,9 @@ def main(argv=None) -> int:
                     help="the search budget (default: the small profile's)")
     ap.add_argument("--horizon", type=int, default=500, help="step limit of an episode")
     ap.add_argument("--workers", type=int, default=max(1, min(os.cpu_count() or 1, 16)))
-    ap.add_argument("--work", type=Path, default=Path(".proxy"), help="cache of each task's demos, policy, bank")
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/cpu_proxy"))
+    ap.add_argument("--work", type=Path, default=Path("data_lake/cpu_proxy/work"),
+                    help="cache of each task's demos, policy and bank")
+    ap.add_argument("--out", type=Path, default=Path("data_lake/cpu_proxy/results"))
     a = ap.parse_args(argv)
     # every input checked before any demo or episode
     available = [m for m in METHODS if m not in MOBILE_METHODS and m != "mobipi_policy_encoder"]
