@@ -86,7 +86,7 @@ def evaluate_task(task, ckpt, bank_path, scenes, methods, seeds, episodes, budge
     for key in scenes:
         t = time.perf_counter()
         spec = load_scene(key)
-        occ, _ = quick_occupancy(spec)
+        occ = quick_occupancy(spec)[0]  # one grid per arm band; the default band
         occ_path = bank_path.parent / f"occupancy_{key}.npz"
         occ.to_npz(occ_path)
         env = KitchenTaskEnv(spec, task, camera_names=[])
