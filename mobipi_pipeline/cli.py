@@ -11,7 +11,7 @@ import os
 import sys
 from pathlib import Path
 
-from mobipi_pipeline.errors import InputError, unknown_choice
+from mobipi_pipeline.errors import InputError, StepFailed, unknown_choice
 
 
 class _Parser(argparse.ArgumentParser):
@@ -91,10 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--size", type=int, default=224)
     rd.add_argument("--out", required=True)
 
-    rn = sub.add_parser("run", help="the main job: materialise every asset of a profile through Dagster")
-    rn.add_argument("--profile", dest="run_profile", default=None, help="smoke (default), small or paper")
-    rn.add_argument("--jobs", type=int, default=None,
-                    help="steps run at once (default: $MOBIPI_JOBS, else 2 on a machine with 2 or more cores)")
+    from mobipi_pipeline.cli_dagster import add_dagster_parsers
+
+    add_dagster_parsers(sub, _Parser)
     from mobipi_pipeline.cli_policy import add_policy_parser
 
     add_policy_parser(sub, _Parser)
@@ -307,41 +306,48 @@ def _cmd_search(args) -> int:
     return cmd_search(args)
 
 
-def _cmd_run(args) -> int:
-    from mobipi_pipeline.io.data_lake import PROJECT_ROOT
-    from mobipi_pipeline.profiles import get_profile
+def _cmd_dagster(args) -> int:
+    from mobipi_pipeline import cli_dagster
 
-    profile = get_profile(args.run_profile or args.profile)
-    os.environ.setdefault("DAGSTER_HOME", str(PROJECT_ROOT / ".dagster_home"))
-    Path(os.environ["DAGSTER_HOME"]).mkdir(parents=True, exist_ok=True)
-    from mobipi_pipeline.main_job import run_profile
+    return {"run": cli_dagster.cmd_run, "materialize": cli_dagster.cmd_materialize,
+            "home": cli_dagster.cmd_home}[args.command](args)
 
-    print(f"mobipi run: profile {profile.name} ({profile.description}); Dagster instance {os.environ['DAGSTER_HOME']}")
-    out = run_profile(profile.name, jobs=args.jobs)
-    from mobipi_pipeline.resources import MlflowTracking
 
-    print(f"done in {out['seconds']:.0f} s: {out['materialised']} materialised, {out['up_to_date']} up to date "
-          f"({out['jobs']} at a time)")
-    print(f"report: {out['report']}")
-    print(f"Dagster UI:  DAGSTER_HOME={os.environ['DAGSTER_HOME']} dagster dev -h 127.0.0.1 -p 3000  "
-          "(then http://127.0.0.1:3000)")
-    print(f"MLflow UI:   mlflow ui --backend-store-uri {MlflowTracking().resolved_uri()} -h 127.0.0.1 -p 5000  "
-          "(then http://127.0.0.1:5000)")
-    return 0
+# (command, action) -> (argument, is a folder): every output path is checked before any work starts
+OUTPUTS = {("scene", "render"): ("out", False), ("scene", "write"): ("out", True),
+           ("demos", "generate"): ("out", False), ("demos", "export-lerobot"): ("out_dir", True),
+           ("scan", None): ("out", True), ("splat", "train"): ("out", True), ("splat", "render"): ("out", False),
+           ("occupancy", None): ("out", True), ("policy", "train"): ("out", True), ("policy", "eval"): ("out", False),
+           ("bank", "build"): ("out", False), ("search", None): ("map", False)}
+
+
+def _check_outputs(args) -> None:
+    from mobipi_pipeline.io.data_lake import check_writable
+
+    spec = OUTPUTS.get((args.command, getattr(args, "action", None)))
+    value = getattr(args, spec[0], None) if spec else None
+    if value:
+        check_writable(value, "--" + spec[0].replace("_", "-") if spec[0] != "out_dir" else "out_dir",
+                       folder=spec[1])
 
 
 def main(argv: list[str] | None = None) -> int:
+    from mobipi_pipeline.process_control import terminate_interrupts
+
     ap = build_parser()
     args = ap.parse_args(argv)
+    if argv is None:  # the command itself, not a call from Python: SIGTERM stops it as Ctrl-C does
+        terminate_interrupts()
     try:
         if args.profile:
             from mobipi_pipeline.profiles import get_profile
 
             os.environ["MOBIPI_PROFILE"] = get_profile(args.profile).name
+        _check_outputs(args)
         commands = {"scenes": _cmd_scenes, "scene": _cmd_scene, "demos": _cmd_demos, "scan": _cmd_scan,
                     "splat": _cmd_splat, "occupancy": _cmd_occupancy, "policy": _cmd_policy,
                     "bank": _cmd_bank, "search": _cmd_search,
-                    "run": _cmd_run}
+                    "run": _cmd_dagster, "materialize": _cmd_dagster, "home": _cmd_dagster}
         if args.command not in commands:
             ap.print_help()
             return 2
@@ -349,6 +355,16 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as e:
         print(f"mobipi: error: {e}", file=sys.stderr)
         return 2
+    except StepFailed as e:
+        print(f"mobipi: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        from mobipi_pipeline.process_control import stop_reason
+
+        name, code = stop_reason()
+        print(f"mobipi: stopped by {name}; finished work is kept (a rerun resumes), unfinished runs are marked "
+              "failed", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

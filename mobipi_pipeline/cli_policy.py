@@ -115,6 +115,9 @@ def _eval(args) -> int:
     out = Path(args.out) if args.out else Path(args.checkpoint) / "eval" / f"{args.scene}_s{args.perturb:g}.parquet"
     if out.suffix != ".parquet":
         raise InputError(f"--out {args.out!r} must end in .parquet")
+    from mobipi_pipeline.io.data_lake import check_writable
+
+    check_writable(out, "--out")  # the default, inside the checkpoint, too
     spec = scene_registry.load_scene(args.scene)
     poses = perturbed_poses(training_base_pose(spec, args.task), args.perturb, args.episodes, args.seed)
     seeds = [args.seed + i for i in range(args.episodes)]

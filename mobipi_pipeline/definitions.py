@@ -9,6 +9,9 @@ import dagster as dg
 from mobipi_pipeline.io.data_lake import PROJECT_ROOT
 
 os.environ.setdefault("DAGSTER_HOME", str(PROJECT_ROOT / ".dagster_home"))
+from mobipi_pipeline.resources.store_init import prepare_dagster_home  # noqa: E402
+
+prepare_dagster_home()  # its dagster.yaml names the locked storage: later processes on this home are safe
 
 from mobipi_pipeline.assets.graph import ASSET_CHECKS, ASSETS, resources  # noqa: E402
 from mobipi_pipeline.schedules import benchmark_rerun, nightly_smoke, weekly_small  # noqa: E402

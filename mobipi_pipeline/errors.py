@@ -17,3 +17,7 @@ def unknown_choice(kind: str, value: object, valid: Iterable[object]) -> InputEr
     """An ``InputError`` for a value that is not one of the valid choices, listing them."""
     choices = ", ".join(str(v) for v in valid)
     return InputError(f"unknown {kind} {value!r}; valid choices: {choices}")
+
+
+class StepFailed(RuntimeError):
+    """A step run through Dagster failed; the message names the step, its Dagster run and the cause."""

@@ -15,8 +15,9 @@ import os
 import time
 from dataclasses import dataclass
 
-from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.errors import InputError, StepFailed
 from mobipi_pipeline.io.data_lake import atomic_write_bytes
+from mobipi_pipeline.process_control import OWNER_TAG, owner
 from mobipi_pipeline.profiles import get_profile
 
 
@@ -95,13 +96,14 @@ class _Materializer:
     """Materialises one step through the Dagster instance: in this process, or in a worker of the main job's
     process pool (each worker imports the asset graph once)."""
 
-    def __init__(self, profile, instance_ref=None):
+    def __init__(self, profile, instance_ref=None, tags: dict | None = None):
         import dagster as dg
 
         os.environ["MOBIPI_PROFILE"] = profile.name
         from mobipi_pipeline.assets import graph  # after MOBIPI_PROFILE: code versions and deps follow the profile
 
         self.profile = profile
+        self.tags = dict(tags or {})
         self.instance = dg.DagsterInstance.from_ref(instance_ref) if instance_ref is not None else dg.DagsterInstance.get()
         self.assets = {a.key.to_user_string(): a for a in graph.ASSETS}
         self.checks = {next(iter(c.check_keys)).asset_key.to_user_string(): c for c in graph.ASSET_CHECKS}
@@ -121,8 +123,11 @@ class _Materializer:
             scene, task = key.split("|")
             key = dg.MultiPartitionKey({"scene": scene, "task": task})
         res = dg.materialize(selection, partition_key=key, instance=self.instance, resources=self.resources,
-                             tags={"mobipi/profile": self.profile.name, "mobipi/main_job": "1"},
-                             run_config={"loggers": {"console": {"config": {"log_level": "WARNING"}}}},
+                             tags={"mobipi/profile": self.profile.name, "mobipi/main_job": "1", **self.tags,
+                                   OWNER_TAG: owner()},
+                             # a step's failure reaches the console as one line of the main job's (its cause);
+                             # Dagster's ERROR blocks with stack traces stay in the run's log (dagster dev)
+                             run_config={"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}},
                              raise_on_error=False)
         error = ""
         if not res.success:
@@ -141,15 +146,23 @@ def _worker_init(profile, instance_ref, threads: int) -> None:
     global _WORKER
     from mobipi_pipeline import profiles
 
+    from mobipi_pipeline.process_control import follow_parent, term_interrupts_work
+
+    os.setpgid(0, 0)  # a group of its own: a terminal's Ctrl-C reaches the main process only, which stops us
+    follow_parent()
     profiles.PROFILES.setdefault(profile.name, profile)  # a profile registered at run time (tests) travels along
     import torch
 
     torch.set_num_threads(threads)
     _WORKER = _Materializer(profile, instance_ref)
+    term_interrupts_work()  # from now on SIGTERM from the main process fails the step's run, then ends it
 
 
 def _worker_step(asset: str, partition: str | None) -> tuple[bool, str, str]:
-    return _WORKER(asset, partition)
+    from mobipi_pipeline.process_control import working
+
+    with working():
+        return _WORKER(asset, partition)
 
 
 def default_jobs() -> int:
@@ -162,6 +175,23 @@ def default_jobs() -> int:
             raise InputError(f"MOBIPI_JOBS={env!r}: expected a positive integer")
         return int(env)
     return 2 if (os.cpu_count() or 1) >= 2 else 1
+
+
+def stop_pool(pool, running, grace_s: float = 20.0) -> None:
+    """Stop a failed or interrupted run's workers now: SIGTERM (each worker's Dagster run records its failure),
+    then SIGKILL for any still alive after ``grace_s``; their own sub-workers follow them out."""
+    for f in running:
+        f.cancel()
+    procs = list(getattr(pool, "_processes", {}).values())
+    for proc in procs:
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+    deadline = time.monotonic() + grace_s
+    for proc in procs:
+        proc.join(max(0.1, deadline - time.monotonic()))
+        if proc.is_alive():
+            proc.kill()
+            proc.join(5)
 
 
 def run_profile(profile_name: str | None = None, printer=print, jobs: int | None = None) -> dict:
@@ -200,7 +230,7 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
     def finish(step, inputs, ok, run_id, error, started):
         nonlocal done
         if not ok:
-            raise RuntimeError(f"{label(step)} failed (run {run_id}): {error}; see dagster dev")
+            raise StepFailed(f"{label(step)} failed (run {run_id}): {error}; see dagster dev")
         stamp = hashlib.sha256(f"{inputs}|{run_id}".encode()).hexdigest()[:16]
         ledger.put(step.asset, step.partition, {"inputs": inputs, "stamp": stamp,
                                                 "code_version": local.code_version(step.asset), "run_id": run_id,
@@ -237,15 +267,13 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
                     try:
                         result = f.result()
                     except BrokenProcessPool as e:
-                        raise RuntimeError(f"{label(step)}: its worker process died ({e}); rerun with --jobs 1 "
+                        raise StepFailed(f"{label(step)}: its worker process died ({e}); rerun with --jobs 1 "
                                            "to see the step fail in this process") from e
                     finish(step, inputs, *result, started)
     except BaseException:
         if pool is not None:
-            for f in running:
-                f.cancel()
-            for proc in list(getattr(pool, "_processes", {}).values()):  # a failed or interrupted run stops now
-                proc.terminate()
+            stop_pool(pool, running)
+            pool = None
         raise
     finally:
         if pool is not None:

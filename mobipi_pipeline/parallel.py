@@ -1,5 +1,6 @@
 """Worker processes for simulation (demo generation, rollouts): ``spawn`` pools, because MuJoCo and EGL
-break under ``fork``, and one torch thread per worker."""
+break under ``fork``, and one torch thread per worker. Workers leave Ctrl-C to their parent and exit once the
+parent is gone (``process_control.follow_parent``)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,9 @@ import os
 
 
 def worker_init() -> None:
+    from mobipi_pipeline.process_control import follow_parent
+
+    follow_parent()
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 

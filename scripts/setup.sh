@@ -28,7 +28,7 @@ src = re.sub(r'IMAGE_CONVENTION = .*', 'IMAGE_CONVENTION = "opencv"', src)
 src = src.split("try:\n    from robosuite.macros_private")[0]
 open(os.path.join(base, "macros_private.py"), "w").write(src)
 PY
-mkdir -p .dagster_home
-[ -f .dagster_home/dagster.yaml ] || printf 'telemetry:\n  enabled: false\n' > .dagster_home/dagster.yaml
+# the default Dagster home: its dagster.yaml (telemetry off, sqlite storage opened under a file lock)
+.venv/bin/python -c "from mobipi_pipeline.resources.store_init import prepare_dagster_home as p; p('.dagster_home')"
 grep -q DAGSTER_HOME .venv/bin/activate || echo "export DAGSTER_HOME=\"$(pwd)/.dagster_home\"" >> .venv/bin/activate
 echo "mobipi setup complete: source .venv/bin/activate"

@@ -49,3 +49,59 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys):
         assert len(err) == 1 and msg in err[0] and valid in err[0], err
         assert not out.exists()
     assert list(tmp_path.iterdir()) == []
+
+
+def _tiny_scan(root, n=2, size=16):
+    import json
+
+    from mobipi_pipeline.scans.nerfstudio_format import write_frame
+
+    for sub in ("images", "depth", "labels"):
+        (root / sub).mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    frames = []
+    for i in range(n):
+        fr = write_frame(root, i, rng.integers(0, 255, (size, size, 3), dtype=np.uint8),
+                         np.full((size, size), 1.5), np.zeros((size, size), int))
+        M = np.eye(4)
+        M[:3, 3] = [0.1 * i, 0.0, 1.2]
+        fr["transform_matrix"] = M.tolist()
+        frames.append(fr)
+    meta = {"camera_model": "OPENCV", "fl_x": 14.0, "fl_y": 14.0, "cx": 8.0, "cy": 8.0, "w": size, "h": size,
+            "frames": frames}
+    (root / "transforms.json").write_text(json.dumps(meta))
+    return root
+
+
+def test_unreadable_inputs_and_unwritable_outputs_fail_in_one_line(tmp_path, capsys):
+    """Each once a traceback (exit 1), or an error only after the work: now one line naming the file, exit 2."""
+    no_depth = _tiny_scan(tmp_path / "no_depth")
+    (no_depth / "depth" / "frame_00001.png").unlink()
+    bad_png = _tiny_scan(tmp_path / "bad_png")
+    (bad_png / "images" / "frame_00000.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"garbage" * 20)
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "weights.pt").write_bytes(b"")
+    cases = [
+        (["occupancy", "--scan", str(no_depth), "--out", str(tmp_path / "occ")], "depth/frame_00001.png is missing"),
+        (["splat", "train", "--scan", str(bad_png), "--steps", "1", "--backend", "torch", "--out",
+          str(tmp_path / "splat")], "images/frame_00000.png is not a readable image"),
+        (["policy", "eval", "--checkpoint", str(ckpt), "--task", "close_door", "--scene", "test-0", "--episodes", "1"],
+         "policy.json is not UTF-8 text"),
+        (["demos", "generate", "--task", "close_door", "--scene", "train-0", "--num", "1", "--out",
+          str(tmp_path / "bad_png" / "transforms.json" / "d.hdf5")], "transforms.json is a file, not a folder"),
+        (["demos", "generate", "--task", "close_door", "--scene", "train-0", "--num", "1", "--out", "/proc/d.hdf5"],
+         "/proc is not writable"),
+    ]
+    for args, msg in cases:
+        if args[0] == "policy":
+            (ckpt / "policy.json").write_bytes(b"\xff\xfe{not text")
+        rc = main(args)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2, args
+        assert len(err) == 1 and msg in err[0], (args, err)
+    (ckpt / "policy.json").write_text("[1, 2]")
+    assert main(cases[2][0]) == 2
+    assert "holds a JSON list, expected an object" in capsys.readouterr().err
+    assert not (tmp_path / "occ").exists() and not (tmp_path / "splat").exists()
+    assert not (ckpt / "eval").exists()

@@ -18,7 +18,7 @@ from mobipi_pipeline.features.target_masks import demo_target_masks
 from mobipi_pipeline.sim.geometry import QUAT_REFERENCE_XYZW, hemisphere_quat, world_to_local_xy
 from mobipi_pipeline.sim.scene_spec import SceneSpec
 from mobipi_pipeline.sim.style import DEMO_STYLE_RANGE, TEST_STYLE_BASE
-from mobipi_pipeline.sim.tasks import TASKS
+from mobipi_pipeline.sim.tasks import TASKS, task_language
 
 SIZE = 32  # tiny images keep the suite fast; the pipeline uses 128
 
@@ -67,6 +67,10 @@ def test_dataset_round_trip(generated):
             np.testing.assert_array_equal(d.states, ep.states)
             for k, v in ep.obs.items():
                 np.testing.assert_array_equal(d.obs[k], v)
+                # robomimic's next_obs: the next frame, the last repeated (virtual, over obs)
+                nxt = ds.data[name]["next_obs"][k]
+                assert nxt.is_virtual
+                np.testing.assert_array_equal(nxt[()], np.concatenate([v[1:], v[-1:]]))
             assert d.obs["agentview_left_image"].shape == (len(d.actions), SIZE, SIZE, 3)
             assert d.episode_info["knob"] == ep.episode_info["knob"]
             assert d.attrs["model_file"].startswith("<mujoco")
@@ -172,10 +176,19 @@ def test_lerobot_export_matches_episodes(generated, tmp_path):
     frames = pq.read_table(out / "data" / "chunk-000" / "file-000.parquet")
     assert frames.num_rows == sum(lengths)
     assert set(meta["features"]) <= set(frames.column_names)
-    tasks = pq.read_table(out / "meta" / "tasks.parquet").to_pylist()
-    assert all("burner" in t["task"] for t in tasks)
+    import pandas as pd
+
+    tasks = pd.read_parquet(out / "meta" / "tasks.parquet")  # as LeRobot reads it: indexed by the task string
+    assert list(tasks.columns) == ["task_index"] and all("burner" in t for t in tasks.index)
+    task_of = {int(i): t for t, i in tasks["task_index"].items()}
+    with DemoDataset(path) as ds:
+        first = task_language("turn_on_stove", ds.demo(ds.demo_names[0]).episode_info.get("knob"))
+    assert task_of[frames.column("task_index")[0].as_py()] == first
     stats = json.loads((out / "meta" / "stats.json").read_text())
+    assert set(stats) == set(meta["features"])  # every feature, images included
     assert len(stats["action"]["mean"]) == 7
+    cam = stats["observation.images.agentview_left"]
+    assert np.asarray(cam["mean"]).shape == (3, 1, 1) and 0.0 <= np.min(cam["min"]) <= np.max(cam["max"]) <= 1.0
     # the state's quaternion: on the reset's hemisphere by default (same rotations), the recorded signs on request
     with DemoDataset(path) as ds:
         recorded = np.concatenate([ds.demo(n).obs["robot0_eef_quat_base"] for n in ds.demo_names]).astype(np.float32)

@@ -11,6 +11,7 @@ Layout::
         rewards (T,), dones (T,)
         obs/agentview_left_image, obs/agentview_right_image, obs/robot0_eye_in_hand_image  (T, H, W, 3) uint8
         obs/robot0_eef_pos_base (T, 3), obs/robot0_eef_quat_base (T, 4, xyzw), obs/robot0_gripper_qpos (T, 2)
+        next_obs/<key>          obs/<key> one frame later (the last repeated): virtual datasets, no extra bytes
         datagen_info/...        source_demo_ids, subtask_boundaries, object_pose, target_pose, eef_pose, seeds
     mask/train, mask/valid, mask/scene_<key>    arrays of demo names
 
@@ -65,6 +66,20 @@ def env_args(task: str, camera_size: int, cameras=IMAGE_KEYS) -> dict:
         "scene_spec": "per demo: data/<demo>.attrs['spec_json']"}}
 
 
+def _write_next_obs(g, obs: dict) -> None:
+    """``next_obs/<key>``: the observation after each action (the last one repeated at the end), as robomimic's
+    ``SequenceDataset`` loads by default. Virtual datasets over ``obs/<key>`` shifted by one frame: no copy."""
+    ng = g.create_group("next_obs")
+    for k, v in obs.items():
+        T = v.shape[0]
+        src = h5py.VirtualSource(".", f"{g.name}/obs/{k}", shape=v.shape, dtype=v.dtype)
+        layout = h5py.VirtualLayout(shape=v.shape, dtype=v.dtype)
+        if T > 1:
+            layout[:T - 1] = src[1:T]
+        layout[T - 1] = src[T - 1]
+        ng.create_virtual_dataset(k, layout)
+
+
 def write_dataset(path: str | Path, task: str, episodes, camera_size: int = 128, valid_fraction: float = 0.1,
                   extra_attrs: dict | None = None) -> Path:
     """Write generated episodes (``mimicgen.GeneratedEpisode`` with observations) atomically to ``path``."""
@@ -99,6 +114,7 @@ def write_dataset(path: str | Path, task: str, episodes, camera_size: int = 128,
                 for k, v in ep.obs.items():
                     kw = {"compression": "gzip", "compression_opts": 4, "chunks": (1,) + v.shape[1:]} if v.ndim == 4 else {}
                     og.create_dataset(k, data=v, **kw)
+                _write_next_obs(g, ep.obs)
                 dg = g.create_group("datagen_info")
                 for k, v in ep.datagen.items():
                     dg.create_dataset(k, data=v)

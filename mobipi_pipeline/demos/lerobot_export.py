@@ -1,8 +1,8 @@
 """Export a demo dataset to the LeRobotDataset v3 layout (parquet + JSON metadata), images stored in parquet.
 
     OUT/meta/info.json                         codebase_version v3.0, fps, features, totals, paths
-    OUT/meta/stats.json                        per-feature min / max / mean / std
-    OUT/meta/tasks.parquet                     task string -> task_index
+    OUT/meta/stats.json                        every feature's min / max / mean / std / count (images per channel)
+    OUT/meta/tasks.parquet                     task_index, indexed by the task string
     OUT/meta/episodes/chunk-000/file-000.parquet   one row per episode (length, index ranges, tasks)
     OUT/data/chunk-000/file-000.parquet        one row per frame
 
@@ -21,6 +21,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 from PIL import Image
@@ -47,6 +48,21 @@ def _stats(x: np.ndarray) -> dict:
             "count": [int(x.shape[0])]}
 
 
+def _image_stats(frames: list[np.ndarray]) -> dict:
+    """Per-channel stats of uint8 (H, W, 3) frames, as LeRobot keeps them: in [0, 1], shaped (3, 1, 1)."""
+    x = np.stack(frames).astype(np.float64) / 255.0  # (n, H, W, 3)
+    per = x.reshape(-1, 3)
+
+    def c(v):
+        return np.asarray(v).reshape(3, 1, 1).tolist()
+
+    return {"min": c(per.min(0)), "max": c(per.max(0)), "mean": c(per.mean(0)), "std": c(per.std(0)),
+            "count": [len(frames)]}
+
+
+IMAGE_STATS_PER_EPISODE = 100  # frames a camera's stats sample from each episode, evenly spaced
+
+
 def export_lerobot(dataset_path: str | Path, out_dir: str | Path, fps: int = 20, quat: str = "hemisphere") -> dict:
     """Write the LeRobot v3 layout of ``dataset_path`` into ``out_dir`` (atomically); returns info.json.
     ``quat``: the end-effector quaternion's sign, ``hemisphere`` (continuous) or ``recorded``."""
@@ -62,6 +78,7 @@ def export_lerobot(dataset_path: str | Path, out_dir: str | Path, fps: int = 20,
         images = {f"observation.images.{k.replace('_image', '')}": [] for k in IMAGE_KEYS}
         episodes = []
         tasks: dict[str, int] = {}
+        samples: dict[str, list] = {}  # image frames for the stats
         index = 0
         h = w = None
         for e, name in enumerate(ds.demo_names):
@@ -84,6 +101,8 @@ def export_lerobot(dataset_path: str | Path, out_dir: str | Path, fps: int = 20,
                 col = f"observation.images.{k.replace('_image', '')}"
                 images[col].extend({"bytes": _png(img), "path": None} for img in d.obs[k])
                 h, w = d.obs[k].shape[1:3]
+                pick = np.unique(np.linspace(0, T - 1, min(T, IMAGE_STATS_PER_EPISODE)).round().astype(int))
+                samples.setdefault(col, []).extend(np.asarray(d.obs[k][pick]))
             episodes.append({"episode_index": e, "tasks": [lang], "length": T, "data/chunk_index": 0, "data/file_index": 0,
                              "dataset_from_index": index, "dataset_to_index": index + T, "source_demo": name,
                              "scene": d.attrs.get("scene", "")})
@@ -117,14 +136,20 @@ def export_lerobot(dataset_path: str | Path, out_dir: str | Path, fps: int = 20,
             "features": features, "eef_quat_sign": quat, "source_dataset": str(Path(dataset_path).resolve()), "source_task": task}
     state = np.asarray(rows["observation.state"])
     action = np.asarray(rows["action"])
-    stats = {"observation.state": _stats(state), "action": _stats(action)}
+    # every feature has stats, as LeRobot's own writer keeps them (its normalisers look them up by feature)
+    stats = {"observation.state": _stats(state), "action": _stats(action),
+             **{col: _image_stats(frames) for col, frames in samples.items()},
+             **{k: _stats(np.asarray(rows[k], np.float64)[:, None])
+                for k in ("timestamp", "frame_index", "episode_index", "index", "task_index")}}
     with atomic_output_dir(out_dir) as tmp:
         (tmp / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
         (tmp / "data" / "chunk-000").mkdir(parents=True)
         pq.write_table(table, tmp / "data" / "chunk-000" / "file-000.parquet")
         ep_table = pa.table({k: [e[k] for e in episodes] for k in episodes[0]})
         pq.write_table(ep_table, tmp / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
-        pq.write_table(pa.table({"task_index": list(tasks.values()), "task": list(tasks.keys())}), tmp / "meta" / "tasks.parquet")
+        # indexed by the task string, as LeRobot reads it (``meta.tasks.iloc[i].name``, ``get_task_index(task)``)
+        pd.DataFrame({"task_index": list(tasks.values())}, index=pd.Index(list(tasks), name="task")) \
+            .to_parquet(tmp / "meta" / "tasks.parquet")
         (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=2) + "\n")
         (tmp / "meta" / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
     return info

@@ -352,6 +352,11 @@ def generate_demos(task: str, specs: list[SceneSpec], num: int, seed: int = 0, w
                     kept.append(ep)
                     bar.update(1)
                 bar.set_postfix(attempts=attempts, rate=f"{len(kept) / max(attempts, 1):.0%}")
+    except BaseException:
+        if pool:  # interrupted or failed: stop the workers now rather than wait for their episodes
+            pool.terminate()
+            pool = None
+        raise
     finally:
         bar.close()
         if pool:

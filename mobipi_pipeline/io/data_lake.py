@@ -1,17 +1,19 @@
 """The data lake: a folder tree whose paths come from asset key + partition, with atomic writes.
 
 Layout: ``<root>/<asset key segments...>/<partition>/`` (multi-dimensional partition keys ``a|b`` become
-``a/b``). Writers get a fresh temp folder under ``<root>/.tmp`` and the finished folder replaces the
+``a/b``). Writers get a fresh temp folder under ``<root>/.tmp`` (named after its owner process) and the finished folder replaces the
 partition's folder by rename, so readers never see half-written data and a failed write leaves nothing behind.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import re
 import shutil
+import tempfile
 import uuid
 from pathlib import Path
 from typing import Iterator, Sequence
@@ -70,7 +72,7 @@ class DataLake:
         return path
 
     def _tmp(self) -> Path:
-        tmp = self.root / ".tmp" / uuid.uuid4().hex
+        tmp = self.root / ".tmp" / temp_name()
         tmp.mkdir(parents=True)
         return tmp
 
@@ -89,15 +91,64 @@ class DataLake:
         return self.write_bytes(asset, partition, name, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
+def temp_name() -> str:
+    """A temp folder's name that says which process owns it (``<host>+<pid>+<start>+<uuid>``), so a later start
+    can remove what a killed process left (``resources.stale_state``)."""
+    from mobipi_pipeline.process_control import owner
+
+    return owner().replace(":", "+") + "+" + uuid.uuid4().hex
+
+
+def temp_owner(name: str) -> str | None:
+    """The owner string in a name made by :func:`temp_name`, None for any other name."""
+    parts = name.split("+")
+    return ":".join(parts[:3]) if len(parts) == 4 else None
+
+
+def check_writable(path: str | Path, flag: str, folder: bool = False) -> Path:
+    """Fail early, before any work, where output ``path`` (a file, or a ``folder``) cannot be written: an
+    ``InputError`` naming ``flag`` (a folder where a file goes or the reverse, a parent that is a file, or a
+    folder this user cannot write)."""
+    path = Path(path).expanduser()
+    if path.is_dir() and not folder:
+        raise InputError(f"{flag} {str(path)!r} is a folder; expected a file path")
+    if path.exists() and not path.is_dir() and folder:
+        raise InputError(f"{flag} {str(path)!r} is a file; expected a folder")
+    parent = path.parent
+    while not parent.exists():  # the nearest folder that exists is where the missing ones would be made
+        parent = parent.parent
+    if not parent.is_dir():
+        raise InputError(f"{flag} {str(path)!r}: {parent} is a file, not a folder")
+    try:  # a real write (access() says yes to root on a folder it may not write, e.g. a read-only mount)
+        fd, probe = tempfile.mkstemp(prefix=".mobipi-probe-", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise InputError(f"{flag} {str(path)!r}: {parent} is not writable ({e.strerror})") from None
+    return path
+
+
 def replace_dir(src: Path, dest: Path) -> None:
-    """Move folder ``src`` to ``dest``, replacing ``dest`` if it exists (two renames, old copy removed after)."""
+    """Move folder ``src`` to ``dest``, replacing ``dest`` if it exists (renames; the old copy removed after).
+    Safe against a concurrent writer of the same ``dest``: the last rename wins, neither fails."""
     dest.parent.mkdir(parents=True, exist_ok=True)
-    old = None
-    if dest.exists():
+    olds = []
+    for _ in range(50):
+        try:
+            os.replace(src, dest)  # replaces a missing or empty dest
+            break
+        except OSError as e:
+            if e.errno not in (errno.ENOTEMPTY, errno.EEXIST):
+                raise
         old = dest.with_name(f".{dest.name}.old-{uuid.uuid4().hex[:8]}")
-        os.replace(dest, old)
-    os.replace(src, dest)
-    if old is not None:
+        try:
+            os.replace(dest, old)
+            olds.append(old)
+        except FileNotFoundError:  # another writer moved it first
+            pass
+    else:
+        raise OSError(f"could not move {src} to {dest}: another process keeps replacing it")
+    for old in olds:
         shutil.rmtree(old, ignore_errors=True)
 
 

@@ -63,11 +63,19 @@ def read_policy_meta(path: str | Path) -> dict:
         if not (path / name).is_file():
             raise CheckpointError(f"checkpoint {path} has no {name}")
     try:
-        meta = json.loads((path / "policy.json").read_text())
+        meta = json.loads((path / "policy.json").read_text(encoding="utf-8"))
+    except UnicodeDecodeError as e:
+        raise CheckpointError(f"checkpoint {path}/policy.json is not UTF-8 text ({e.reason} at byte {e.start})") \
+            from None
     except json.JSONDecodeError as e:
-        raise CheckpointError(f"checkpoint {path}/policy.json is not valid JSON: {e}") from e
+        raise CheckpointError(f"checkpoint {path}/policy.json is not valid JSON: {e}") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"checkpoint {path}/policy.json holds a JSON {type(meta).__name__}, expected an object")
     if meta.get("format") not in (FORMAT, *RAW_QUAT_FORMATS):
         raise CheckpointError(f"checkpoint {path}: format {meta.get('format')!r}, expected {FORMAT!r}")
+    missing = [k for k in ("task", "config", "action_norm", "lowdim_norm") if k not in meta]
+    if missing:
+        raise CheckpointError(f"checkpoint {path}/policy.json lacks {', '.join(missing)}")
     return meta
 
 

@@ -2,7 +2,8 @@
 
 Every run it opens is tagged with the Dagster run id, the asset key and the partition key, so MLflow runs and
 Dagster materialisations point at each other. sqlite allows one writer at a time: ``start_run`` retries on
-"database is locked".
+"database is locked". A fresh store is created once under a file lock (``store_init``), and runs that a dead
+process left RUNNING are marked FAILED on first use in each process (``stale_state``).
 """
 
 from __future__ import annotations
@@ -15,6 +16,9 @@ from typing import Iterator, Optional
 import dagster as dg
 
 from mobipi_pipeline.io.data_lake import DataLake
+
+
+_SWEPT: set[str] = set()
 
 
 class MlflowTracking(dg.ConfigurableResource):
@@ -35,7 +39,15 @@ class MlflowTracking(dg.ConfigurableResource):
     def _client(self):
         import mlflow
 
-        mlflow.set_tracking_uri(self.resolved_uri())
+        from mobipi_pipeline.resources.stale_state import sweep_mlflow_runs
+        from mobipi_pipeline.resources.store_init import prepare_mlflow_store
+
+        uri = self.resolved_uri()
+        if uri not in _SWEPT:  # first use in this process: a fresh store is created once, under a lock
+            prepare_mlflow_store(uri)
+            sweep_mlflow_runs(uri)  # runs left RUNNING by a dead process
+            _SWEPT.add(uri)
+        mlflow.set_tracking_uri(uri)
         return mlflow
 
     def experiment_id(self, name: str) -> str:
@@ -58,7 +70,10 @@ class MlflowTracking(dg.ConfigurableResource):
                   tags: dict | None = None, nested: bool = False) -> Iterator[object]:
         """An MLflow run tagged with the Dagster run id, asset and partition of ``context``."""
         mlflow = self._client()
-        all_tags = dict(tags or {})
+        from mobipi_pipeline.process_control import owner
+        from mobipi_pipeline.resources.stale_state import MLFLOW_OWNER_TAG
+
+        all_tags = {**(tags or {}), MLFLOW_OWNER_TAG: owner()}
         if context is not None:
             all_tags["dagster.run_id"] = context.run.run_id
             all_tags["dagster.asset"] = context.asset_key.to_user_string()

@@ -68,18 +68,29 @@ class Scan:
     def __len__(self) -> int:
         return len(self.frames)
 
+    def _image(self, i: int, key: str, mode: str | None = None) -> np.ndarray:
+        """Frame ``i``'s image under ``key``, decoded; a missing or unreadable file is a ``ScanError`` naming it."""
+        name = self.frames[i][key]
+        path = self.root / name
+        try:
+            with Image.open(path) as im:
+                return np.asarray(im.convert(mode) if mode else im.copy())
+        except FileNotFoundError:
+            raise ScanError(f"scan {self.root}: frame {i}: {name} is missing") from None
+        except (OSError, SyntaxError, ValueError) as e:  # PIL's UnidentifiedImageError is an OSError
+            raise ScanError(f"scan {self.root}: frame {i}: {name} is not a readable image ({e})") from None
+
     def rgb(self, i: int) -> np.ndarray:
-        return np.asarray(Image.open(self.root / self.frames[i]["file_path"]).convert("RGB"))
+        return self._image(i, "file_path", "RGB")
 
     def depth(self, i: int) -> np.ndarray | None:
-        p = self.frames[i].get("depth_file_path")
-        if p is None:
+        if "depth_file_path" not in self.frames[i]:
             return None
-        return np.asarray(Image.open(self.root / p)).astype(np.float32) * float(self.meta.get("depth_unit_scale_factor", DEPTH_SCALE))
+        return self._image(i, "depth_file_path").astype(np.float32) * float(
+            self.meta.get("depth_unit_scale_factor", DEPTH_SCALE))
 
     def labels(self, i: int) -> np.ndarray | None:
-        p = self.frames[i].get("label_file_path")
-        return None if p is None else np.asarray(Image.open(self.root / p)).astype(np.int32)
+        return None if "label_file_path" not in self.frames[i] else self._image(i, "label_file_path").astype(np.int32)
 
 
 def read_scan(root: str | Path, check_images: bool = True) -> Scan:
@@ -90,8 +101,8 @@ def read_scan(root: str | Path, check_images: bool = True) -> Scan:
         raise ScanError(f"scan {root}: transforms.json is missing")
     try:
         meta = json.loads(tf.read_text())
-    except json.JSONDecodeError as e:
-        raise ScanError(f"scan {root}: transforms.json is not valid JSON: {e}") from e
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ScanError(f"scan {root}: transforms.json is not valid JSON: {e}") from None
     for k in ("fl_x", "fl_y", "cx", "cy", "w", "h", "frames"):
         if k not in meta:
             raise ScanError(f"scan {root}: transforms.json lacks '{k}'")
@@ -118,9 +129,14 @@ def read_scan(root: str | Path, check_images: bool = True) -> Scan:
                 p = root / fr[key]
                 if not p.is_file():
                     raise ScanError(f"scan {root}: frame {i}: {fr[key]} is missing")
-                with Image.open(p) as im:
-                    if im.size != (w, h):
-                        raise ScanError(f"scan {root}: frame {i}: {fr[key]} is {im.size[0]}x{im.size[1]}, "
-                                        f"transforms.json says {w}x{h}")
+                try:
+                    with Image.open(p) as im:
+                        size = im.size
+                        im.verify()  # the whole file, not just its header
+                except (OSError, SyntaxError, ValueError) as e:
+                    raise ScanError(f"scan {root}: frame {i}: {fr[key]} is not a readable image ({e})") from None
+                if size != (w, h):
+                    raise ScanError(f"scan {root}: frame {i}: {fr[key]} is {size[0]}x{size[1]}, "
+                                    f"transforms.json says {w}x{h}")
     K = np.array([[meta["fl_x"], 0, meta["cx"]], [0, meta["fl_y"], meta["cy"]], [0, 0, 1.0]])
     return Scan(root=root, meta=meta, K=K, c2w=np.asarray(mats), frames=frames)

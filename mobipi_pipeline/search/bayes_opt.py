@@ -7,8 +7,10 @@ in ``extra``. Same seed -> same result.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,6 +47,21 @@ def _excluded(poses: np.ndarray, exclusions, radius: float) -> np.ndarray:
     return (d < radius).any(1)
 
 
+def _quiet_constant_scores(fn):
+    """Silence BoTorch's InputDataWarning for outcomes of zero variance: K = 0 at every pose so far is a normal
+    state of a search (the GP then stays flat and the acquisition explores), not a scaling mistake."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from botorch.exceptions.warnings import InputDataWarning
+
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r"Data \(outcome observations\) is not standardized \(std = "
+                                    r"tensor\(\[0\.\]", category=InputDataWarning)
+            return fn(*args, **kwargs)
+    return wrapper
+
+
+@_quiet_constant_scores
 def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int, batch: int, seed: int,
                      kappa: float = 1.96, exclusions=None, exclusion_radius: float = 0.5,
                      progress=None, refit_every: int = 5, gp_device: str | None = None,

@@ -1,0 +1,105 @@
+"""``mobipi run``, ``mobipi materialize`` and ``mobipi home``: the commands that go through the Dagster instance.
+
+Each one first makes the Dagster home and the MLflow store safe for concurrent first use (``store_init``) and
+repairs what dead processes left behind (``stale_state``): runs stuck STARTED / RUNNING, orphan temp folders.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from mobipi_pipeline.errors import InputError, StepFailed, unknown_choice
+
+
+def add_dagster_parsers(sub, parser_class) -> None:
+    rn = sub.add_parser("run", help="the main job: materialise every asset of a profile through Dagster")
+    rn.add_argument("--profile", dest="run_profile", default=None, help="smoke (default), small or paper")
+    rn.add_argument("--jobs", type=int, default=None,
+                    help="steps run at once (default: $MOBIPI_JOBS, else 2 on a machine with 2 or more cores)")
+    m = sub.add_parser("materialize", help="materialise one asset partition through Dagster (with its check)")
+    m.add_argument("asset", help="asset key, e.g. kitchen_scenes")
+    m.add_argument("--partition", default=None, help="partition key: a scene (train-0), a task, or scene|task")
+    m.add_argument("--profile", dest="run_profile", default=None, help="smoke (default), small or paper")
+    sub.add_parser("home", help="prepare the Dagster home and MLflow store, repair stale runs, print their state")
+
+
+def prepare(printer=print):
+    """The Dagster home (``$DAGSTER_HOME``, default ``<project>/.dagster_home``) ready, stale state repaired;
+    returns the home's path."""
+    from mobipi_pipeline.io.data_lake import PROJECT_ROOT, DataLake
+    from mobipi_pipeline.resources import MlflowTracking
+    from mobipi_pipeline.resources.data_lake import repair_stale_state
+    from mobipi_pipeline.resources.store_init import prepare_dagster_home
+
+    os.environ.setdefault("DAGSTER_HOME", str(PROJECT_ROOT / ".dagster_home"))
+    home = prepare_dagster_home(os.environ["DAGSTER_HOME"])
+    import dagster as dg
+
+    instance = dg.DagsterInstance.get()
+    repair_stale_state(instance, DataLake().root, log=printer)
+    MlflowTracking()._client()  # creates the store once, under its lock; marks dead processes' runs FAILED
+    return home, instance
+
+
+def cmd_run(args) -> int:
+    from mobipi_pipeline.profiles import get_profile
+
+    profile = get_profile(args.run_profile or args.profile)
+    home, _ = prepare()
+    from mobipi_pipeline.main_job import run_profile
+    from mobipi_pipeline.resources import MlflowTracking
+
+    print(f"mobipi run: profile {profile.name} ({profile.description}); Dagster instance {home}")
+    out = run_profile(profile.name, jobs=args.jobs)
+    print(f"done in {out['seconds']:.0f} s: {out['materialised']} materialised, {out['up_to_date']} up to date "
+          f"({out['jobs']} at a time)")
+    print(f"report: {out['report']}")
+    print(f"Dagster UI:  DAGSTER_HOME={home} dagster dev -h 127.0.0.1 -p 3000  (then http://127.0.0.1:3000)")
+    print(f"MLflow UI:   mlflow ui --backend-store-uri {MlflowTracking().resolved_uri()} -h 127.0.0.1 -p 5000  "
+          "(then http://127.0.0.1:5000)")
+    return 0
+
+
+def cmd_materialize(args) -> int:
+    from mobipi_pipeline.profiles import get_profile
+
+    profile = get_profile(args.run_profile or args.profile)
+    os.environ["MOBIPI_PROFILE"] = profile.name
+    home, _ = prepare()
+    from mobipi_pipeline.main_job import _Materializer
+    from mobipi_pipeline.resources import DataLakeResource
+
+    m = _Materializer(profile)
+    if args.asset not in m.assets:
+        raise unknown_choice("asset", args.asset, sorted(m.assets))
+    pdef = m.assets[args.asset].partitions_def
+    if pdef is None and args.partition is not None:
+        raise InputError(f"--partition {args.partition!r}: asset {args.asset} is not partitioned")
+    if pdef is not None:
+        keys = [str(k) for k in pdef.get_partition_keys(dynamic_partitions_store=m.instance)]
+        if args.partition is None:
+            raise InputError(f"--partition: asset {args.asset} needs one; valid: {', '.join(keys[:12])}"
+                             + (" ..." if len(keys) > 12 else ""))
+        if args.partition not in keys:
+            raise unknown_choice(f"partition of {args.asset}", args.partition, keys)
+    ok, run_id, error = m(args.asset, args.partition)
+    if not ok:
+        raise StepFailed(f"{args.asset} {args.partition or ''} failed (run {run_id}): {error}; see dagster dev "
+                         f"(DAGSTER_HOME={home})")
+    path = DataLakeResource(profile=profile.name).lake().path(args.asset, args.partition)
+    print(f"{args.asset} {args.partition or ''}: materialised (run {run_id[:8]}) -> {path}")
+    return 0
+
+
+def cmd_home(args) -> int:
+    import dagster as dg
+
+    from mobipi_pipeline.resources import MlflowTracking
+
+    home, instance = prepare()
+    counts = {s.value: instance.get_runs_count(dg.RunsFilter(statuses=[s]))
+              for s in (dg.DagsterRunStatus.STARTED, dg.DagsterRunStatus.SUCCESS, dg.DagsterRunStatus.FAILURE)}
+    print(f"Dagster home {home}: runs {counts}")
+    print(f"MLflow store {MlflowTracking().resolved_uri()}: ready")
+    return 0

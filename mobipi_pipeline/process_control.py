@@ -1,0 +1,135 @@
+"""Which process owns a piece of state, whether it still lives, and how worker processes follow their parent.
+
+An *owner* string ``<host>:<pid>:<start>`` names one process for good: ``start`` is its start time in clock
+ticks since boot (``/proc/<pid>/stat``), so a recycled pid never passes for the process that died. Runs and
+temp folders carry their owner; a later start repairs what a dead owner left (``resources.stale_state``).
+
+Worker processes (the main job's pool, simulation pools) call :func:`follow_parent`: they leave Ctrl-C to
+their parent, and exit within a second once the parent is gone (killed with -9 included), so no worker is
+ever re-parented to PID 1 and left running.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import signal
+import socket
+import threading
+from pathlib import Path
+
+OWNER_TAG = "mobipi/owner"  # the Dagster run tag / MLflow run tag that names a run's owner
+_HOST = re.sub(r"[^A-Za-z0-9_.\-]", "-", socket.gethostname())[:40] or "host"
+
+
+def _start_ticks(pid: int) -> int | None:
+    """The start time of ``pid`` in clock ticks since boot, None where it does not exist (or no /proc)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    # the command name (field 2) may hold spaces and parentheses: the fields after it follow its last ')'
+    fields = stat[stat.rindex(")") + 2:].split()
+    return int(fields[19])  # field 22 of the whole line
+
+
+def owner(pid: int | None = None) -> str:
+    """The owner string of ``pid`` (default: this process)."""
+    pid = os.getpid() if pid is None else int(pid)
+    return f"{_HOST}:{pid}:{_start_ticks(pid) or 0}"
+
+
+def parse_owner(text: str) -> tuple[str, int, int] | None:
+    m = re.fullmatch(r"([A-Za-z0-9_.\-]+):(\d+):(\d+)", str(text))
+    return (m.group(1), int(m.group(2)), int(m.group(3))) if m else None
+
+
+def owner_alive(text: str) -> bool:
+    """False only where ``text`` names a process of this host that has ended; a process of another host, or
+    a string that names no process, counts as alive (nothing here can tell)."""
+    parsed = parse_owner(text)
+    if parsed is None or parsed[0] != _HOST:
+        return True
+    _, pid, start = parsed
+    ticks = _start_ticks(pid)
+    if ticks is None:
+        if Path("/proc/self/stat").exists():
+            return False
+        try:  # no /proc (macOS): only whether the pid exists
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+    return start == 0 or ticks == start
+
+
+def run_owner() -> str:
+    """The owner of the Dagster run executing this code: this process, or, in a step process that Dagster's
+    multiprocess executor spawned, the run's coordinating process (its parent)."""
+    import multiprocessing
+
+    return owner(os.getppid() if multiprocessing.parent_process() is not None else None)
+
+
+def follow_parent(poll_s: float = 1.0) -> None:
+    """In a worker process: ignore SIGINT (the parent stops the workers), and exit once the parent is gone."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = os.getppid()
+
+    def watch():
+        import time
+
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="mobipi-follow-parent", daemon=True).start()
+
+
+_WORKING = threading.Event()
+
+
+@contextlib.contextmanager
+def working():
+    """Marks a worker's task in progress, for :func:`term_interrupts_work`."""
+    _WORKING.set()
+    try:
+        yield
+    finally:
+        _WORKING.clear()
+
+
+def term_interrupts_work() -> None:
+    """In a worker: SIGTERM during a task (:func:`working`) raises KeyboardInterrupt in the main thread, so the
+    task (a Dagster run) records its failure before the worker ends; SIGTERM while idle ends the worker at
+    once and quietly (nothing to record, no traceback)."""
+    def _term(_sig, _frame):
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process at once
+        if not _WORKING.is_set():
+            os._exit(143)
+        raise KeyboardInterrupt("SIGTERM")
+
+    signal.signal(signal.SIGTERM, _term)
+
+
+_SIGNALLED: list[str] = []
+
+
+def terminate_interrupts() -> None:
+    """In a command's main process: SIGTERM raises KeyboardInterrupt as Ctrl-C does, so the same cleanup runs
+    (Dagster records the run's failure, pools stop); :func:`stop_reason` then says which signal it was."""
+    def _term(_sig, _frame):
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        _SIGNALLED.append("SIGTERM")
+        raise KeyboardInterrupt("SIGTERM")
+
+    signal.signal(signal.SIGTERM, _term)
+
+
+def stop_reason() -> tuple[str, int]:
+    """(signal name, exit code) of the interrupt being handled: SIGTERM 143, else SIGINT 130."""
+    return ("SIGTERM", 143) if _SIGNALLED else ("SIGINT", 130)

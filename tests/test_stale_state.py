@@ -1,0 +1,113 @@
+"""Owners of runs and temp folders, the sweep of what dead owners left, the alembic repair, concurrent
+replacement of one partition folder, and the warnings a search must not print."""
+
+import os
+import sqlite3
+import subprocess
+import sys
+import threading
+import warnings
+
+import numpy as np
+
+from mobipi_pipeline.io.data_lake import replace_dir, temp_name, temp_owner
+from mobipi_pipeline.process_control import owner, owner_alive, parse_owner
+from mobipi_pipeline.resources.stale_state import sweep_temp_folders
+
+
+def _dead_pid():
+    p = subprocess.Popen(["sleep", "30"])
+    who = owner(p.pid)
+    p.kill()
+    p.wait()
+    return who
+
+
+def test_owner_names_one_process_for_good():
+    me = owner()
+    host, pid, start = parse_owner(me)
+    assert pid == os.getpid() and start > 0 and owner_alive(me)
+    assert not owner_alive(_dead_pid())
+    assert not owner_alive(f"{host}:{pid}:{start + 1}")  # a recycled pid: another start time
+    assert owner_alive(f"other-host:{pid}:1")            # another host's process: nothing here can tell
+    assert owner_alive("not an owner")
+
+
+def test_temp_sweep_removes_only_what_dead_owners_left(tmp_path):
+    tmp = tmp_path / "smoke" / ".tmp"
+    mine = tmp / temp_name()
+    dead = tmp / (_dead_pid().replace(":", "+") + "+" + "0" * 32)
+    legacy_new, legacy_old = tmp / ("a" * 32), tmp / ("b" * 32)
+    for d in (mine, dead, legacy_new, legacy_old):
+        (d / "sub").mkdir(parents=True)
+    os.utime(legacy_old, (0, 0))  # older than the host's boot
+    assert temp_owner(mine.name) == owner() and temp_owner(legacy_new.name) is None
+    removed = sweep_temp_folders(tmp_path)
+    assert sorted(removed) == sorted([dead, legacy_old])
+    assert mine.is_dir() and legacy_new.is_dir()
+
+
+def test_concurrent_replacements_of_one_folder_all_succeed(tmp_path):
+    dest = tmp_path / "asset" / "p"
+    errors = []
+
+    def writer(i):
+        try:
+            for j in range(20):
+                src = tmp_path / f"src-{i}-{j}"
+                (src / "d").mkdir(parents=True)
+                (src / "f").write_text(f"{i} {j}")
+                replace_dir(src, dest)
+        except Exception as e:  # noqa: BLE001 (collected for the assertion)
+            errors.append(e)
+
+    threads = [threading.Thread(target=writer, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    assert (dest / "f").read_text().split()[1] == "19"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["asset"]  # no src or .old copy left
+    assert [p.name for p in dest.parent.iterdir()] == ["p"]
+
+
+def test_a_home_left_with_two_alembic_rows_is_repaired(tmp_path):
+    home = tmp_path / "home"
+    code = ("import sys; from mobipi_pipeline.resources.store_init import prepare_dagster_home as p; p(sys.argv[1]);"
+            "import dagster as dg, os; os.environ['DAGSTER_HOME'] = sys.argv[1];"
+            "print(len(dg.DagsterInstance.get().get_runs()))")
+    first = subprocess.run([sys.executable, "-c", code, str(home)], capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0 and first.stdout.strip() == "0", first.stderr[-2000:]
+    assert "LockedSqliteStorage" in (home / "dagster.yaml").read_text()
+    db = home / "history" / "runs.db"
+    con = sqlite3.connect(db)
+    con.execute("INSERT INTO alembic_version VALUES ('16e3655b4d9b')")  # an older revision, as the race leaves
+    con.commit()
+    con.close()
+    plain = ("import sys, os; os.environ['DAGSTER_HOME'] = sys.argv[1]; import dagster as dg;"
+             "dg.DagsterInstance.get().get_runs()")
+    broken = subprocess.run([sys.executable, "-c", plain, str(home)], capture_output=True, text=True, timeout=300)
+    assert broken.returncode != 0  # what every command on such a home did
+    again = subprocess.run([sys.executable, "-c", code, str(home)], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and again.stdout.strip() == "0", again.stderr[-2000:]
+    con = sqlite3.connect(db)
+    assert len(con.execute("SELECT * FROM alembic_version").fetchall()) == 1
+    con.close()
+
+
+def test_a_search_over_constant_scores_prints_no_botorch_warning():
+    from types import SimpleNamespace
+
+    from mobipi_pipeline.search.bayes_opt import bayes_opt_search
+
+    def zero(poses):  # K = 0 everywhere: every pose fails a check
+        n = len(poses)
+        return SimpleNamespace(scores=np.zeros(n), codes=np.full(n, 3), k_id=np.zeros(n))
+
+    bounds = np.array([[0.0, 2.0], [0.0, 2.0], [-np.pi, np.pi]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", category=DeprecationWarning)  # torch.jit's, shown only under -W
+        res = bayes_opt_search(zero, bounds, 20, 2, 3, seed=0)
+    assert res.best_score == 0.0
