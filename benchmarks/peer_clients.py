@@ -71,7 +71,7 @@ for name, item in (("load_data_for_training", train[0]), ("SequenceDataset", dir
             problems.append(f"{name} item 0 has no {group}/{k}")
             continue
         got = tuple(item[group][k].shape[1:])
-        want = tuple(shapes[k]) if k in low else (shapes[k][2], shapes[k][0], shapes[k][1])  # images: CHW
+        want = tuple(shapes[k])  # as stored: robomimic moves images to CHW when it processes a batch
         if got != want:
             problems.append(f"{name} {group}/{k} shape {got}, expected {want}")
   if tuple(item["actions"].shape[1:]) != tuple(act):
@@ -154,6 +154,7 @@ def main(argv=None) -> int:
     if a.demos is not None and not a.demos.is_file():
         print(f"--demos {str(a.demos)!r}: no such file", file=sys.stderr)
         return 2
+    a.work = a.work.resolve()
     a.work.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
 

@@ -183,7 +183,7 @@ def test_signals_stop_mobipi_run_and_every_worker(tmp_path, how):
     else:
         assert proc.returncode == {"SIGTERM": 143, "SIGINT": 130}[how]
         assert err.strip().splitlines()[-1].startswith(f"mobipi: stopped by {how}")
-        assert "Traceback" not in err and "Error" not in err, err[-3000:]
+        assert "Traceback" not in err and "Error" not in err and "Warning" not in err, err[-3000:]
     runs = _runs(home)
     assert runs and not [r for r in runs.values() if r.status == dg.DagsterRunStatus.STARTED]
     subprocess.run([MOBIPI, "home"], cwd=ROOT, env=env, capture_output=True, timeout=300)
