@@ -362,8 +362,9 @@ def main(argv: list[str] | None = None) -> int:
         from mobipi_pipeline.process_control import stop_reason
 
         name, code = stop_reason()
-        print(f"mobipi: stopped by {name}; finished work is kept (a rerun resumes), unfinished runs are marked "
-              "failed", file=sys.stderr)
+        more = "; finished steps are kept (a rerun resumes), unfinished runs are marked failed" \
+            if args.command in ("run", "materialize") else "; nothing was written"
+        print(f"mobipi: stopped by {name}{more}", file=sys.stderr)
         return code
 
 

@@ -35,7 +35,7 @@ def test_materialize_in_process(tmp_path):
         assert len(checks) == 1 and checks[0].passed
         md = res.asset_materializations_for_node("kitchen_scenes")[0].metadata
         assert md["training_poses_ok"].value == 5
-        assert "data:image/png;base64" in md["images"].value
+        assert "](data:image/png;base64," in md["images"].value and "<img" not in md["images"].value  # markdown: the UI renders it
     out = lake / "smoke" / "kitchen_scenes" / "test-3"
     assert {p.name for p in out.iterdir()} >= {"spec.json", "scene.xml", "topdown.png", "views", "manifest.json"}
     assert len(list((out / "views").glob("*.png"))) == 5

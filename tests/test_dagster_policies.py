@@ -43,7 +43,7 @@ def test_policy_and_performance_assets(tmp_path, tiny_profile):
             md = out.asset_materializations_for_node(name)[0].metadata
             assert md["steps"].value == 25 and md["demos"].value == 2
             assert md["loss_last"].value < md["loss_first"].value
-            assert "mlflow run" in md["mlflow_run"].value and "data:image/png;base64" in md["loss_curve"].value
+            assert md["mlflow_run"].value.startswith("http://127.0.0.1:5000/#/experiments/") and "data:image/png;base64" in md["loss_curve"].value
         perf = dg.materialize([manipulation_performance], partition_key=task, resources=res, instance=instance)
         assert perf.success
         md = perf.asset_materializations_for_node("manipulation_performance")[0].metadata

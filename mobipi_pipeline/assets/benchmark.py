@@ -73,7 +73,7 @@ def benchmark_report(context: dg.AssetExecutionContext, data_lake: DataLakeResou
 
         mlf.log_metrics({f"{r['task']}.{r['method']}": r["mean"] for r in out["table"]})
         mlf.log_artifact(str(out["report_path"]))
-        url = mlflow.run_url(parent)
+        url = mlflow.run_link(parent)
     return dg.MaterializeResult(metadata={
         "path": dg.MetadataValue.path(str(out["report_path"])), "report": dg.MetadataValue.md(out["markdown"]),
         "partitions": len(out["partitions"]), "drift_flags": len(out["flags"]), "mlflow_run": url,

@@ -75,7 +75,7 @@ def _policy_asset(algo: str, name: str | None = None, demos=mimicgen_demos, desc
                 summary = train_and_save(cfg, data, tmp / "checkpoint", on_step=logger, progress=True)
             logger.flush()
             mlf.log_metrics({k: v for k, v in summary.items() if isinstance(v, (int, float))})
-            url = mlflow.run_url(run)
+            url = mlflow.run_link(run)
         ckpt = lake.path(name, task) / "checkpoint"
         losses = json.loads((ckpt / "policy.json").read_text())["losses_every_10"]
         return dg.MaterializeResult(metadata={
@@ -133,7 +133,7 @@ def manipulation_performance(context: dg.AssetExecutionContext, data_lake: DataL
                                            "success_test_scenes": summary["success_test_scenes"]}.items()
                          if v is not None})
         mlf.log_artifact(str(lake.path("manipulation_performance", task) / "feasibility.png"))
-        url = mlflow.run_url(run)
+        url = mlflow.run_link(run)
     table = "| sigma | success | episodes |\n|---|---|---|\n" + "\n".join(
         f"| {r['sigma']:.2f} | {r['successes'] / r['episodes']:.2f} | {r['episodes']} |" for r in summary["sweep"])
     fit = summary["fit"]

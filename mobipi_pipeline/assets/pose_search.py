@@ -67,7 +67,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
 
             runs = search_partition(spec, task, splat_dir, occ, bank, search_seeds(task, scene, profile.eval_seeds),
                                     budget, tmp, dino=dino, render_size=profile.score_render_size, on_run=log_run)
-        url = mlflow.run_url(parent)
+        url = mlflow.run_link(parent)
     out = lake.path("pose_optimisation_runs", context.partition_key)
     first = runs[0]["seed"]
     return dg.MaterializeResult(metadata={

@@ -80,7 +80,7 @@ def scene_splats(context: dg.AssetExecutionContext, data_lake: DataLakeResource,
                                    max_points=profile.splat_init_points, progress=True, densify=profile.splat_densify,
                                    on_log=lambda r: mlf.log_metrics({"loss": r["loss"], "gaussians": r["gaussians"]}, step=r["step"]))
         mlf.log_metrics({f"heldout_{k}": v for k, v in meta["heldout"].items() if isinstance(v, float)})
-        url = mlflow.run_url(run)
+        url = mlflow.run_link(run)
     grid = (lake.path("scene_splats", key) / "heldout_grid.png").read_bytes()
     h = meta["heldout"]
     return dg.MaterializeResult(metadata={

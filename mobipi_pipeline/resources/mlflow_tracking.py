@@ -9,6 +9,7 @@ process left RUNNING are marked FAILED on first use in each process (``stale_sta
 from __future__ import annotations
 
 import contextlib
+import os
 import time
 from pathlib import Path
 from typing import Iterator, Optional
@@ -19,12 +20,14 @@ from mobipi_pipeline.io.data_lake import DataLake
 
 
 _SWEPT: set[str] = set()
+DEFAULT_UI = "http://127.0.0.1:5000"
 
 
 class MlflowTracking(dg.ConfigurableResource):
     tracking_uri: Optional[str] = None     # default: sqlite:///<data lake>/mlflow/mlflow.db
     data_lake_root: Optional[str] = None
     experiment_prefix: str = "mobipi"
+    ui_url: Optional[str] = None           # where the MLflow UI is served (links in Dagster's metadata)
 
     def resolved_uri(self) -> str:
         if self.tracking_uri:
@@ -95,11 +98,21 @@ class MlflowTracking(dg.ConfigurableResource):
             raise
         mlflow.end_run()
 
-    def run_url(self, run) -> str:
+    def ui_base(self) -> str:
+        """The MLflow UI's address: the tracking server itself, else ``ui_url``, ``$MOBIPI_MLFLOW_UI`` or the
+        ``mlflow ui`` address ``mobipi run`` prints (http://127.0.0.1:5000)."""
         uri = self.resolved_uri()
         if uri.startswith("http"):
-            return f"{uri.rstrip('/')}/#/experiments/{run.info.experiment_id}/runs/{run.info.run_id}"
-        return f"mlflow run {run.info.run_id} (experiment {run.info.experiment_id}) in {uri}"
+            return uri.rstrip("/")
+        return (self.ui_url or os.environ.get("MOBIPI_MLFLOW_UI") or DEFAULT_UI).rstrip("/")
+
+    def run_url(self, run) -> str:
+        """The run's page in the MLflow UI."""
+        return f"{self.ui_base()}/#/experiments/{run.info.experiment_id}/runs/{run.info.run_id}"
+
+    def run_link(self, run) -> dg.MetadataValue:
+        """The run's page as a Dagster URL metadata value (a link in the asset's page)."""
+        return dg.MetadataValue.url(self.run_url(run))
 
 
 class StepMetricLogger:
