@@ -12,7 +12,10 @@ Demos, policy and bank are built once per task under ``--work`` (reused while th
 library's own steps (``generate_demos``, ``train_and_save``, ``bank_from_demos``). Writes
 ``DIR/records.parquet`` and ``DIR/summary.md``: per task and method successes / episodes with a Wilson 95 %
 interval, Mobi-pi's ratio to policy_default (the limit this benchmark measures against: the target is >= 0.9
-of it, and above nav_to_object), and how far each method's chosen poses lie from the training-relative pose.
+of it, and above nav_to_object), how far each method's chosen poses lie from the training-relative pose, and
+where Mobi-pi's failures come from (chosen far from that pose, or the policy failing near it).
+
+``--summarize DIR``: rebuild DIR/summary.md from its records.parquet (no episode runs).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 DEFAULT_TASKS = ("close_door", "turn_on_stove", "close_drawer")
 DEFAULT_METHODS = ("mobipi", "policy_default", "nav_to_object", "random_valid")
 TARGET_RATIO = 0.9
+NEAR_M, NEAR_DEG = 0.05, 5.0  # "near the training pose": the width of the policies' basin on the GPU (issue 30)
 
 
 def task_inputs(task: str, work: Path, demos: int, steps: int, workers: int, log=print) -> tuple[Path, Path]:
@@ -119,7 +123,7 @@ def summary(records, tasks, methods) -> str:
     table = success_table(df)
     specs = {k: load_scene(k) for k in df["scene"].unique()}
     lines = ["| task | method | success [Wilson 95 %] | chosen: median cm | chosen: median deg |", "|---|---|---|---|---|"]
-    verdicts = []
+    verdicts, diagnoses = [], []
     for task in tasks:
         for m in methods:
             row = table[(table.task == task) & (table.method == m)]
@@ -130,14 +134,63 @@ def summary(records, tasks, methods) -> str:
                                      np.stack([training_base_pose(specs[s], task) for s in g["scene"]]))
             lines.append(f"| {task} | {m} | {success_cell(row.iloc[0])} | {100 * np.median(pos):.1f} | "
                          f"{np.degrees(np.median(yaw)):.1f} |")
+        mob = df[(df.task == task) & (df.method == "mobipi")]
+        if len(mob):  # where mobipi's episodes fail: chosen far from the training pose, or the policy itself
+            pos, yaw = pose_distance(mob[["base_x", "base_y", "base_yaw"]].to_numpy(),
+                                     np.stack([training_base_pose(specs[s], task) for s in mob["scene"]]))
+            near = (pos <= NEAR_M) & (yaw <= np.radians(NEAR_DEG))
+            fails = ~mob["success"].to_numpy(bool)
+            default_ok = {sc: df[(df.task == task) & (df.method == "policy_default") & (df.scene == sc)]["success"]
+                          .mean() for sc in mob["scene"].unique()}
+            weak = np.array([default_ok.get(sc, np.nan) < 0.5 for sc in mob["scene"]])
+            diagnoses.append(
+                f"- {task}: mobipi chose within {100 * NEAR_M:.0f} cm / {NEAR_DEG:.0f} deg of the training pose in "
+                f"{int(near.sum())}/{len(mob)} episodes ({int((near & ~fails).sum())} succeeded); of its "
+                f"{int(fails.sum())} failures {int((fails & ~near).sum())} were farther (the score or the search), "
+                f"{int((fails & near).sum())} nearer (the policy), and {int((fails & weak).sum())} in scenes where "
+                f"policy_default itself succeeds less than half the time")
         ratio = ratio_to_default(table, task)
         rate = {m: table[(table.task == task) & (table.method == m)]["mean"].sum() for m in ("mobipi", "nav_to_object")}
         met = ratio is not None and ratio >= TARGET_RATIO and rate["mobipi"] > rate["nav_to_object"]
         verdicts.append(f"- {task}: mobipi / policy_default = {'—' if ratio is None else f'{ratio:.2f}'}, "
                         f"mobipi {rate['mobipi']:.2f} vs nav_to_object {rate['nav_to_object']:.2f}: "
                         f"{'target met' if met else 'short of the target'}")
+    per_scene = []
+    for task in tasks:  # successes per test scene: where a method, or the policy itself, fails
+        g = df[df.task == task]
+        cols = [m for m in methods if m in set(g["method"])]
+        per_scene += ["", f"{task}, successes per scene:", "", "| scene | " + " | ".join(cols) + " |",
+                      "|---" * (len(cols) + 1) + "|"]
+        for sc in sorted(g["scene"].unique()):
+            cells = [f"{int(g[(g.scene == sc) & (g.method == m)]['success'].sum())}/"
+                     f"{len(g[(g.scene == sc) & (g.method == m)])}" for m in cols]
+            per_scene.append(f"| {sc} | " + " | ".join(cells) + " |")
     return "\n".join(lines + ["", f"Target: mobipi >= {TARGET_RATIO} x policy_default and above nav_to_object.",
-                              *verdicts]) + "\n"
+                              *verdicts, "", "Where mobipi's episodes failed:", *diagnoses, *per_scene]) + "\n"
+
+
+def summarize(folders: list[Path], out: Path) -> int:
+    """One summary of the records of ``folders`` (each an ``--out`` of this benchmark), written to ``out``."""
+    import pandas as pd
+
+    from mobipi_pipeline.evaluation.rollout import write_records
+    from mobipi_pipeline.io.data_lake import atomic_write_bytes
+
+    missing = [str(f) for f in folders if not (f / "records.parquet").is_file()]
+    if missing:
+        print(f"--summarize: no records.parquet in {missing[0]}", file=sys.stderr)
+        return 2
+    df = pd.concat([pd.read_parquet(f / "records.parquet") for f in folders], ignore_index=True)
+    tasks = list(dict.fromkeys(df["task"]))
+    methods = [m for m in DEFAULT_METHODS if m in set(df["method"])] + \
+        [m for m in dict.fromkeys(df["method"]) if m not in DEFAULT_METHODS]
+    out.mkdir(parents=True, exist_ok=True)
+    write_records(df.to_dict("records"), out / "records.parquet")
+    md = f"CPU proxy (simulator renders), records of {', '.join(str(f) for f in folders)}\n\n" + \
+        summary(df.to_dict("records"), tasks, methods)
+    atomic_write_bytes(out / "summary.md", md.encode())
+    print(md)
+    return 0
 
 
 def main(argv=None) -> int:
@@ -165,7 +218,11 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path, default=Path("data_lake/cpu_proxy/work"),
                     help="cache of each task's demos, policy and bank")
     ap.add_argument("--out", type=Path, default=Path("data_lake/cpu_proxy/results"))
+    ap.add_argument("--summarize", type=Path, nargs="+", default=None, metavar="DIR",
+                    help="only rebuild the summary from these result folders' records.parquet (into --out)")
     a = ap.parse_args(argv)
+    if a.summarize:
+        return summarize(a.summarize, a.out)
     # every input checked before any demo or episode
     available = [m for m in METHODS if m not in MOBILE_METHODS and m != "mobipi_policy_encoder"]
     problems = [f"--tasks: unknown task {t!r} (valid: {', '.join(TASKS)})" for t in a.tasks if t not in TASKS]

@@ -87,7 +87,7 @@ def _train(args) -> int:
                                "augment": ",".join(cfg.encoder.augment) or "none",
                                "demos": len(data.demo_names), "dataset": str(args.demos)})
             mlflow.log_metrics({k: v for k, v in summary.items() if isinstance(v, (int, float))})
-        print(f"MLflow: {tracking.run_url(run)}")
+        print(f"MLflow: run {run.info.run_id} in {tracking.resolved_uri()}; in the UI: {tracking.run_url(run)}")
     print(f"trained {args.algo} for {data.task}: {summary['steps']} steps in {summary['seconds']:.0f} s "
           f"({summary['steps_per_second']:.1f} steps/s, {summary['device']}), loss {summary['loss_first']:.4f} -> "
           f"{summary['loss_last']:.4f}; {len(data.demo_names)} demos -> {args.out}")

@@ -251,7 +251,8 @@ def test_cli_train_logs_to_mlflow_and_eval_writes_records(demo_file, tmp_path, t
     assert main(["policy", "train", "--algo", "diffusion", "--demos", str(demo_file), "--out", str(out),
                  "--steps", "6", "--size", "tiny", "--device", "cpu"]) == 0
     text = capsys.readouterr().out
-    assert "trained diffusion for close_drawer: 6 steps" in text and "MLflow: mlflow run" in text
+    assert "trained diffusion for close_drawer: 6 steps" in text and "MLflow: run " in text
+    assert "in the UI: http://127.0.0.1:5000/#/experiments/" in text
     import mlflow
     from mlflow.tracking import MlflowClient
 

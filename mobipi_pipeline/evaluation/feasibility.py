@@ -75,8 +75,9 @@ def binomial_interval(k, n, z: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    # at k = 0 or k = n one end is p itself, which c -/+ h misses by a rounding error: keep p inside
-    return np.minimum(c - h, p), np.maximum(c + h, p)
+    # at k = 0 or k = n one end is p itself, which c -/+ h misses by a rounding error: keep p inside, and
+    # both ends in [0, 1] (0/20 printed its low end as -0.00)
+    return np.clip(np.minimum(c - h, p), 0.0, 1.0), np.clip(np.maximum(c + h, p), 0.0, 1.0)
 
 
 def feasibility_plot(sigmas, successes, trials, fit: FeasibilityFit | None, title: str = "") -> bytes:
