@@ -257,7 +257,7 @@ def test_cli_train_logs_to_mlflow_and_eval_writes_records(demo_file, tmp_path, t
     from mlflow.tracking import MlflowClient
 
     mlflow.set_tracking_uri(f"sqlite:///{tmp_lake / 'mlflow' / 'mlflow.db'}")
-    run_id = text.split("MLflow: mlflow run ")[1].split()[0]
+    run_id = text.split("MLflow: run ")[1].split()[0]
     hist = MlflowClient().get_metric_history(run_id, "loss")
     assert sorted(m.step for m in hist) == list(range(6))
     records = tmp_path / "rec.parquet"
