@@ -16,6 +16,7 @@ import os
 import re
 import signal
 import socket
+import sys
 import threading
 from pathlib import Path
 
@@ -104,16 +105,29 @@ def working():
 
 
 def term_interrupts_work() -> None:
-    """In a worker: SIGTERM during a task (:func:`working`) raises KeyboardInterrupt in the main thread, so the
-    task (a Dagster run) records its failure before the worker ends; SIGTERM while idle ends the worker at
-    once and quietly (nothing to record, no traceback)."""
-    def _term(_sig, _frame):
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process at once
+    """In a worker: SIGTERM (and SIGINT) during a task (:func:`working`) raises KeyboardInterrupt in the main
+    thread, so the task records its failure before the worker ends; while idle they end the worker at once,
+    quietly. Dagster swaps these handlers for its own while it executes a run (SIGTERM mapped to SIGINT's)
+    and restores them after, which is why both signals get this one handler and not SIG_IGN. An interrupt
+    that lands in a garbage-collector callback (Python prints it as "Exception ignored" and drops it) is
+    delivered again a moment later instead."""
+    def _stop(_sig, _frame):
         if not _WORKING.is_set():
             os._exit(143)
         raise KeyboardInterrupt("SIGTERM")
 
-    signal.signal(signal.SIGTERM, _term)
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    default_hook = sys.unraisablehook
+
+    def _redeliver(unraisable):
+        exc = unraisable.exc_value
+        if isinstance(exc, KeyboardInterrupt) or type(exc).__name__ == "DagsterExecutionInterruptedError":
+            threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGTERM)).start()
+            return
+        default_hook(unraisable)
+
+    sys.unraisablehook = _redeliver
 
 
 _SIGNALLED: list[str] = []
