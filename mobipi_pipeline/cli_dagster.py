@@ -55,9 +55,11 @@ def cmd_run(args) -> int:
     print(f"done in {out['seconds']:.0f} s: {out['materialised']} materialised, {out['up_to_date']} up to date "
           f"({out['jobs']} at a time)")
     print(f"report: {out['report']}")
+    print(f"report page: {out['report_html'].as_uri()}  (one self-contained HTML file: tables, chart, maps)")
     print(f"Dagster UI:  DAGSTER_HOME={home} dagster dev -h 127.0.0.1 -p 3000  (then http://127.0.0.1:3000)")
-    print(f"MLflow UI:   mlflow ui --backend-store-uri {MlflowTracking().resolved_uri()} -h 127.0.0.1 -p 5000  "
-          "(then http://127.0.0.1:5000)")
+    tracking = MlflowTracking()
+    print(f"MLflow UI:   mlflow ui --backend-store-uri {tracking.resolved_uri()} -h 127.0.0.1 -p 5000  "
+          f"(then {tracking.experiment_url(f'benchmark-{profile.name}')})")
     return 0
 
 
@@ -88,7 +90,7 @@ def cmd_materialize(args) -> int:
         raise StepFailed(f"{args.asset} {args.partition or ''} failed (run {run_id}): {error}; see dagster dev "
                          f"(DAGSTER_HOME={home})")
     path = DataLakeResource(profile=profile.name).lake().path(args.asset, args.partition)
-    print(f"{args.asset} {args.partition or ''}: materialised (run {run_id[:8]}) -> {path}")
+    print(f"{args.asset}{' ' + args.partition if args.partition else ''}: materialised (run {run_id[:8]}) -> {path}")
     return 0
 
 

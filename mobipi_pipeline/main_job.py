@@ -280,4 +280,5 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
             pool.shutdown(wait=True, cancel_futures=True)
     report = lake.path("benchmark_report") / "report.md"
     return {"materialised": done, "up_to_date": skipped, "seconds": time.perf_counter() - t0, "report": report,
+            "report_html": report.with_suffix(".html"),
             "lake": lake.root, "jobs": jobs}

@@ -5,6 +5,12 @@
 # compiles the modules it imports on first use instead (measured: ~1 s for the main libraries).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# Debian's chromium for the browser tests (tests/test_browser.py): Playwright drives it and never downloads one
+if ! command -v chromium >/dev/null 2>&1; then
+  SUDO=""; [ "$(id -u)" = 0 ] || SUDO="sudo"
+  apt_install() { $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null; }
+  apt_install || { $SUDO apt-get update -q >/dev/null && apt_install; }
+fi
 PY="${PYTHON:-python3.11}"
 command -v "$PY" >/dev/null 2>&1 || PY=python3
 "$PY" -m venv .venv

@@ -108,3 +108,48 @@ def test_a_search_that_scores_nothing_returns_a_pose_that_passed_the_most_checks
     r = bayes_opt_search(nothing, BOUNDS, n_init=12, iterations=1, batch=3, seed=0, refine=1)
     assert r.best_score == 0.0 and r.best_pose[0] >= 1.5
     assert r.poses[0][0] < 1.5  # pose 0, the old choice, is in collision
+
+
+_HIGH, _LOW = np.array([1.0, 0.6, 0.0]), np.array([1.15, 0.7, 0.3])
+
+
+def _two_modes(P):
+    """K near a training pose in turn_on_stove's test-2: a narrow peak of 0.85 at ``_HIGH`` and a broader mode
+    of 0.75 18 cm / 17 deg away at ``_LOW``, with a valley between them."""
+    def bump(c, h, sp, sy):
+        return h * np.exp(-((P[:, 0] - c[0]) ** 2 + (P[:, 1] - c[1]) ** 2) / (2 * sp**2)
+                          - (P[:, 2] - c[2]) ** 2 / (2 * sy**2))
+    return SimpleNamespace(scores=np.maximum(bump(_HIGH, 0.85, 0.07, 0.12), bump(_LOW, 0.75, 0.1, 0.2)),
+                           codes=np.zeros(len(P), int))
+
+
+def test_the_refinement_also_climbs_a_mode_that_bo_saw_only_on_its_flank():
+    from mobipi_pipeline.search import bayes_opt as B
+
+    lo, hi = BOUNDS[:, 0], BOUNDS[:, 1]
+    # BO's observations: the low mode's top, and one pose on the high peak's flank (6 cm off, K 0.54)
+    P = np.array([_LOW + [0.01, 0.0, 0.02], _HIGH + [0.06, 0.0, 0.05], [2.5, 1.5, 0.5], [0.3, 0.3, -1.0]])
+    X = (P - lo) / (hi - lo)
+    reached = {}
+    for starts in (1, 3):
+        hist = ([X], [_two_modes(P).scores], [np.zeros(len(P))], [np.zeros(len(P), int)])
+        assert hist[1][0][0] > hist[1][0][1]  # the low mode holds the best observation
+        B._refine(_two_modes, lo, hi, hist, 12, 5, np.random.default_rng(0), 1, None, 0.5, starts=starts)
+        S = np.concatenate(hist[1])
+        assert len(S) == len(P) + 12 * 5
+        best = lo + np.concatenate(hist[0])[np.argmax(S)] * (hi - lo)
+        reached[starts] = (S.max(), np.hypot(*(best[:2] - _HIGH[:2])))
+    assert reached[1][0] < 0.76 and reached[1][1] > 0.1       # one start climbs only the mode it starts in
+    assert reached[3][0] > 0.84 and reached[3][1] < 0.02      # starts from distinct modes find the peak
+
+
+def test_refine_starts_are_distinct_modes():
+    from mobipi_pipeline.search.bayes_opt import refine_starts
+
+    X = np.array([[0.5, 0.5, 0.5], [0.51, 0.5, 0.5], [0.7, 0.5, 0.5], [0.2, 0.2, 0.2], [0.9, 0.9, 0.9]])
+    S = np.array([0.9, 0.89, 0.8, 0.7, 0.0])
+    step = np.full(3, 0.02)
+    # the second best is a neighbour of the best (half a step away): skipped; a zero score never starts
+    assert refine_starts(X, S, step, 3) == [0, 2, 3]
+    assert refine_starts(X, S, step, 5) == [0, 2, 3]
+    assert refine_starts(X, np.zeros(5), step, 3) == [0]

@@ -42,15 +42,15 @@ def test_report_builds_from_stored_records(tmp_path, scenes):
     occ = OccupancyGrid(np.zeros((80, 100), bool), np.zeros(2), 0.05, np.array([0, 0, 5.0, 4.0]), np.zeros((80, 100), bool))
     with lake.writing("occupancy_maps", "test-0") as tmp:
         occ.to_npz(tmp / "occupancy.npz")
-    seen = []
-    out = build_report(lake, prof, on_partition=lambda t, s, m: seen.append((t, s, m)))
+    out = build_report(lake, prof)
     md = out["markdown"]
     assert "| close_drawer |" in md and "0.29 / 0.92" in md and "| mobipi_no_kid |" in md
     assert "0.150" in md and "0.206" in md and "0.120" in md  # phi ours / paper, S_v
     # a summary without recorded limits (written before they were recorded): the smoke profile's limits
     assert "Episodes stop after 300 steps (BC w/ Nav 480)" in md
     root = lake.path("benchmark_report")
-    for name in ("report.md", "success_table.csv", "bar_chart.png", "reached_close_drawer_test-0.png", "records.parquet"):
+    for name in ("report.md", "report.html", "success_table.csv", "bar_chart.png", "reached_close_drawer_test-0.png",
+                 "records.parquet"):
         assert (root / name).is_file(), name
     table = pd.read_csv(root / "success_table.csv")
     row = table[(table.method == "policy_default")].iloc[0]
@@ -61,7 +61,12 @@ def test_report_builds_from_stored_records(tmp_path, scenes):
     k = {m: int(g["success"].sum()) for m, g in recs.groupby("method")}
     assert f"| {k['mobipi']}/10 = {k['mobipi'] / 10:.2f} [" in md
     assert f"{k['mobipi'] / k['policy_default']:.2f} × policy_default" in md
-    assert seen and seen[0][0] == "close_drawer" and set(seen[0][2]) == set(rates)
+    part = out["partition_tables"]["close_drawer|test-0"]
+    assert {r["method"] for r in part} == set(rates) and all(r["episodes"] == 10 for r in part)
+    # the HTML page stands alone: the same table, the chart and the map inlined, nothing fetched
+    page = (root / "report.html").read_text()
+    assert f"<td>{k['mobipi']}/10 = {k['mobipi'] / 10:.2f} [" in page and "<th>policy_default</th>" in page
+    assert page.count('<img src="data:image/png;base64,') == 2 and "http" not in page
     assert out["flags"] == []
     # a rerun with very different results is flagged against the previous report
     with lake.writing("evaluation_runs", "test-0|close_drawer") as tmp:

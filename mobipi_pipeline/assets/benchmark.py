@@ -18,7 +18,7 @@ from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 PROFILE = get_profile()
 
 
-@dg.asset(partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v10-{PROFILE.name}",
+@dg.asset(partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v11-{PROFILE.name}",
           deps=[dg.AssetDep(POLICY_ASSETS[PROFILE.policy_algo], partition_mapping=BY_TASK),
                 dg.AssetDep(bc_with_nav_policy, partition_mapping=BY_TASK),
                 dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
@@ -50,31 +50,65 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
         "nav_collisions": summary["nav_collisions"]})
 
 
-@dg.asset(group_name="benchmark", code_version=f"report-v4-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
+@dg.asset(group_name="benchmark", code_version=f"report-v5-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
           description="The benchmark report: success table (successes / episodes, Wilson 95 % intervals), ablations, phi and S_v per task, "
                       "the paper's numbers, bar chart, reached-pose maps, drift flags against the previous report.")
 def benchmark_report(context: dg.AssetExecutionContext, data_lake: DataLakeResource,
                      mlflow: MlflowTracking) -> dg.MaterializeResult:
+    import mlflow as mlf
+
     from mobipi_pipeline.benchmark.report_build import build_report
+    from mobipi_pipeline.search.pipeline import SearchBudget
 
     profile = get_profile(data_lake.profile)
     lake = data_lake.lake()
-    with mlflow.start_run(f"benchmark-{profile.name}", run_name=f"benchmark {profile.name}", context=context,
+    b = SearchBudget.of(profile)
+    params = {"profile": profile.name, "eval_seeds": profile.eval_seeds, "episodes_per_seed": profile.eval_episodes,
+              "search_budget": f"{b.init} + {b.iterations} x {b.batch} + {b.refine} x {b.batch}"}
+    experiment = f"benchmark-{profile.name}"
+    with mlflow.start_run(experiment, run_name=f"benchmark {profile.name}", context=context,
                           tags={"profile": profile.name}) as parent:
-        def nested(task, scene, metrics):
-            import mlflow as mlf
-
-            with mlflow.start_run(f"benchmark-{profile.name}", run_name=f"{task} {scene}", context=context, nested=True,
-                                  tags={"task": task, "scene": scene}):
-                mlf.log_metrics(metrics)
-
-        out = build_report(lake, profile, on_partition=nested)
-        import mlflow as mlf
-
-        mlf.log_metrics({f"{r['task']}.{r['method']}": r["mean"] for r in out["table"]})
-        mlf.log_artifact(str(out["report_path"]))
+        out = build_report(lake, profile)
+        mlf.log_params({**params, "tasks": ",".join(sorted({t for t, _ in out["partitions"]})),
+                        "scenes": ",".join(sorted({s for _, s in out["partitions"]}))})
+        mlf.log_metrics({f"success/{m}": v for m, v in _mean_over_tasks(out["table"]).items()})
+        for name in ("report.md", "report.html", "bar_chart.png", "success_table.csv"):
+            mlf.log_artifact(str(out["report_path"].parent / name))
+        # one run per task (pooled over scenes), one per task x scene under it: the same metric, param and
+        # artifact names in every run, so MLflow's compare view lines them up
+        for task in sorted({t for t, _ in out["partitions"]}):
+            with mlflow.start_run(experiment, run_name=task, context=context, nested=True, tags={"task": task}):
+                mlf.log_params({**params, "task": task})
+                mlf.log_metrics(_success_metrics([r for r in out["table"] if r["task"] == task]))
+                for t, scene in out["partitions"]:
+                    if t != task:
+                        continue
+                    with mlflow.start_run(experiment, run_name=f"{task} {scene}", context=context, nested=True,
+                                          tags={"task": task, "scene": scene}):
+                        mlf.log_params({**params, "task": task, "scene": scene})
+                        mlf.log_metrics(_success_metrics(out["partition_tables"][f"{task}|{scene}"]))
+                        mlflow.log_file_as(out["maps"][f"reached_{task}_{scene}.png"], "reached_poses.png")
         url = mlflow.run_link(parent)
+    context.log.info(f"report: {out['html_path']}")
     return dg.MaterializeResult(metadata={
-        "path": dg.MetadataValue.path(str(out["report_path"])), "report": dg.MetadataValue.md(out["markdown"]),
+        "path": dg.MetadataValue.path(str(out["report_path"])), "report_html": dg.MetadataValue.path(str(out["html_path"])),
+        "report": dg.MetadataValue.md(out["markdown"]),
         "partitions": len(out["partitions"]), "drift_flags": len(out["flags"]), "mlflow_run": url,
         "bar_chart": md_images({"success by task and method": out["bar_chart"]}, 640)})
+
+
+def _success_metrics(rows: list[dict]) -> dict[str, float]:
+    """``success/<method>`` with its Wilson interval and episode count, per success-table row."""
+    out = {}
+    for r in rows:
+        m = r["method"]
+        out |= {f"success/{m}": float(r["mean"]), f"success_ci_low/{m}": float(r["ci_low"]),
+                f"success_ci_high/{m}": float(r["ci_high"]), f"episodes/{m}": float(r["episodes"])}
+    return out
+
+
+def _mean_over_tasks(rows: list[dict]) -> dict[str, float]:
+    by: dict[str, list[float]] = {}
+    for r in rows:
+        by.setdefault(r["method"], []).append(float(r["mean"]))
+    return {m: sum(v) / len(v) for m, v in by.items()}

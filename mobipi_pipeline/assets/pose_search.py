@@ -17,7 +17,7 @@ BY_TASK = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="ta
 BY_SCENE = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="scene")
 
 
-@dg.asset(partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v8-{PROFILE.name}",
+@dg.asset(partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v9-{PROFILE.name}",
           deps=[dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
                 dg.AssetDep(scene_splats, partition_mapping=BY_SCENE),
                 dg.AssetDep(occupancy_maps, partition_mapping=BY_SCENE)],
@@ -57,13 +57,13 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
                                  f"{s['yaw_error_deg']} deg, {s['evaluations']} evaluations, {s['seconds']} s")
                 with mlflow.start_run("pose_optimisation_runs", run_name=f"{task} {scene} seed {seed}",
                                       context=context, nested=True, tags={"seed": str(seed)}):
-                    mlf.log_params({"seed": seed, "init": budget.init, "iterations": budget.iterations,
+                    mlf.log_params({"profile": profile.name, "task": task, "scene": scene, "seed": seed, "init": budget.init, "iterations": budget.iterations,
                                     "batch": budget.batch, "refine": budget.refine,
                                     "feasible_init": budget.feasible_init, "method": run.result.method})
                     mlf.log_metrics({k: s[k] for k in ("best_score", "distance_cm", "yaw_error_deg", "evaluations",
                                                        "seconds", "training_pose_score") if s.get(k) is not None})
-                    for name in run.plots:
-                        mlf.log_artifact(str(tmp / f"{name}_seed{seed}.png"))
+                    for name in run.plots:  # one name in every seed's run, so compare lines them up
+                        mlflow.log_file_as(tmp / f"{name}_seed{seed}.png", f"{name}.png")
 
             runs = search_partition(spec, task, splat_dir, occ, bank, search_seeds(task, scene, profile.eval_seeds),
                                     budget, tmp, dino=dino, render_size=profile.score_render_size, on_run=log_run)

@@ -1,5 +1,7 @@
 """Build the benchmark report folder from the stored evaluation records of a profile (every task x test scene
-partition present), the manipulation-performance summaries (phi) and the previous report (drift flags)."""
+partition present), the manipulation-performance summaries (phi) and the previous report (drift flags):
+``report.md``, the same as one self-contained ``report.html``, the success table, the bar chart and one map of
+reached poses per partition."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import pandas as pd
 
 from mobipi_pipeline.benchmark.evaluation import step_limits
 from mobipi_pipeline.benchmark.report import bar_chart, drift_flags, markdown, reached_pose_map, success_table
+from mobipi_pipeline.benchmark.report_html import report_page
 from mobipi_pipeline.errors import InputError
 
 
@@ -39,7 +42,9 @@ def _span(values) -> str:
     return str(lo) if lo == hi else f"{lo}-{hi}"
 
 
-def build_report(lake, profile, on_partition=None) -> dict:
+def build_report(lake, profile) -> dict:
+    """The report folder of ``profile``, and what it holds: the markdown, the success table (pooled over scenes)
+    and, per ``task|scene`` partition, its own success table (``partition_tables``) and map (``maps``)."""
     from mobipi_pipeline.scans.occupancy import OccupancyGrid
 
     records, parts, s_v, limits = load_records(lake, profile)
@@ -55,6 +60,7 @@ def build_report(lake, profile, on_partition=None) -> dict:
     horizons = (_span([p for p, _ in limits]), _span([m for _, m in limits]))  # what the partitions ran with
     md = markdown(table, phi, s_v, flags, profile.name, horizons)
     chart = bar_chart(table)
+    per_part, maps = {}, {}
     with lake.writing("benchmark_report") as tmp:
         (tmp / "report.md").write_text(md)
         table.to_csv(tmp / "success_table.csv", index=False)
@@ -64,9 +70,13 @@ def build_report(lake, profile, on_partition=None) -> dict:
         for task, scene in parts:
             sub = records[(records.task == task) & (records.scene == scene)]
             occ = OccupancyGrid.from_npz(lake.require("occupancy_maps", scene, "occupancy.npz"))
-            (tmp / f"reached_{task}_{scene}.png").write_bytes(
-                reached_pose_map(sub, occ, f"{task} in {scene}: reached poses (opaque = success)"))
-            if on_partition is not None:
-                on_partition(task, scene, {m: float(g["success"].mean()) for m, g in sub.groupby("method")})
+            name = f"reached_{task}_{scene}.png"
+            maps[name] = reached_pose_map(sub, occ, f"{task} in {scene}: reached poses (opaque = success)")
+            (tmp / name).write_bytes(maps[name])
+            per_part[f"{task}|{scene}"] = success_table(sub).to_dict("records")
+        captions = {f"{t} in {s}": maps[f"reached_{t}_{s}.png"] for t, s in parts}
+        (tmp / "report.html").write_text(report_page(md, chart, captions, f"Mobi-pi benchmark ({profile.name})"))
+    root = lake.path("benchmark_report")
     return {"markdown": md, "table": table.to_dict("records"), "flags": flags, "partitions": parts,
-            "bar_chart": chart, "report_path": lake.path("benchmark_report") / "report.md"}
+            "partition_tables": per_part, "maps": {k: root / k for k in maps}, "bar_chart": chart,
+            "report_path": root / "report.md", "html_path": root / "report.html"}

@@ -21,6 +21,11 @@ from mobipi_pipeline.io.data_lake import DataLake
 
 _SWEPT: set[str] = set()
 DEFAULT_UI = "http://127.0.0.1:5000"
+# MLflow 3's UI opens an experiment on its GenAI (traces) page unless told the experiment holds model runs:
+# the experiment's kind tag, and (MLflow 3.18 prefers the browser's workflow setting, GenAI by default) the
+# ``workflowType`` parameter of every link the project gives
+EXPERIMENT_KIND = {"mlflow.experimentKind": "custom_model_development"}
+UI_WORKFLOW = "workflowType=machine_learning"
 
 
 class MlflowTracking(dg.ConfigurableResource):
@@ -60,8 +65,12 @@ class MlflowTracking(dg.ConfigurableResource):
             try:
                 exp = mlflow.get_experiment_by_name(full)
                 if exp is not None:
+                    if any(exp.tags.get(k) != v for k, v in EXPERIMENT_KIND.items()):  # made before the tag
+                        for k, v in EXPERIMENT_KIND.items():
+                            mlflow.MlflowClient().set_experiment_tag(exp.experiment_id, k, v)
                     return exp.experiment_id
-                return mlflow.create_experiment(full, artifact_location=(self.artifact_root() / name).as_uri())
+                return mlflow.create_experiment(full, artifact_location=(self.artifact_root() / name).as_uri(),
+                                                tags=EXPERIMENT_KIND)
             except Exception as e:  # sqlite contention or a concurrent create
                 if attempt == 4 or ("locked" not in str(e) and "already exists" not in str(e) and "UNIQUE" not in str(e)):
                     raise
@@ -98,6 +107,20 @@ class MlflowTracking(dg.ConfigurableResource):
             raise
         mlflow.end_run()
 
+    @staticmethod
+    def log_file_as(path, name: str, artifact_path: str | None = None) -> None:
+        """Log the file ``path`` to the active run as ``name``, so that runs which hold the same kind of file
+        under different local names (per seed, per scene) line up in MLflow's compare view."""
+        import shutil
+        import tempfile
+
+        import mlflow
+
+        with tempfile.TemporaryDirectory(prefix="mobipi-artifact-") as d:
+            dst = Path(d) / name
+            shutil.copyfile(path, dst)
+            mlflow.log_artifact(str(dst), artifact_path=artifact_path)
+
     def ui_base(self) -> str:
         """The MLflow UI's address: the tracking server itself, else ``ui_url``, ``$MOBIPI_MLFLOW_UI`` or the
         ``mlflow ui`` address ``mobipi run`` prints (http://127.0.0.1:5000)."""
@@ -108,7 +131,11 @@ class MlflowTracking(dg.ConfigurableResource):
 
     def run_url(self, run) -> str:
         """The run's page in the MLflow UI."""
-        return f"{self.ui_base()}/#/experiments/{run.info.experiment_id}/runs/{run.info.run_id}"
+        return f"{self.ui_base()}/#/experiments/{run.info.experiment_id}/runs/{run.info.run_id}?{UI_WORKFLOW}"
+
+    def experiment_url(self, name: str) -> str:
+        """The runs table of experiment ``name`` (without the prefix) in the MLflow UI."""
+        return f"{self.ui_base()}/#/experiments/{self.experiment_id(name)}/runs?{UI_WORKFLOW}"
 
     def run_link(self, run) -> dg.MetadataValue:
         """The run's page as a Dagster URL metadata value (a link in the asset's page)."""

@@ -39,6 +39,10 @@ def pose_bounds(floor_rect, start_yaw: float, extra_dims: list[tuple[float, floa
     return np.asarray(b, dtype=float)
 
 
+REFINE_STARTS = 3  # distinct modes the refinement starts from (``_refine``)
+REFINE_STEP = (0.06, 0.06, math.radians(6.0))  # the compass's first step (m, m, rad); extra dimensions: 3 % of the range
+
+
 def _excluded(poses: np.ndarray, exclusions, radius: float) -> np.ndarray:
     if not exclusions:
         return np.zeros(len(poses), bool)
@@ -67,7 +71,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
                      progress=None, refit_every: int = 5, gp_device: str | None = None,
                      refine: int = 0, feasible=None, fit_points: int = 512,
                      condition_points: int | None = 256, refit_growth: float = 0.1,
-                     acq_maxiter: int | None = None) -> SearchResult:
+                     acq_maxiter: int | None = None, refine_starts: int = REFINE_STARTS) -> SearchResult:
     """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from.
 
     The GP's hyperparameters are fitted (marginal likelihood) at the first iteration and every ``refit_every``
@@ -96,9 +100,13 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     ``refine``: rounds of local refinement after the BO iterations (an extension; 0 = the paper's method):
     a compass search from the best pose so far, ``batch`` poses a round, each the incumbent moved one step
     along one axis (6 cm, 6 cm, 6 deg at first, halved once every move of a step failed), with pattern and
-    diagonal moves after a round that gained (``_refine``). K near the
+    diagonal moves after a round that gained (``_Compass``). K near the
     training-relative pose peaks within a few centimetres and degrees (``scripts/score_landscape.py``), finer
     than the GP resolves from a few thousand samples of the whole room.
+    ``refine_starts``: the compass starts from this many distinct modes of the observations, 2 rounds each,
+    then continues from the one that climbed highest (``_refine``). K is multimodal near the training pose: in
+    turn_on_stove's test-2 a second mode 11-18 cm / 16 deg away holds BO's best observation in about half the
+    searches, and only a start in the peak's own basin climbs it.
     ``feasible(poses) -> bool mask``: the initial design is drawn uniformly from the poses it accepts (the cheap
     cone and footprint checks) instead of the whole box (an extension; None = the paper's uniform design).
     Measured on the H100 (small profile, test-4): 79-87 % of a uniform design fell outside the view cone.
@@ -170,7 +178,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
             progress(it, float(np.concatenate(ys).max()))
     if refine:
         t = time.perf_counter()
-        _refine(score_fn, lo, hi, hist, refine, batch, rng, iterations, exclusions, exclusion_radius)
+        _refine(score_fn, lo, hi, hist, refine, batch, rng, iterations, exclusions, exclusion_radius,
+                starts=refine_starts)
         spent["score"] += time.perf_counter() - t
     X_all, S, C, I = (np.concatenate(h) for h in hist)
     P_all = lo + X_all * (hi - lo)
@@ -231,63 +240,101 @@ def _initial_design(rng, n: int, d: int, lo, hi, feasible=None, rounds: int = 64
     return kept
 
 
-REFINE_STEP = (0.06, 0.06, math.radians(6.0))  # the compass's first step (m, m, rad); extra dimensions: 3 % of the range
 
 
-def _refine(score_fn, lo, hi, hist, rounds, batch, rng, last_it, exclusions, radius) -> None:
-    """Local refinement around the incumbent (see ``bayes_opt_search``), a compass search with pattern moves:
-    ``rounds`` x ``batch`` poses, ``batch`` a round; appends to the history. A round's poses are the incumbent
-    moved one step either way along one axis, in a seeded order; after a round that improved, the next round
-    also tries, first, the same displacement once more (a pattern move, doubled after it succeeds, up to 4
-    steps) and, where moves along two or more axes improved, their sum (a diagonal: K's ridges run across
-    axes, e.g. left and yaw). The incumbent moves to the best pose of a round that beats it; once all 2d axis
-    moves of a step have been scored from one incumbent without a gain, the step halves."""
-    span = hi - lo
-    step = np.array([REFINE_STEP[i] if i < 3 else 0.03 * span[i] for i in range(len(lo))]) / np.maximum(span, 1e-12)
-    d = len(lo)
-    X, S = np.concatenate(hist[0]), np.concatenate(hist[1])
-    best_x, best_s = X[int(np.argmax(S))].copy(), float(S.max())
-    queue: list[int] = []
-    tried_all = False  # a queue of all 2d moves was built from this incumbent at this step (run out = all failed)
-    extras: list[tuple[np.ndarray, np.ndarray]] = []  # (pose, displacement) of pattern / diagonal moves to try
-    for r in range(1, rounds + 1):
+class _Compass:
+    """One compass search with pattern moves, from ``x`` (normalised) with score ``s``: ``propose(batch)`` gives a
+    round's poses, ``tell(scores)`` takes their scores. A round's poses are the incumbent moved one step either
+    way along one axis, in a seeded order; after a round that improved, the next round also tries, first, the
+    same displacement once more (a pattern move, doubled after it succeeds, up to 4 steps) and, where moves along
+    two or more axes improved, their sum (a diagonal: K's ridges run across axes, e.g. left and yaw). The
+    incumbent moves to the best pose of a round that beats it; once all 2d axis moves of a step have been scored
+    from one incumbent without a gain, the step halves."""
+
+    def __init__(self, x: np.ndarray, s: float, step: np.ndarray, rng):
+        self.best_x, self.best_s, self.step, self.rng = x.copy(), float(s), step.copy(), rng
+        self.queue: list[int] = []
+        self.tried_all = False  # a queue of all 2d moves was built from this incumbent at this step
+        self.extras: list[tuple[np.ndarray, np.ndarray]] = []  # (pose, displacement) of pattern / diagonal moves
+        self._round: tuple[np.ndarray, list, list] | None = None
+
+    def propose(self, batch: int) -> np.ndarray:
+        d = len(self.best_x)
         cand, disp, axis_moves = [], [], []
-        for x, dx in extras[: max(1, batch // 2)]:
+        for x, dx in self.extras[: max(1, batch // 2)]:
             if np.all((x >= 0.0) & (x <= 1.0)):
                 cand.append(x)
                 disp.append(dx)
         while len(cand) < batch:
-            if not queue:  # (mid-round too: the moves already in this round keep the step they were made with)
-                if tried_all:
-                    step = step * 0.5
-                queue, tried_all = [int(m) for m in rng.permutation(2 * d)], True
-            m = queue.pop()
+            if not self.queue:  # (mid-round too: the moves already in this round keep the step they were made with)
+                if self.tried_all:
+                    self.step = self.step * 0.5
+                self.queue, self.tried_all = [int(m) for m in self.rng.permutation(2 * d)], True
+            m = self.queue.pop()
             dx = np.zeros(d)
-            dx[m // 2] = step[m // 2] * (1.0 if m % 2 == 0 else -1.0)
-            cand.append(np.clip(best_x + dx, 0.0, 1.0))
+            dx[m // 2] = self.step[m // 2] * (1.0 if m % 2 == 0 else -1.0)
+            cand.append(np.clip(self.best_x + dx, 0.0, 1.0))
             disp.append(dx)
             axis_moves.append(len(cand) - 1)
-        Xn = np.stack(cand)
-        sc = _score_batch(score_fn, lo, hi, Xn, last_it + r, hist, exclusions, radius)
+        self._round = (np.stack(cand), disp, axis_moves)
+        return self._round[0]
+
+    def tell(self, sc: np.ndarray) -> None:
+        Xn, disp, axis_moves = self._round
         j = int(np.argmax(sc))
-        extras = []
-        if sc[j] > best_s:
-            # the same displacement again (doubled when it was itself a pattern move), then the diagonal
-            grow = 2.0 if j not in axis_moves else 1.0
-            dx = disp[j] * grow
-            if np.all(np.abs(dx) <= 4.0 * step + 1e-12):
-                extras.append((Xn[j] + dx, dx))
-            per_axis: dict[int, tuple[float, np.ndarray]] = {}
-            for i in axis_moves:
-                if sc[i] > best_s:
-                    a = int(np.flatnonzero(disp[i])[0])
-                    if a not in per_axis or sc[i] > per_axis[a][0]:
-                        per_axis[a] = (float(sc[i]), disp[i])
-            if len(per_axis) >= 2:
-                diag = sum(v[1] for v in per_axis.values())
-                extras.append((best_x + diag, diag))
-            best_x, best_s = Xn[j].copy(), float(sc[j])
-            queue, tried_all = [], False
+        self.extras = []
+        if sc[j] <= self.best_s:
+            return
+        # the same displacement again (doubled when it was itself a pattern move), then the diagonal
+        dx = disp[j] * (2.0 if j not in axis_moves else 1.0)
+        if np.all(np.abs(dx) <= 4.0 * self.step + 1e-12):
+            self.extras.append((Xn[j] + dx, dx))
+        per_axis: dict[int, tuple[float, np.ndarray]] = {}
+        for i in axis_moves:
+            if sc[i] > self.best_s:
+                a = int(np.flatnonzero(disp[i])[0])
+                if a not in per_axis or sc[i] > per_axis[a][0]:
+                    per_axis[a] = (float(sc[i]), disp[i])
+        if len(per_axis) >= 2:
+            diag = sum(v[1] for v in per_axis.values())
+            self.extras.append((self.best_x + diag, diag))
+        self.best_x, self.best_s = Xn[j].copy(), float(sc[j])
+        self.queue, self.tried_all = [], False
+
+
+def refine_starts(X: np.ndarray, S: np.ndarray, step: np.ndarray, n: int, separation: float = 2.0) -> list[int]:
+    """Indices of up to ``n`` start poses for the refinement: the best observed pose, then the next best whose
+    every earlier start is at least ``separation`` first steps away along some axis (distinct modes of K)."""
+    chosen: list[int] = []
+    for i in np.argsort(-S, kind="stable"):
+        if S[i] <= 0 or len(chosen) >= n:
+            break
+        if all(np.max(np.abs(X[i] - X[j]) / step) >= separation for j in chosen):
+            chosen.append(int(i))
+    return chosen or [int(np.argmax(S))]
+
+
+def _refine(score_fn, lo, hi, hist, rounds, batch, rng, last_it, exclusions, radius, starts: int = 1,
+            probe: int = 2) -> None:
+    """Local refinement after BO (see ``bayes_opt_search``): ``rounds`` x ``batch`` poses of compass search
+    (``_Compass``); appends to the history. With ``starts`` > 1, a compass starts at each of the best distinct
+    modes observed (``refine_starts``), each gets ``probe`` rounds in turn, then the one that climbed highest
+    gets the remaining rounds (K is multimodal near the training-relative pose; BO's best observed mode is not
+    always the highest one)."""
+    span = hi - lo
+    step = np.array([REFINE_STEP[i] if i < 3 else 0.03 * span[i] for i in range(len(lo))]) / np.maximum(span, 1e-12)
+    X, S = np.concatenate(hist[0]), np.concatenate(hist[1])
+    idx = refine_starts(X, S, step, starts) if starts > 1 and rounds >= starts * probe + 1 else [int(np.argmax(S))]
+    compasses = [_Compass(X[i], S[i], step, rng) for i in idx]
+    schedule = [c for _ in range(probe) for c in compasses] if len(compasses) > 1 else []
+    r = 0
+    for c in schedule:
+        r += 1
+        c.tell(_score_batch(score_fn, lo, hi, c.propose(batch), last_it + r, hist, exclusions, radius))
+    best = max(compasses, key=lambda c: c.best_s)
+    while r < rounds:
+        r += 1
+        best.tell(_score_batch(score_fn, lo, hi, best.propose(batch), last_it + r, hist, exclusions, radius))
 
 
 def random_search(score_fn, bounds: np.ndarray, evaluations: int, seed: int, batch: int = 256) -> SearchResult:

@@ -1,0 +1,247 @@
+"""The Dagster and MLflow UIs as a user sees them: headless Debian chromium, driven by Playwright, against
+`dagster dev` and `mlflow ui` started here on loopback over a small lake whose benchmark report was materialised
+by `mobipi materialize` (a real Dagster run writing a real MLflow store). The evaluation records under the report
+are made here (16 episodes per method, two scenes), so no simulation runs.
+
+Set ``MOBIPI_SCREENSHOTS=<folder>`` to keep the pages' screenshots (the README's come from here)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+# what a closed network needs: no background connections, no first-run or sync traffic
+CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+METHODS = {"mobipi": 0.6, "policy_default": 0.8, "nav_to_object": 0.3, "random_valid": 0.1}
+
+pytestmark = pytest.mark.slow  # no skip without chromium: scripts/setup.sh installs it, and CI must run these
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_http(url: str, proc: subprocess.Popen, log: Path, timeout: float = 180.0) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if proc.poll() is not None:
+            raise RuntimeError(f"{url}: server exited with {proc.returncode}:\n{log.read_text()[-2000:]}")
+        try:
+            with urllib.request.urlopen(url, timeout=5) as r:
+                if r.status == 200:
+                    return
+        except OSError:
+            pass
+        time.sleep(1.0)
+    raise RuntimeError(f"{url}: no answer in {timeout:.0f} s:\n{log.read_text()[-2000:]}")
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """The server and every process it started (its own session): SIGTERM, then SIGKILL after 20 s."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(20)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+    try:  # children that outlived the leader
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+
+
+def _make_lake(root: Path) -> None:
+    """close_door's evaluation records in test-0 and test-1 (smoke's benchmark), their occupancy grids."""
+    from mobipi_pipeline.io.data_lake import DataLake
+    from mobipi_pipeline.scans.occupancy import OccupancyGrid
+
+    lake = DataLake(root / "smoke")
+    rng = np.random.default_rng(0)
+    for scene in ("test-0", "test-1"):
+        rows = [{"task": "close_door", "scene": scene, "method": m, "eval_seed": s, "eval_episode": e,
+                 "success": bool(rng.random() < p), "base_x": 1.0 + 0.1 * e, "base_y": 1.0 + 0.2 * s,
+                 "base_yaw": 0.3, "start_x": 3.0, "start_y": 2.5, "start_yaw": 0.0}
+                for m, p in METHODS.items() for s in (1, 2) for e in range(4)]
+        with lake.writing("evaluation_runs", f"{scene}|close_door") as tmp:
+            pd.DataFrame(rows).to_parquet(tmp / "records.parquet")
+            (tmp / "summary.json").write_text(json.dumps({"visual_feasibility": 0.1}))
+        grid = np.zeros((80, 100), bool)
+        grid[:, :8] = True  # a wall, so the map shows something
+        occ = OccupancyGrid(grid, np.zeros(2), 0.05, np.array([0, 0, 5.0, 4.0]), grid.copy())
+        with lake.writing("occupancy_maps", scene) as tmp:
+            occ.to_npz(tmp / "occupancy.npz")
+
+
+@pytest.fixture(scope="module")
+def ui(tmp_path_factory):
+    """Servers on loopback over a lake with a materialised benchmark report; yields their addresses."""
+    base = tmp_path_factory.mktemp("ui")
+    lake, home = base / "lake", base / "dagster_home"
+    home.mkdir()
+    _make_lake(lake)
+    d_port, m_port = _free_port(), _free_port()
+    mlflow_ui = f"http://127.0.0.1:{m_port}"
+    env = {**os.environ, "MOBIPI_DATA_LAKE": str(lake), "DAGSTER_HOME": str(home), "MOBIPI_PROFILE": "smoke",
+           "MOBIPI_MLFLOW_UI": mlflow_ui, "PYTHONWARNINGS": "ignore"}
+    out = subprocess.run([str(BIN / "mobipi"), "materialize", "benchmark_report", "--profile", "smoke"], env=env,
+                         cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout + out.stderr
+    procs, logs = [], {}
+    try:
+        for name, cmd in (("dagster", [str(BIN / "dagster"), "dev", "-h", "127.0.0.1", "-p", str(d_port)]),
+                          ("mlflow", [str(BIN / "mlflow"), "ui", "--backend-store-uri",
+                                      f"sqlite:///{lake / 'mlflow' / 'mlflow.db'}", "-h", "127.0.0.1",
+                                      "-p", str(m_port)])):
+            logs[name] = base / f"{name}.log"
+            procs.append(subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=logs[name].open("w"),
+                                          stderr=subprocess.STDOUT, start_new_session=True))
+        _wait_http(f"http://127.0.0.1:{d_port}/server_info", procs[0], logs["dagster"])
+        _wait_http(mlflow_ui, procs[1], logs["mlflow"])
+        yield {"dagster": f"http://127.0.0.1:{d_port}", "mlflow": mlflow_ui, "lake": lake, "env": env,
+               "materialize_output": out.stdout}
+    finally:
+        for p in procs:
+            _stop(p)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser):
+    """A fresh browser profile per test (nothing remembered from another page)."""
+    ctx = browser.new_context(viewport={"width": 1400, "height": 1000})
+    pg = ctx.new_page()
+    pg.set_default_timeout(60_000)
+    yield pg
+    ctx.close()
+
+
+def _shot(page, name: str) -> None:
+    folder = os.environ.get("MOBIPI_SCREENSHOTS")
+    if folder:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(Path(folder) / f"{name}.png"))
+
+
+def _skip_dagster_welcome(page) -> None:
+    """Dagster's first-visit newsletter dialog, where it appears."""
+    skip = page.get_by_role("button", name="Skip")
+    try:
+        skip.wait_for(timeout=5_000)
+        skip.click()
+    except Exception:  # no dialog this time
+        pass
+
+
+def test_the_lineage_lists_every_asset(ui, page):
+    from mobipi_pipeline.definitions import defs
+
+    groups: dict[str, set[str]] = {}
+    for a in defs.resolve_asset_graph().asset_nodes:
+        groups.setdefault(a.group_name, set()).add(a.key.to_user_string())
+    assert len(groups) >= 5 and sum(len(v) for v in groups.values()) >= 12
+    shown: set[str] = set()
+    for group, names in sorted(groups.items()):
+        page.goto(f"{ui['dagster']}/locations/mobipi_pipeline/asset-groups/{group}", wait_until="load")
+        _skip_dagster_welcome(page)
+        page.get_by_text(sorted(names)[0], exact=True).first.wait_for()
+        text = page.inner_text("body")
+        shown |= {n for n in names if n in text}
+        if group == "benchmark":
+            _shot(page, "dagster_lineage_benchmark")
+    assert shown == set().union(*groups.values())
+
+
+def test_the_report_plot_renders_as_an_image_and_links_its_mlflow_run(ui, page):
+    page.goto(f"{ui['dagster']}/assets/benchmark_report", wait_until="load")
+    _skip_dagster_welcome(page)
+    link = page.locator(f"a[href^='{ui['mlflow']}/#/experiments/']").first
+    link.wait_for()
+    href = link.get_attribute("href")
+    page.get_by_text("[Show Markdown]").first.click()  # the bar chart's markdown opens in a dialog
+    img = page.locator("img[src^='data:image/png;base64,']").first
+    img.wait_for()
+    page.wait_for_function("img => img.complete && img.naturalWidth > 0", arg=img.element_handle())
+    assert img.evaluate("i => i.naturalWidth") > 300
+    _shot(page, "dagster_benchmark_report_plot")
+    # the link opens that run's page in the MLflow UI: its name and id
+    run_id = href.split("/runs/")[1].split("?")[0]
+    page.goto(href, wait_until="load")
+    page.get_by_text("benchmark smoke").first.wait_for()
+    page.get_by_text(run_id).first.wait_for()
+    _shot(page, "mlflow_benchmark_run")
+
+
+def test_the_benchmark_experiment_lists_its_runs_on_first_open(ui, page):
+    from mobipi_pipeline.resources import MlflowTracking
+
+    # the address `mobipi run` prints for the benchmark experiment, in a browser that has never seen MLflow
+    url = MlflowTracking(data_lake_root=str(ui["lake"]), ui_url=ui["mlflow"]).experiment_url("benchmark-smoke")
+    page.goto(url, wait_until="load")
+    page.get_by_text("benchmark smoke", exact=True).first.wait_for()  # the parent run; its children fold under it
+    page.get_by_text("4 matching runs").first.wait_for()
+    assert page.get_by_text("Send your first trace").count() == 0
+    _shot(page, "mlflow_benchmark_runs")
+
+
+def test_the_report_page_opens_without_either_ui(ui, page):
+    path = ui["lake"] / "smoke" / "benchmark_report" / "report.html"
+    page.goto(path.as_uri(), wait_until="load")
+    page.get_by_text("Mobi-pi benchmark report (smoke profile)").wait_for()
+    widths = page.eval_on_selector_all("img", "els => els.map(e => e.naturalWidth)")
+    assert len(widths) == 3 and min(widths) > 300  # the bar chart and one map per scene
+    cells = page.locator("td").all_inner_texts()
+    assert any(c.startswith(tuple(f"{k}/16 = " for k in range(17))) for c in cells)
+    _shot(page, "report_html")
+
+
+def test_benchmark_runs_share_metric_param_and_artifact_names(ui):
+    """What MLflow's compare view lines up: every per-task and per-scene run has ``success/<method>`` with its
+    interval and episode count, the same params, and its map under one artifact name."""
+    import mlflow
+
+    client = mlflow.MlflowClient(f"sqlite:///{ui['lake'] / 'mlflow' / 'mlflow.db'}")
+    exp = client.get_experiment_by_name("mobipi/benchmark-smoke")
+    assert exp.tags.get("mlflow.experimentKind") == "custom_model_development"
+    runs = {r.info.run_name: r for r in client.search_runs([exp.experiment_id])}
+    assert set(runs) == {"benchmark smoke", "close_door", "close_door test-0", "close_door test-1"}
+    for name in ("close_door", "close_door test-0", "close_door test-1"):
+        m, p = runs[name].data.metrics, runs[name].data.params
+        for method in METHODS:
+            assert m[f"success_ci_low/{method}"] <= m[f"success/{method}"] <= m[f"success_ci_high/{method}"]
+        assert m["episodes/mobipi"] == (16 if name == "close_door" else 8)
+        assert p["profile"] == "smoke" and p["task"] == "close_door" and "search_budget" in p
+    for scene in ("test-0", "test-1"):
+        r = runs[f"close_door {scene}"]
+        assert r.data.tags["mlflow.parentRunId"] == runs["close_door"].info.run_id
+        assert [a.path for a in client.list_artifacts(r.info.run_id)] == ["reached_poses.png"]
+    assert runs["close_door"].data.tags["mlflow.parentRunId"] == runs["benchmark smoke"].info.run_id
+    top = {a.path for a in client.list_artifacts(runs["benchmark smoke"].info.run_id)}
+    assert {"report.md", "report.html", "bar_chart.png", "success_table.csv"} <= top
