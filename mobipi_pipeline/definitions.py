@@ -13,8 +13,8 @@ from mobipi_pipeline.resources.store_init import prepare_dagster_home  # noqa: E
 
 prepare_dagster_home()  # its dagster.yaml names the locked storage: later processes on this home are safe
 
-from mobipi_pipeline.assets.graph import ASSET_CHECKS, ASSETS, resources  # noqa: E402
+from mobipi_pipeline.assets.graph import ASSET_CHECKS, ASSET_JOBS, ASSETS, resources  # noqa: E402
 from mobipi_pipeline.schedules import benchmark_rerun, nightly_smoke, weekly_small  # noqa: E402
 
-defs = dg.Definitions(assets=ASSETS, asset_checks=ASSET_CHECKS, jobs=[benchmark_rerun],
+defs = dg.Definitions(assets=ASSETS, asset_checks=ASSET_CHECKS, jobs=[benchmark_rerun, *ASSET_JOBS],
                       schedules=[nightly_smoke, weekly_small], resources=resources())

@@ -55,11 +55,11 @@ def plan(profile) -> list[Step]:
                       Step("bc_with_nav_policy", t, (("mimicgen_nav_demos", t),))]
     for t in tasks:
         for s in tests:
-            up = (("dino_feature_banks", t), ("scene_splats", s), ("occupancy_maps", s))
+            up = (("dino_feature_banks", t), ("scene_splats", s), ("occupancy_maps", s), ("kitchen_scenes", s))
             steps.append(Step("pose_optimisation_runs", f"{s}|{t}", up))
             nav = (("bc_with_nav_policy", t),) if mobile else ()
-            steps.append(Step("evaluation_runs", f"{s}|{t}", (*up, (algo, t), *nav,
-                                                              ("mimicgen_demos", t), ("kitchen_scenes", s))))
+            steps.append(Step("evaluation_runs", f"{s}|{t}", (*up, ("pose_optimisation_runs", f"{s}|{t}"), (algo, t),
+                                                              *nav, ("mimicgen_demos", t))))
     steps.append(Step("benchmark_report", None, tuple([("evaluation_runs", f"{s}|{t}") for t in tasks for s in tests]
                                                       + [("manipulation_performance", t) for t in tasks])))
     return steps
@@ -108,6 +108,9 @@ class _Materializer:
         self.assets = {a.key.to_user_string(): a for a in graph.ASSETS}
         self.checks = {next(iter(c.check_keys)).asset_key.to_user_string(): c for c in graph.ASSET_CHECKS}
         self.resources = graph.resources()
+        self.job_name = graph.job_name
+        self.defs = dg.Definitions(assets=graph.ASSETS, asset_checks=graph.ASSET_CHECKS, jobs=graph.ASSET_JOBS,
+                                   resources=self.resources)
 
     def code_version(self, asset: str) -> str:
         a = self.assets[asset]
@@ -117,18 +120,19 @@ class _Materializer:
         """(success, Dagster run id, the error's text where the step failed)."""
         import dagster as dg
 
-        selection = [self.assets[asset]] + ([self.checks[asset]] if asset in self.checks else [])
         key = partition
         if key is not None and "|" in key:
             scene, task = key.split("|")
             key = dg.MultiPartitionKey({"scene": scene, "task": task})
-        res = dg.materialize(selection, partition_key=key, instance=self.instance, resources=self.resources,
-                             tags={"mobipi/profile": self.profile.name, "mobipi/main_job": "1", **self.tags,
-                                   OWNER_TAG: owner()},
-                             # a step's failure reaches the console as one line of the main job's (its cause);
-                             # Dagster's ERROR blocks with stack traces stay in the run's log (dagster dev)
-                             run_config={"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}},
-                             raise_on_error=False)
+        # the asset's own job (its checks included): the run is named by what it builds
+        job = self.defs.resolve_job_def(self.job_name(asset))
+        res = job.execute_in_process(partition_key=key, instance=self.instance,
+                                     tags={"mobipi/profile": self.profile.name, "mobipi/main_job": "1", **self.tags,
+                                           OWNER_TAG: owner()},
+                                     # a step's failure reaches the console as one line of the main job's (its
+                                     # cause); Dagster's ERROR blocks with stack traces stay in the run's log
+                                     run_config={"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}},
+                                     raise_on_error=False)
         error = ""
         if not res.success:
             failures = [e for e in res.all_events if e.is_step_failure]

@@ -23,6 +23,11 @@ def test_definitions_graph():
     assert {"kitchen_scene_training_poses", "mimicgen_demos_replay"} <= checks
     parts = defs.resolve_assets_def("kitchen_scenes").partitions_def.get_partition_keys()
     assert parts[:5] == [f"train-{i}" for i in range(5)] and "test-4" in parts
+    # searches and evaluation episodes offer only rooms the policy was not trained in
+    for name in ("pose_optimisation_runs", "evaluation_runs"):
+        keys = defs.resolve_assets_def(name).partitions_def.get_partition_keys()
+        scenes = {k.keys_by_dimension["scene"] for k in keys}
+        assert {f"test-{i}" for i in range(5)} <= scenes and not any(s.startswith("train-") for s in scenes), name
 
 
 def test_materialize_in_process(tmp_path):

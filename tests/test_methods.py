@@ -141,3 +141,31 @@ def test_target_centre_from_the_splat_matches_the_simulator(ctx):
             sim_ctx.cache["renderer"].target_xy("moon")
     finally:
         env.close()
+
+
+def test_placements_chosen_ahead_are_the_evaluations_poses(ctx, tmp_path):
+    """``pose_optimisation_runs`` searches ahead (``search_placements``); the evaluation drives to those poses
+    instead of searching again, and the search ahead is the one the evaluation would have run."""
+    from mobipi_pipeline.benchmark.evaluation import placement_key, run_mobile_evaluation, search_placements
+    from mobipi_pipeline.sim.start_poses import sample_start_pose
+
+    seed = 7
+    ahead = search_placements(TASK, ctx.spec, ctx.occupancy, ctx.splat_dir, ctx.bank, ctx.dino, ["mobipi"], [seed], 1,
+                              ctx.search_budget, render_size=ctx.render_size, log=lambda _m: None)
+    entry = ahead["mobipi"][placement_key(seed, 0)]
+    start = sample_start_pose(ctx.spec, TASK, seed=seed, episode=0)
+    inline = choose("mobipi", MethodContext(**{**ctx.__dict__, "start_pose": start, "seed": seed * 1000, "cache": {}}))
+    assert np.allclose(entry["pose"], inline.pose) and entry["score"] == inline.info["score"]
+    with pytest.raises(InputError, match="unknown policy-free search method 'mobipi_policy_encoder'"):
+        search_placements(TASK, ctx.spec, ctx.occupancy, ctx.splat_dir, ctx.bank, ctx.dino, ["mobipi_policy_encoder"],
+                          [seed], 1, ctx.search_budget)
+    # a pose handed in is the one the episode drives to (here the training pose, which no search would return)
+    goal = training_base_pose(ctx.spec, TASK)
+    given = {"mobipi": {placement_key(seed, 0): {"pose": goal.tolist(), "score": 0.5, "search_seconds": 1.0}}}
+    ctx.occupancy.to_npz(tmp_path / "occ.npz")
+    (rec,) = run_mobile_evaluation(TASK, ctx.spec, ctx.policy_checkpoint, ctx.occupancy, tmp_path / "occ.npz",
+                                   ctx.splat_dir, ctx.bank, ctx.bank_frames, ctx.dino, ["mobipi"], [seed], 1,
+                                   ctx.search_budget, render_size=ctx.render_size, max_steps=3, progress=False,
+                                   log=lambda _m: None, placements=given)
+    assert rec["chosen_ahead"] and rec["choice_score"] == 0.5
+    assert np.allclose([rec["base_x"], rec["base_y"], rec["base_yaw"]], goal)

@@ -139,6 +139,8 @@ def test_main_job_second_run_materialises_nothing(tmp_path, monkeypatch):
         assert second["materialised"] == 0 and second["up_to_date"] == 3
         runs = instance.get_runs()
         assert len(runs) == 3
+        # each run is named by what it built (not Dagster's "__ephemeral_asset_job__")
+        assert sorted(r.job_name for r in runs) == ["materialize_kitchen_scenes"] * 2 + ["materialize_scene_scans"]
         # a removed artifact is rebuilt, and so is everything downstream of it
         import shutil
 

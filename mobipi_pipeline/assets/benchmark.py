@@ -10,7 +10,8 @@ from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
 from mobipi_pipeline.assets.metadata import md_images
 from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos
 from mobipi_pipeline.assets.policies import POLICY_ASSETS, bc_with_nav_policy, manipulation_performance
-from mobipi_pipeline.assets.pose_search import BY_SCENE, BY_TASK, task_scene_partitions
+from mobipi_pipeline.assets.partitions import task_scene_partitions
+from mobipi_pipeline.assets.pose_search import BY_SCENE, BY_TASK, pose_optimisation_runs
 from mobipi_pipeline.assets.scene_models import occupancy_maps, scene_splats
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
@@ -19,7 +20,8 @@ PROFILE = get_profile()
 
 
 @dg.asset(partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v11-{PROFILE.name}",
-          deps=[dg.AssetDep(POLICY_ASSETS[PROFILE.policy_algo], partition_mapping=BY_TASK),
+          deps=[pose_optimisation_runs,  # the policy-free searches' chosen poses, same partition
+                dg.AssetDep(POLICY_ASSETS[PROFILE.policy_algo], partition_mapping=BY_TASK),
                 dg.AssetDep(bc_with_nav_policy, partition_mapping=BY_TASK),
                 dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
                 dg.AssetDep(mimicgen_demos, partition_mapping=BY_TASK),

@@ -4,6 +4,8 @@ Import it after ``MOBIPI_PROFILE`` is set: the assets' code versions and partiti
 
 from __future__ import annotations
 
+import dagster as dg
+
 from mobipi_pipeline.assets.benchmark import benchmark_report, evaluation_runs
 from mobipi_pipeline.assets.feature_banks import dino_feature_banks
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scene_training_poses, kitchen_scenes
@@ -18,6 +20,19 @@ ASSETS = [kitchen_scenes, mimicgen_demos, scene_scans, occupancy_maps, scene_spl
           diffusion_policy, mimicgen_nav_demos, bc_with_nav_policy, manipulation_performance, pose_optimisation_runs,
           evaluation_runs, benchmark_report]
 ASSET_CHECKS = [kitchen_scene_training_poses, mimicgen_demos_replay]
+
+
+def job_name(asset: str) -> str:
+    """The job that materialises one asset (and its checks): the name a run shows on Dagster's Runs page."""
+    return f"materialize_{asset}"
+
+
+# one job per asset, so that every run of the main job, and every run launched from an asset's own job, says on
+# the Runs page what it built (Dagster names ad-hoc asset runs "__ephemeral_asset_job__")
+ASSET_JOBS = [dg.define_asset_job(job_name(a.key.to_user_string()), selection=dg.AssetSelection.assets(a),
+                                  partitions_def=a.partitions_def,
+                                  description=f"Materialise {a.key.to_user_string()} (and its checks).")
+              for a in ASSETS]
 
 
 def resources() -> dict:

@@ -9,3 +9,7 @@ from mobipi_pipeline.scene_registry import scene_keys
 
 scene_partitions = dg.StaticPartitionsDefinition(scene_keys())
 task_partitions = dg.StaticPartitionsDefinition(list(ALL_TASKS))
+# searches and evaluation episodes run in rooms the policy was not trained in: every scene but the training
+# layouts (test-0..4 and any scene added with `mobipi scenes add`)
+evaluation_scene_partitions = dg.StaticPartitionsDefinition([k for k in scene_keys() if not k.startswith("train-")])
+task_scene_partitions = dg.MultiPartitionsDefinition({"scene": evaluation_scene_partitions, "task": task_partitions})

@@ -1,6 +1,8 @@
 """Mobile evaluation of one task in one test scene: for every seed and episode a start pose (seeded by
 (seed, episode), the same for every method), every method's chosen pose, then navigation + the policy.
-Methods in ``MOBILE_METHODS`` (``bc_with_nav``) instead run their mobile policy from the start pose."""
+Methods in ``MOBILE_METHODS`` (``bc_with_nav``) instead run their mobile policy from the start pose.
+The policy-free searches' poses can be chosen ahead, in their own step (``search_placements``, the
+``pose_optimisation_runs`` asset), and handed to the evaluation (``placements``)."""
 
 from __future__ import annotations
 
@@ -10,8 +12,8 @@ from functools import partial
 
 import numpy as np
 
-from mobipi_pipeline.benchmark.methods import (BC_NAV_HORIZON, METHODS, MOBILE_METHODS, SEARCH_METHODS,
-                                               MethodContext, choose)
+from mobipi_pipeline.benchmark.methods import (BC_NAV_HORIZON, METHODS, MOBILE_METHODS, POLICY_FREE_SEARCHES,
+                                               SEARCH_METHODS, MethodContext, choose)
 from mobipi_pipeline.errors import InputError, unknown_choice
 from mobipi_pipeline.evaluation.rollout import Deferred, evaluate
 from mobipi_pipeline.sim.start_poses import sample_start_pose
@@ -32,17 +34,53 @@ def evaluation_seeds(task: str, scene: str, n: int) -> list[int]:
     return [partition_seed("evaluation_runs", task, scene, str(i)) % 10_000 for i in range(n)]
 
 
+def placement_key(seed: int, episode: int) -> str:
+    """The key of one evaluation start pose in a placements file: "<seed>/<episode>"."""
+    return f"{int(seed)}/{int(episode)}"
+
+
+def search_placements(task: str, spec, occupancy, splat_dir, bank, dino, methods, seeds, episodes: int,
+                      search_budget, render_size: int = 224, renderer=None, log=print, on_search=None) -> dict:
+    """The chosen poses of the policy-free search ``methods`` for every evaluation start pose, as
+    ``{method: {placement_key: {"pose": [x, y, yaw], "score", "evaluations", "search_seconds"}}}``: what
+    ``run_mobile_evaluation(placements=...)`` takes. ``on_search(method, seed, episode, SearchRun, scorer)``
+    sees each search (for plots and tracking)."""
+    for m in methods:
+        if m not in POLICY_FREE_SEARCHES:
+            raise unknown_choice("policy-free search method", m, POLICY_FREE_SEARCHES)
+    cache: dict = {} if renderer is None else {"renderer": renderer}
+    out: dict = {m: {} for m in methods}
+    for seed in seeds:
+        for e in range(episodes):
+            start = sample_start_pose(spec, task, seed=int(seed), episode=e)
+            for m in methods:
+                ctx = MethodContext(task=task, spec=spec, start_pose=start, seed=int(seed) * 1000 + e,
+                                    occupancy=occupancy, splat_dir=splat_dir, bank=bank, dino=dino,
+                                    search_budget=search_budget, render_size=render_size, cache=cache)
+                p = choose(m, ctx)
+                out[m][placement_key(seed, e)] = {"pose": [float(v) for v in p.pose[:3]],
+                                                  **{k: float(v) for k, v in p.info.items()}}
+                log(f"{task} {spec.key} seed {seed} episode {e}: {m} -> {np.round(p.pose, 3).tolist()} "
+                    f"(K {p.info['score']:.3f}, {p.info['search_seconds']:.1f} s)")
+                if on_search is not None:
+                    on_search(m, int(seed), e, *cache["last_search"])
+    return out
+
+
 def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path, splat_dir, bank, bank_frames,
                           dino, methods, seeds, episodes: int, search_budget, workers: int = 1, render_size: int = 224,
                           max_steps: int | None = None, progress: bool = True, log=print,
                           mobile_checkpoint=None, mobile_max_steps: int | None = None,
-                          renderer=None) -> list[dict]:
+                          renderer=None, placements: dict | None = None) -> list[dict]:
     """Every (seed, episode, method) episode in one rollout pool. The search methods' poses are chosen
     (``Deferred``) while the pool already rolls out the other methods' episodes. Episodes stop at
     ``max_steps`` (default: the task's horizon), mobile methods' at ``mobile_max_steps`` (default: ``max_steps``,
     else ``BC_NAV_HORIZON``). ``renderer``: the methods' view renderer in place of the splat in ``splat_dir``
-    (``score.renderers.SimRenderer``: the simulator itself, for proxies without a trained splat)."""
+    (``score.renderers.SimRenderer``: the simulator itself, for proxies without a trained splat).
+    ``placements``: poses chosen ahead (``search_placements``); a method and start pose found there is not
+    searched again."""
     starts, chosen, ep_seeds, extra = [], [], [], []
+    placements = placements or {}
     cache: dict = {} if renderer is None else {"renderer": renderer}
 
     def choice(m, start, seed, e):
@@ -64,7 +102,12 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
             start = sample_start_pose(spec, task, seed=int(seed), episode=e)
             for m in methods:
                 more = {}
-                if m in SEARCH_METHODS:
+                ahead = placements.get(m, {}).get(placement_key(seed, e))
+                if ahead is not None:
+                    chosen.append(np.asarray(ahead["pose"], float))
+                    more = {"choice_seconds": float(ahead.get("search_seconds", 0.0)),
+                            "choice_score": float(ahead.get("score", np.nan)), "chosen_ahead": True}
+                elif m in SEARCH_METHODS:
                     chosen.append(Deferred(partial(choice, m, start, seed, e)))
                 else:
                     pose, more = choice(m, start, seed, e)
@@ -110,11 +153,20 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
     spec = SceneSpec.load(lake.require("kitchen_scenes", scene, "spec.json"))
     seeds = evaluation_seeds(task, scene, profile.eval_seeds)
     horizons = step_limits(profile, task)
+    placements = None
+    if any(m in POLICY_FREE_SEARCHES for m in methods):  # chosen ahead by pose_optimisation_runs
+        placements = json.loads(lake.require("pose_optimisation_runs", f"{scene}|{task}", "placements.json").read_text())
+        keys = [placement_key(sd, e) for sd in seeds for e in range(profile.eval_episodes)]
+        missing = [m for m in methods if m in POLICY_FREE_SEARCHES and
+                   any(k not in placements.get(m, {}) for k in keys)]
+        if missing:
+            raise InputError(f"pose_optimisation_runs {scene}|{task} has no placements of {missing} for every start "
+                             "pose: rematerialise it")
     records = run_mobile_evaluation(task, spec, ckpt, OccupancyGrid.from_npz(occ_path), occ_path, splat_dir, bank, frames,
                                     dino, list(methods), seeds, profile.eval_episodes, SearchBudget.of(profile),
                                     workers=workers, render_size=profile.score_render_size, log=log,
                                     mobile_checkpoint=mobile_ckpt, max_steps=horizons["policy"],
-                                    mobile_max_steps=horizons["mobile"])
+                                    mobile_max_steps=horizons["mobile"], placements=placements)
     s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, scene))
     by_method: dict = {}
     for r in records:

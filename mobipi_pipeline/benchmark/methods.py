@@ -49,6 +49,9 @@ class Placement:
 METHODS: dict[str, Callable[[MethodContext], Placement]] = {}
 ABLATIONS = ("mobipi_no_kid", "mobipi_no_kobj", "mobipi_no_kcol", "mobipi_cls", "mobipi_policy_encoder")
 SEARCH_METHODS = ("mobipi",) + ABLATIONS   # their choice is a pose search (seconds): chosen while episodes run
+# searches that read neither the policy nor its checkpoint: ``pose_optimisation_runs`` runs them ahead of the
+# evaluation, so a new policy reuses them (``mobipi_policy_encoder`` scores with the policy's own encoder)
+POLICY_FREE_SEARCHES = tuple(m for m in SEARCH_METHODS if m != "mobipi_policy_encoder")
 MOBILE_METHODS = ("bc_with_nav",)  # the policy drives the base itself from the start pose (horizon BC_NAV_HORIZON)
 BC_NAV_HORIZON = 800
 
@@ -85,6 +88,7 @@ def _search(ctx: MethodContext, config: ScoreConfig, dino=None, bank=None) -> Pl
                         ctx.spec.targets[ctx.task], config=config, floor_rect=ctx.occupancy.floor)
     run = run_budget(scorer, ctx.spec, ctx.task, ctx.seed, ctx.search_budget, plots=False,
                      score_training_pose=False)  # the placement needs the chosen pose only
+    ctx.cache["last_search"] = (run, scorer)  # for a caller that plots or logs the search
     return Placement(np.asarray(run.result.best_pose[:3]), {"score": run.result.best_score,
                                                             "evaluations": int(len(run.result.scores)),
                                                             "search_seconds": run.result.seconds})
@@ -213,5 +217,5 @@ def profile_methods(profile) -> list[str]:
     return list(profile.methods)
 
 
-__all__ = ["METHODS", "ABLATIONS", "SEARCH_METHODS", "MOBILE_METHODS", "MethodContext", "Placement", "choose", "method_names", "profile_methods",
+__all__ = ["METHODS", "ABLATIONS", "SEARCH_METHODS", "POLICY_FREE_SEARCHES", "MOBILE_METHODS", "MethodContext", "Placement", "choose", "method_names", "profile_methods",
            "register"]

@@ -147,13 +147,19 @@ def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo
         code = float(at_train.codes[0])
         run.training_score, run.training_code = float(at_train.scores[0]), int(code) if code < 0 else 0
     if plots:
-        run.plots = {
-            "topdown": topdown_map(scorer.occ, res.poses, res.codes, run.training_pose, start, res.best_pose,
-                                   title=f"{task} in {spec.key}, seed {seed}: {len(res.scores)} evaluations"),
-            "best_so_far": best_so_far_plot(res.scores, res.poses, run.training_pose, title=f"{task} in {spec.key}"),
-            "renders": render_strip(scorer.renderer, res.poses, res.scores),
-        }
+        run.plots = search_plots(run, scorer)
     return run
+
+
+def search_plots(run: SearchRun, scorer: PoseScorer) -> dict[str, bytes]:
+    """A search's PNGs: the top-down map of every evaluated pose, the best-so-far curve and the render strip."""
+    res = run.result
+    return {
+        "topdown": topdown_map(scorer.occ, res.poses, res.codes, run.training_pose, run.start_pose, res.best_pose,
+                               title=f"{run.task} in {run.scene}, seed {run.seed}: {len(res.scores)} evaluations"),
+        "best_so_far": best_so_far_plot(res.scores, res.poses, run.training_pose, title=f"{run.task} in {run.scene}"),
+        "renders": render_strip(scorer.renderer, res.poses, res.scores),
+    }
 
 
 def random_valid_poses(scorer: PoseScorer, spec, task: str, n: int, seed: int) -> np.ndarray:

@@ -119,7 +119,7 @@ def train_splat(scan: Scan, points: dict, steps: int, seed: int = 0, backend: st
             history.append(rec)
             if on_log:
                 on_log(rec)
-            bar.set_postfix(loss=f"{float(loss):.4f}", n=len(params["means"]))
+            bar.set_postfix(loss=f"{rec['loss']:.4f}", n=len(params["means"]))
     if device == "cuda":
         torch.cuda.synchronize()
     seconds = time.perf_counter() - t0
