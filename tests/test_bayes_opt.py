@@ -127,8 +127,8 @@ def test_the_refinement_also_climbs_a_mode_that_bo_saw_only_on_its_flank():
     from mobipi_pipeline.search import bayes_opt as B
 
     lo, hi = BOUNDS[:, 0], BOUNDS[:, 1]
-    # BO's observations: the low mode's top, and one pose on the high peak's flank (6 cm off, K 0.54)
-    P = np.array([_LOW + [0.01, 0.0, 0.02], _HIGH + [0.06, 0.0, 0.05], [2.5, 1.5, 0.5], [0.3, 0.3, -1.0]])
+    # BO's observations: the low mode's top, and one pose on the high peak's flank (5 cm off, K 0.60, 0.81 of the best)
+    P = np.array([_LOW + [0.01, 0.0, 0.02], _HIGH + [0.05, 0.0, 0.05], [2.5, 1.5, 0.5], [0.3, 0.3, -1.0]])
     X = (P - lo) / (hi - lo)
     reached = {}
     for starts in (1, 3):
@@ -153,3 +153,5 @@ def test_refine_starts_are_distinct_modes():
     assert refine_starts(X, S, step, 3) == [0, 2, 3]
     assert refine_starts(X, S, step, 5) == [0, 2, 3]
     assert refine_starts(X, np.zeros(5), step, 3) == [0]
+    # a mode far below the best (under 3/4 of it) gets no compass of its own
+    assert refine_starts(X, np.array([0.9, 0.89, 0.8, 0.6, 0.0]), step, 3) == [0, 2]

@@ -28,6 +28,16 @@ def test_definitions_graph():
         keys = defs.resolve_assets_def(name).partitions_def.get_partition_keys()
         scenes = {k.keys_by_dimension["scene"] for k in keys}
         assert {f"test-{i}" for i in range(5)} <= scenes and not any(s.startswith("train-") for s in scenes), name
+        # each reads its own scene's partition of the per-scene assets, and its task's of the per-task ones
+        a = defs.resolve_assets_def(name)
+        down = a.partitions_def.subset_with_partition_keys([dg.MultiPartitionKey({"scene": "test-2", "task": "close_door"})])
+        for dep in a.asset_deps[a.key]:
+            up = defs.resolve_assets_def(dep.to_user_string()).partitions_def
+            if up is None or dep.to_user_string() == "pose_optimisation_runs":
+                continue
+            got = a.get_partition_mapping(dep).get_upstream_mapped_partitions_result_for_partitions(
+                down, a.partitions_def, up).partitions_subset.get_partition_keys()
+            assert set(got) <= {"test-2", "close_door"} and len(set(got)) == 1, (name, dep, got)
 
 
 def test_materialize_in_process(tmp_path):

@@ -19,7 +19,7 @@ from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 PROFILE = get_profile()
 
 
-@dg.asset(partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v11-{PROFILE.name}",
+@dg.asset(partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v12-{PROFILE.name}",
           deps=[pose_optimisation_runs,  # the policy-free searches' chosen poses, same partition
                 dg.AssetDep(POLICY_ASSETS[PROFILE.policy_algo], partition_mapping=BY_TASK),
                 dg.AssetDep(bc_with_nav_policy, partition_mapping=BY_TASK),

@@ -9,17 +9,17 @@ import dagster as dg
 from mobipi_pipeline.assets.feature_banks import dino_feature_banks
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
 from mobipi_pipeline.assets.metadata import md_images
-from mobipi_pipeline.assets.partitions import task_scene_partitions
+from mobipi_pipeline.assets.partitions import SCENE_OF_TASK_SCENE, task_scene_partitions
 from mobipi_pipeline.assets.scene_models import occupancy_maps, scene_splats
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 
 PROFILE = get_profile()
 BY_TASK = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="task")
-BY_SCENE = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="scene")
+BY_SCENE = SCENE_OF_TASK_SCENE
 
 
-@dg.asset(partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v9-{PROFILE.name}",
+@dg.asset(partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v10-{PROFILE.name}",
           deps=[dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
                 dg.AssetDep(scene_splats, partition_mapping=BY_SCENE),
                 dg.AssetDep(occupancy_maps, partition_mapping=BY_SCENE),

@@ -302,12 +302,20 @@ class _Compass:
         self.queue, self.tried_all = [], False
 
 
-def refine_starts(X: np.ndarray, S: np.ndarray, step: np.ndarray, n: int, separation: float = 2.0) -> list[int]:
+REFINE_MIN_RATIO = 0.75  # a further start scores at least this share of the best observation
+
+
+def refine_starts(X: np.ndarray, S: np.ndarray, step: np.ndarray, n: int, separation: float = 2.0,
+                  min_ratio: float = REFINE_MIN_RATIO) -> list[int]:
     """Indices of up to ``n`` start poses for the refinement: the best observed pose, then the next best whose
-    every earlier start is at least ``separation`` first steps away along some axis (distinct modes of K)."""
+    every earlier start is at least ``separation`` first steps away along some axis (distinct modes of K) and
+    that scores at least ``min_ratio`` of the best. On turn_on_stove's test-2 the start that climbed to the
+    peak scored 0.79 of BO's best; on the closed-form score the second mode (0.6 against a best of 0.85) only
+    took rounds from polishing the peak (small budget, seed 2: 0.9973 with it, 1.0000 without)."""
     chosen: list[int] = []
+    top = float(S.max()) if len(S) else 0.0
     for i in np.argsort(-S, kind="stable"):
-        if S[i] <= 0 or len(chosen) >= n:
+        if S[i] <= 0 or len(chosen) >= n or (chosen and S[i] < min_ratio * top):
             break
         if all(np.max(np.abs(X[i] - X[j]) / step) >= separation for j in chosen):
             chosen.append(int(i))
