@@ -54,6 +54,17 @@ def _alive(pid):
     return state != "Z"
 
 
+def _process_state(pid) -> str:
+    """pid, state, kernel wait channel of each thread, command line: what a process that did not stop was doing."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        chans = sorted({(t / "wchan").read_text() for t in Path(f"/proc/{pid}/task").iterdir()})
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()[:160]
+    except OSError:
+        return f"{pid}: gone"
+    return f"{pid} {state} {chans} {cmd}"
+
+
 def _wait_for_temp_folder(proc, lake, timeout=240):
     """Until a writer's temp folder exists (the step is mid-write) and, for the main job, its workers run."""
     tmp = lake / "smoke" / ".tmp"
@@ -170,7 +181,17 @@ def test_signals_stop_mobipi_run_and_every_worker(tmp_path, how):
     else:
         proc.send_signal(getattr(signal, how))
     t0 = time.monotonic()
-    _, err = proc.communicate(timeout=60)
+    try:
+        _, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:  # say what each process was doing, then clean up
+        report = "\n".join(_process_state(p) for p in [proc.pid, *_descendants(proc.pid), *family])
+        for p in {proc.pid, *family}:
+            try:
+                os.kill(p, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        proc.communicate(timeout=30)
+        pytest.fail(f"mobipi run did not stop within 60 s of {how}:\n{report}")
     assert time.monotonic() - t0 < 45
     deadline = time.monotonic() + 10
     while any(_alive(p) for p in family) and time.monotonic() < deadline:

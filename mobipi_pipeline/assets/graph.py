@@ -30,7 +30,6 @@ def job_name(asset: str) -> str:
 # one job per asset, so that every run of the main job, and every run launched from an asset's own job, says on
 # the Runs page what it built (Dagster names ad-hoc asset runs "__ephemeral_asset_job__")
 ASSET_JOBS = [dg.define_asset_job(job_name(a.key.to_user_string()), selection=dg.AssetSelection.assets(a),
-                                  partitions_def=a.partitions_def,
                                   description=f"Materialise {a.key.to_user_string()} (and its checks).")
               for a in ASSETS]
 
