@@ -171,8 +171,11 @@ def test_kill9_mid_materialisation_is_repaired_on_the_next_start(tmp_path):
 def test_signals_stop_mobipi_run_and_every_worker(tmp_path, how):
     env = _env(tmp_path)
     lake, home = tmp_path / "lake", tmp_path / "home"
+    # as a terminal's foreground job: SIGINT at its default (a shell's background job, e.g. a CI script run with
+    # `&`, ignores it, and the child would inherit that and ignore the Ctrl-C this test sends)
     proc = subprocess.Popen([MOBIPI, "run"], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     _wait_for_temp_folder(proc, lake)
     family = _descendants(proc.pid)
     assert len(family) >= 2  # the pool's workers (and what Dagster starts below them)
