@@ -7,7 +7,6 @@ repairs what dead processes left behind (``stale_state``): runs stuck STARTED / 
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 from mobipi_pipeline.errors import InputError, StepFailed, unknown_choice
 
