@@ -106,7 +106,6 @@ class _Materializer:
         self.tags = dict(tags or {})
         self.instance = dg.DagsterInstance.from_ref(instance_ref) if instance_ref is not None else dg.DagsterInstance.get()
         self.assets = {a.key.to_user_string(): a for a in graph.ASSETS}
-        self.checks = {next(iter(c.check_keys)).asset_key.to_user_string(): c for c in graph.ASSET_CHECKS}
         self.resources = graph.resources()
         self.job_name = graph.job_name
         self.defs = dg.Definitions(assets=graph.ASSETS, asset_checks=graph.ASSET_CHECKS, jobs=graph.ASSET_JOBS,

@@ -71,14 +71,15 @@ def benchmark_report(context: dg.AssetExecutionContext, data_lake: DataLakeResou
     with mlflow.start_run(experiment, run_name=f"benchmark {profile.name}", context=context,
                           tags={"profile": profile.name}) as parent:
         out = build_report(lake, profile)
-        mlf.log_params({**params, "tasks": ",".join(sorted({t for t, _ in out["partitions"]})),
+        tasks = sorted({t for t, _ in out["partitions"]})
+        mlf.log_params({**params, "tasks": ",".join(tasks),
                         "scenes": ",".join(sorted({s for _, s in out["partitions"]}))})
         mlf.log_metrics({f"success/{m}": v for m, v in _mean_over_tasks(out["table"]).items()})
         for name in ("report.md", "report.html", "bar_chart.png", "success_table.csv"):
             mlf.log_artifact(str(out["report_path"].parent / name))
         # one run per task (pooled over scenes), one per task x scene under it: the same metric, param and
         # artifact names in every run, so MLflow's compare view lines them up
-        for task in sorted({t for t, _ in out["partitions"]}):
+        for task in tasks:
             with mlflow.start_run(experiment, run_name=task, context=context, nested=True, tags={"task": task}):
                 mlf.log_params({**params, "task": task})
                 mlf.log_metrics(_success_metrics([r for r in out["table"] if r["task"] == task]))

@@ -60,9 +60,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
         with lake.writing("pose_optimisation_runs", context.partition_key) as tmp:
             def on_search(method, seed, episode, run, scorer):
                 if method == "mobipi":  # K at the training-relative pose: did the search reach it?
-                    at = scorer(run.training_pose[None])
-                    code = float(at.codes[0])
-                    run.training_score, run.training_code = float(at.scores[0]), int(code) if code < 0 else 0
+                    run.score_training_pose(scorer)
                 s = {"method": method, "eval_seed": seed, "eval_episode": episode, **run.summary()}
                 searches.append(s)
                 if method != "mobipi":

@@ -65,8 +65,8 @@ class MlflowTracking(dg.ConfigurableResource):
             try:
                 exp = mlflow.get_experiment_by_name(full)
                 if exp is not None:
-                    if any(exp.tags.get(k) != v for k, v in EXPERIMENT_KIND.items()):  # made before the tag
-                        for k, v in EXPERIMENT_KIND.items():
+                    for k, v in EXPERIMENT_KIND.items():
+                        if exp.tags.get(k) != v:  # an experiment made before the tag
                             mlflow.MlflowClient().set_experiment_tag(exp.experiment_id, k, v)
                     return exp.experiment_id
                 return mlflow.create_experiment(full, artifact_location=(self.artifact_root() / name).as_uri(),

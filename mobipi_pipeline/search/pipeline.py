@@ -91,6 +91,13 @@ class SearchRun:
                 "training_pose_code": self.training_code, "kobj": self.kobj,
                 "reaches_training_k": self.reaches_training_k}
 
+    def score_training_pose(self, scorer: PoseScorer) -> None:
+        """Score the training-relative pose (one more render, not counted as an evaluation) for the summary's
+        ``training_pose_score`` / ``training_pose_code`` and ``reaches_training_k``."""
+        at = scorer(self.training_pose[None])
+        code = float(at.codes[0])
+        self.training_score, self.training_code = float(at.scores[0]), int(code) if code < 0 else 0
+
     @property
     def reaches_training_k(self) -> bool | None:
         """Whether the best K found is at least K at the training-relative pose less ``REACH_TOLERANCE``; None
@@ -143,9 +150,7 @@ def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo
     run = SearchRun(task, spec.key, int(seed), start, training_base_pose(spec, task), res,
                     kobj=scorer.cfg.kobj if scorer.cfg.use_kobj else "none")
     if score_training_pose:
-        at_train = scorer(run.training_pose[None])
-        code = float(at_train.codes[0])
-        run.training_score, run.training_code = float(at_train.scores[0]), int(code) if code < 0 else 0
+        run.score_training_pose(scorer)
     if plots:
         run.plots = search_plots(run, scorer)
     return run
