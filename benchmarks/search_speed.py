@@ -147,8 +147,6 @@ def _parts(result) -> str:
 def dino_compiled(scorer, poses, sync) -> None:
     """DINO through ``torch.compile`` (``DenseDino(torch_compile=True)``) against the eager model on the same
     views: the compile's own seconds, the time per batch after it, and the largest token difference."""
-    import torch
-
     from mobipi_pipeline.features.dense import DenseDino
 
     rgb, _, _ = scorer.renderer.render_target(poses, scorer.target)

@@ -3,8 +3,7 @@ code an asset runs cannot slip past its ``code_version`` unnoticed.
 
 Dagster (and ``mobipi run``'s reuse) treat an asset as up to date while its ``code_version`` string and its
 upstream data are unchanged. A fix in a library module (say K_col's arm band in ``sim/footprint.py``) changes
-the asset's output but not that string, so a lake built before the fix keeps its stale results. Session 12
-found four such assets.
+the asset's output but not that string, so a lake built before the fix keeps its stale results.
 
 For every module in ``mobipi_pipeline/assets/`` this records its code-version expressions and a fingerprint of
 every ``mobipi_pipeline`` module it imports, directly or through other modules. A fingerprint is the module's

@@ -123,7 +123,7 @@ def load_dinov2(local_path: str | Path | None = None, device: str = "cpu"):
     if cached.exists():
         sd = torch.load(cached, map_location="cpu", weights_only=True)
     else:
-        sd = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in onnx_to_state_dict(onnx_path).items()}
+        sd = {k: torch.from_numpy(np.array(v, order="C")) for k, v in onnx_to_state_dict(onnx_path).items()}
         # through a temp name of the writer's own: two workers of one run may convert at once into one cache
         buf = io.BytesIO()
         torch.save(sd, buf)

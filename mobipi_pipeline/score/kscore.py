@@ -28,11 +28,8 @@ KOBJ_MODES = ("visible", "placement")
 @dataclass
 class ScoreConfig:
     cone_half_angle_deg: float = 37.5
-    # the pose point at least this far inside the floor rectangle. The reference keeps 0.5 m to its room's floor
-    # rectangle (walls) because it checks a 0.125 m radius only; our floor rectangle is the floor the scan saw,
-    # which ends at the counter fronts, and K_col checks the whole footprint inside it. 0.5 m from that edge
-    # excluded the training-relative pose itself in 6 of the 10 (task, test scene) pairs (0.20 m in front
-    # of the counter in test-1 and test-3): no margin beyond the footprint
+    # the pose point at least this far inside the floor rectangle: our rectangle is the floor the scan saw, which
+    # ends at the counter fronts, and K_col checks the whole footprint inside it (docs/design/score.md)
     floor_margin: float = 0.0
     # footprint tolerance on the occupancy grid: training poses leave only ~2 cm to the counter, less than a
     # grid cell, so K_col shrinks the footprint by this much (the reference checks a 0.125 m radius only)

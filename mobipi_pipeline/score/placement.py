@@ -1,16 +1,13 @@
 """K_obj by placement: is the target where the policy's training views show it?
 
-The reference's K_obj asks only that the target be in view. A pose turned 60-90 degrees away, or standing half
-a metre to the side, often still sees it, and DINO's similarity of kitchen fronts stays high there (close_door,
-test-3: K_id 0.84 at the training-relative pose, 0.79-0.82 turned +60..90 degrees). The bank's first frames
+The reference's K_obj asks only that the target be in view; a pose turned far away, or standing half a metre
+to the side, often still sees it while DINO's similarity of kitchen fronts stays high. The bank's first frames
 show the target at one place in the image, so this K_obj compares where the render's label channel puts the
 target with where it sits in the demos: per bank image, the soft intersection-over-union of the target's
 coverage of each grid cell, averaged over the base cameras that see the target in the demos; then, as K_id
 does, the mean of the top-k bank images. It is 1 for a perfect match and falls towards 0 as the view moves.
-
-Per image, not against the bank's mean mask: where the demos' fixture states differ (close_drawer's drawer
-opens by different amounts), the mean mask is a blur that no single view matches (0.37 at the training-relative
-pose in test-1, against 0.98 for the top five images).
+It compares per image, not against the bank's mean mask, which blurs where the demos' fixture states differ
+(measurements: ``docs/design/score.md``).
 """
 
 from __future__ import annotations

@@ -74,42 +74,16 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
                      acq_maxiter: int | None = None, refine_starts: int = REFINE_STARTS) -> SearchResult:
     """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from.
 
-    The GP's hyperparameters are fitted (marginal likelihood) at the first iteration and every ``refit_every``
-    iterations after it once the observations have grown by ``refit_growth`` (10 %) since the last fit (at
-    the paper's budget, 2,500 + 100 x 5, that is 3 fits instead of 20), each fit starting from the previous
-    values and using at most ``fit_points`` observations (the best eighth and a seeded random rest); in
-    between the GP is conditioned on its observations (see ``condition_points``) with the last fitted
-    hyperparameters. A fit on all 2,500 initial poses took 71 s on a 2-core CPU; the hyperparameters move
-    little between neighbouring iterations.
-    ``condition_points``: the GP is conditioned on every BO-iteration observation plus at most this many of
-    the initial design (its best eighth and a seeded random rest, chosen once); None = all. The acquisition's
-    cost grows with the square of the conditioning set. 256 (1,024 until session 15) costs a half to a third
-    of the acquisition time and landed as close or closer in three of four comparisons on a 2-core CPU
-    (``docs/results/2026-12-17_cpu_search_conditioning/``): at the small profile's budget, K(p) on sim
-    renders landed 0.4, 1.5 and 3.0 cm from the training pose against 3.3, 4.1 and 5.8 cm with all 1,000;
-    at the paper's budget a closed-form K-like score's median miss was 3.8 cm against 6.2 cm. In the fourth
-    (``search_speed.py --bo-only``'s narrow peak, 3 seeds) one seed stopped at 0.947 against 1.000.
-    The acquisition is BoTorch's qUCB (128 Sobol samples), evaluated by ``CachedQUCB`` from a once-per-iteration
-    cache of the GP's training side (same values and gradients; the BO loop at the paper's budget on a 2-core
-    CPU took 47 s with BoTorch's generic path and 27 s with the cache).
-    ``acq_maxiter``: a cap on L-BFGS-B's iterations per acquisition optimisation (None = BoTorch's 2,000). At the
-    paper's budget the uncapped runs took a median 16-38 iterations, with a tail of up to 172; a cap of 20 cut
-    the acquisition time of ``search_speed.py --bo-only`` by ~25-40 % on a 2-core CPU without a worse best
-    score (``docs/results/2026-12-18_cpu_acquisition_cap/``). It changes the proposals, so it is not the default.
-    ``gp_device``: where the GP and the acquisition run (default: CUDA when present, else the CPU).
-    ``refine``: rounds of local refinement after the BO iterations (an extension; 0 = the paper's method):
-    a compass search from the best pose so far, ``batch`` poses a round, each the incumbent moved one step
-    along one axis (6 cm, 6 cm, 6 deg at first, halved once every move of a step failed), with pattern and
-    diagonal moves after a round that gained (``_Compass``). K near the
-    training-relative pose peaks within a few centimetres and degrees (``scripts/score_landscape.py``), finer
-    than the GP resolves from a few thousand samples of the whole room.
-    ``refine_starts``: the compass starts from this many distinct modes of the observations, 2 rounds each,
-    then continues from the one that climbed highest (``_refine``). K is multimodal near the training pose: in
-    turn_on_stove's test-2 a second mode 11-18 cm / 16 deg away holds BO's best observation in about half the
-    searches, and only a start in the peak's own basin climbs it.
-    ``feasible(poses) -> bool mask``: the initial design is drawn uniformly from the poses it accepts (the cheap
-    cone and footprint checks) instead of the whole box (an extension; None = the paper's uniform design).
-    Measured on the H100 (small profile, test-4): 79-87 % of a uniform design fell outside the view cone.
+    ``n_init`` initial poses (uniform in the box, or from the poses ``feasible(poses) -> bool mask`` accepts),
+    then ``iterations`` rounds of qUCB (``kappa``, ``batch`` poses a round, BoTorch's 128-sample estimate from
+    ``CachedQUCB``), then ``refine`` rounds of local refinement (``_refine``; 0 = the paper's method).
+    The GP's hyperparameters are fitted at the first iteration and every ``refit_every`` iterations once the
+    observations grew by ``refit_growth``, warm-started, on at most ``fit_points`` observations (the best
+    eighth and a seeded random rest); in between the GP is conditioned with the last fitted values on every BO
+    observation plus ``condition_points`` of the initial design (None = all), chosen once the same way.
+    ``acq_maxiter`` caps L-BFGS-B's iterations per acquisition (None = BoTorch's 2,000). ``gp_device``: where
+    the GP and the acquisition run (default CUDA when present). ``refine_starts``: the refinement's compasses
+    start from this many distinct modes. Why each of these: ``docs/design/search.md``.
     """
     from botorch.fit import fit_gpytorch_mll
     from botorch.models import SingleTaskGP
@@ -309,9 +283,7 @@ def refine_starts(X: np.ndarray, S: np.ndarray, step: np.ndarray, n: int, separa
                   min_ratio: float = REFINE_MIN_RATIO) -> list[int]:
     """Indices of up to ``n`` start poses for the refinement: the best observed pose, then the next best whose
     every earlier start is at least ``separation`` first steps away along some axis (distinct modes of K) and
-    that scores at least ``min_ratio`` of the best. On turn_on_stove's test-2 the start that climbed to the
-    peak scored 0.79 of BO's best; on the closed-form score the second mode (0.6 against a best of 0.85) only
-    took rounds from polishing the peak (small budget, seed 2: 0.9973 with it, 1.0000 without)."""
+    that scores at least ``min_ratio`` of the best (a weaker mode only takes rounds from polishing the peak)."""
     chosen: list[int] = []
     top = float(S.max()) if len(S) else 0.0
     for i in np.argsort(-S, kind="stable"):

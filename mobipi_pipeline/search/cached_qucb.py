@@ -16,9 +16,8 @@ is computed once, and each call is a few dense tensor operations:
 which is BoTorch's definition term by term (``tests/test_cached_qucb.py`` checks the values and gradients
 against ``qUpperConfidenceBound`` on the same model and base samples). It is a BoTorch ``AcquisitionFunction``,
 so ``optimize_acqf`` drives it unchanged. For the plain RBF GP that the search fits, the gradient is written
-out (``_RBFQUCB``) instead of recorded by autograd: the paper-budget BO loop's acquisition took 2-14 % less
-time on a 2-core CPU (``docs/NOTES.md``, session 20). The gradients agree to ~1e-13, not to the last bit, and
-L-BFGS-B can amplify that: some searches propose other poses than through autograd.
+out (``_RBFQUCB``) instead of recorded by autograd (``docs/design/search.md``). The gradients agree to ~1e-13,
+not to the last bit, and L-BFGS-B can amplify that: some searches propose other poses than through autograd.
 """
 
 from __future__ import annotations

@@ -3,16 +3,16 @@ yaw (and optionally forward / left) offsets, with the benchmark's episode seeds,
 directly (no drive). It separates a placement method's misses from the policy's own narrow basin: if the
 policy fails a few degrees off the pose, a search that lands there cannot do better.
 
-    python scripts/policy_basin.py --checkpoint DIR --task close_door --scenes test-3 \
+    python benchmarks/policy_basin.py --checkpoint DIR --task close_door --scenes test-3 \
         [--yaw-deg -6 -4 -2 0 2 4 6] [--shift-cm 0] [--seeds 2] [--episodes 2] [--workers 2] --out FILE.md
 
 Seeds are the mobile evaluation's (``evaluation_seeds``: seed s, episode e -> s * 1000 + e), so each offset
 sees the same object states as the benchmark's episodes. Writes a markdown table (successes per offset and
 scene) and prints it.
 
-    python scripts/policy_basin.py --checkpoint DIR --task close_door --replay RECORDS.parquet --out FILE.md
+    python benchmarks/policy_basin.py --checkpoint DIR --task close_door --replay RECORDS.parquet --out FILE.md
 
-``--replay``: for each episode of a ``benchmark_sim.py`` run, the policy placed directly at the pose the drive
+``--replay``: for each episode of a ``cpu_proxy.py`` run, the policy placed directly at the pose the drive
 reached and at the chosen pose, with that episode's seed, beside the episode's own outcome: whether a failure
 is the drive's or the policy's at that pose.
 """
@@ -20,14 +20,12 @@ is the drive's or the policy's at that pose.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from script_inputs import scenes_or_exit  # noqa: E402
+from inputs import fail, scenes_or_exit  # noqa: E402
 
 
 def main(argv=None):
@@ -40,7 +38,7 @@ def main(argv=None):
     ap.add_argument("--checkpoint", type=Path, required=True, help="the arm policy's checkpoint folder")
     ap.add_argument("--task", required=True)
     ap.add_argument("--scenes", nargs="+", help="the scenes of the offset table (not with --replay)")
-    ap.add_argument("--replay", type=Path, help="a benchmark_sim.py records.parquet: replay its episodes' poses")
+    ap.add_argument("--replay", type=Path, help="a cpu_proxy.py records.parquet: replay its episodes' poses")
     ap.add_argument("--yaw-deg", type=float, nargs="+", default=[-6, -4, -2, 0, 2, 4, 6])
     ap.add_argument("--shift-cm", type=float, nargs="+", default=[0.0],
                     help="forward and left shifts (each one of these, both axes; 0 = yaw only)")
@@ -51,15 +49,15 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     if not (a.checkpoint / "policy.json").is_file():
-        sys.exit(f"--checkpoint: {a.checkpoint} holds no policy.json")
+        fail(f"--checkpoint: {a.checkpoint} holds no policy.json")
     for flag, v in (("--seeds", a.seeds), ("--episodes", a.episodes), ("--horizon", a.horizon),
                     ("--workers", a.workers)):
         if v < 1:
-            sys.exit(f"{flag}: must be at least 1, got {v}")
+            fail(f"{flag}: must be at least 1, got {v}")
     if a.replay is not None:
         return replay(a)
     if not a.scenes:
-        sys.exit("--scenes: name at least one scene (or give --replay)")
+        fail("--scenes: name at least one scene (or give --replay)")
     specs = scenes_or_exit(a.scenes)
     offsets = sorted({(0.0, 0.0, y) for y in a.yaw_deg}
                      | {(s, 0.0, 0.0) for s in a.shift_cm if s} | {(0.0, s, 0.0) for s in a.shift_cm if s})
@@ -100,14 +98,14 @@ def replay(a):
     from mobipi_pipeline.evaluation.rollout import evaluate
 
     if not a.replay.is_file():
-        sys.exit(f"--replay: {a.replay} is not a file")
+        fail(f"--replay: {a.replay} is not a file")
     d = pd.read_parquet(a.replay)
     need = {"scene", "seed", "success", "method", "base_x", "base_y", "base_yaw", "reached_x", "reached_y",
             "reached_yaw"}
     if not need <= set(d.columns):
-        sys.exit(f"--replay: {a.replay} lacks the columns {sorted(need - set(d.columns))}")
+        fail(f"--replay: {a.replay} lacks the columns {sorted(need - set(d.columns))}")
     if set(d["task"]) != {a.task}:
-        sys.exit(f"--replay: {a.replay} holds {sorted(set(d['task']))} episodes, not {a.task!r}")
+        fail(f"--replay: {a.replay} holds {sorted(set(d['task']))} episodes, not {a.task!r}")
     t0 = time.perf_counter()
     lines = ["| scene | method | seed | episode (drive) | placed at the reached pose | placed at the chosen pose |",
              "|---|---|---|---|---|---|"]

@@ -2,10 +2,10 @@
 check agrees with the simulator on random poses whose base box is free (so the tucked arm's band decides), and
 whether every task's training-relative pose passes K_col (as the scorer checks it, collision margin -5 cm).
 
-    MUJOCO_GL=egl .venv/bin/python scripts/kcol_agreement.py [--scenes train-0 test-0 ...] \
+    MUJOCO_GL=egl .venv/bin/python benchmarks/kcol_agreement.py [--scenes train-0 test-0 ...] \
         [--arm-z-min 1.0 1.245] [--poses 600] [--out FILE.md]
 
-Each scene is scanned as ``scripts/fidelity_sim.py`` scans it (``quick_occupancy``: 40 positions, 96^2), with the fixtures in their
+Each scene is scanned as ``benchmarks/search_fidelity.py`` scans it (``quick_occupancy``: 40 positions, 96^2), with the fixtures in their
 scanned (closed) state; the ground truth is ``KitchenTaskEnv.base_pose_collides`` at the reset arm pose.
 """
 
@@ -13,13 +13,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from script_inputs import scenes_or_exit  # noqa: E402
+from inputs import fail, scenes_or_exit  # noqa: E402
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -40,7 +38,7 @@ def main(argv=None) -> None:
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args(argv)
     if a.poses < 1:
-        sys.exit(f"--poses: must be >= 1, got {a.poses}")
+        fail(f"--poses: must be >= 1, got {a.poses}")
     margin = ScoreConfig().collision_margin
     bands = list(dict.fromkeys(a.arm_z_min))
     counts = {b: np.zeros(3, int) for b in bands}      # agree, free on the grid but colliding, flagged but free

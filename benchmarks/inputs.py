@@ -1,11 +1,16 @@
-"""Command-line inputs shared by the CPU-proxy scripts (``fidelity_sim.py``, ``kcol_agreement.py``,
-``kid_profile.py``): each is checked up front and a bad one ends the script with a message that names the
-flag and what is wrong."""
+"""Command-line inputs shared by the benchmarks that take scene keys or a feature bank: each is checked before
+any work starts, and a bad one ends the benchmark with one line naming the flag and what is wrong (exit 2)."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
+
+
+def fail(msg: str) -> None:
+    """One line on stderr, exit 2 (the project's bad-input convention)."""
+    print(msg, file=sys.stderr)
+    raise SystemExit(2)
 
 
 def scenes_or_exit(keys: list[str], flag: str = "--scenes") -> list:
@@ -16,7 +21,7 @@ def scenes_or_exit(keys: list[str], flag: str = "--scenes") -> list:
     try:
         return [load_scene(k) for k in keys]
     except InputError as e:
-        sys.exit(f"{flag}: {e}")
+        fail(f"{flag}: {e}")
 
 
 def bank_or_exit(path: Path, task: str, flag: str = "--bank"):
@@ -25,11 +30,11 @@ def bank_or_exit(path: Path, task: str, flag: str = "--bank"):
 
     path = Path(path)
     if not path.is_file():
-        sys.exit(f"{flag}: {path} is not a file")
+        fail(f"{flag}: {path} is not a file")
     try:
         bank = FeatureBank.load(path)
     except Exception as e:  # a file that is not a bank
-        sys.exit(f"{flag}: {path} is not a feature bank ({e})")
+        fail(f"{flag}: {path} is not a feature bank ({e})")
     if bank.task != task:
-        sys.exit(f"{flag}: {path} is a {bank.task!r} bank, not {task!r}")
+        fail(f"{flag}: {path} is a {bank.task!r} bank, not {task!r}")
     return bank

@@ -4,7 +4,7 @@ measured in (centimetres, degrees). Offsets are in the training pose's own frame
 left, yaw); the cone and collision checks are off (``cone_half_angle_deg`` 180, ``use_kcol`` False), so every
 grid pose is rendered and scored, with K_obj as configured.
 
-    python scripts/score_landscape.py --bank FILE.pt --task close_door --scenes test-0 test-1 \
+    python benchmarks/score_landscape.py --bank FILE.pt --task close_door --scenes test-0 test-1 \
         [--step-cm 2] [--step-deg 2] [--half 4] [--render-size 112] [--out FILE.md] [--save FILE.npz]
 
 For each scene it prints K at the training pose, the grid's maximum and where it lies, and the maximum of K
@@ -16,14 +16,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from script_inputs import bank_or_exit, scenes_or_exit  # noqa: E402
+from inputs import fail, bank_or_exit, scenes_or_exit  # noqa: E402
 
 
 def grid_offsets(half: int, step_cm: float, step_deg: float) -> np.ndarray:
@@ -83,7 +81,7 @@ def main(argv=None):
     for flag, v in (("--step-cm", a.step_cm), ("--step-deg", a.step_deg), ("--half", a.half),
                     ("--render-size", a.render_size)):
         if v <= 0:
-            sys.exit(f"{flag}: expected a number > 0, got {v}")
+            fail(f"{flag}: expected a number > 0, got {v}")
     bank = bank_or_exit(a.bank, a.task)
     specs = scenes_or_exit(a.scenes)
     cfg = dataclasses.replace(ScoreConfig(), cone_half_angle_deg=180.0, use_kcol=False)
