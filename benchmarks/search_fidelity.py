@@ -5,7 +5,8 @@ does it land? Two modes:
   MuJoCo renders of the base cameras in the splat's place, the BO search under a profile's budget (default
   ``small``), and random valid poses; then the table.
 - ``--summarize DIR``: the same table from search records already written, by the lake's
-  ``pose_optimisation_runs/<scene>/<task>/runs.json`` or a device run's ``search_test-*/search.json``.
+  ``pose_optimisation_runs/<scene>/<task>/runs.json``, a device run's ``search_test-*/search.json``, or an
+  earlier run's ``<out>.fidelity.json`` (written beside ``--out``).
 
 The table gives, per task, the median distance of the chosen pose to the training-relative pose beside the
 random valid poses', and the share of searches whose best K reaches K(training pose) - 0.01 (issue 30's bar:
@@ -36,7 +37,7 @@ REACH_TARGET = 0.9  # issue 30: at least 90 % of searches reach K(training pose)
 
 def load_runs(root: Path) -> dict[str, list[dict]]:
     by_task: dict[str, dict[tuple, dict]] = defaultdict(dict)
-    for f in sorted(root.glob("search_test-*/search.json")):
+    for f in [*sorted(root.glob("search_test-*/search.json")), *sorted(root.glob("*.fidelity.json"))]:
         for r in json.loads(f.read_text()):
             by_task[r["task"]].setdefault((r["scene"], r["seed"]), r)
     for f in sorted(root.glob("**/pose_optimisation_runs/*/*/runs.json")):
@@ -185,6 +186,11 @@ def main(argv=None):
                   flush=True)
         env.close()
     _write(table({a.task: rows}), a.out)
+    if a.out:  # the per-search records beside the table, which --summarize reads back
+        from mobipi_pipeline.io.data_lake import atomic_write_bytes
+
+        atomic_write_bytes(a.out.with_name(a.out.stem + ".fidelity.json"),
+                           json.dumps(rows, indent=1, default=float).encode())
     return 0
 
 
@@ -193,8 +199,8 @@ def summarize(folder: Path, out: Path | None) -> int:
         fail(f"--summarize: {folder} is not a folder")
     by_task = load_runs(folder)
     if not by_task:
-        fail(f"--summarize: no search records under {folder} (pose_optimisation_runs/<scene>/<task>/runs.json "
-             "or search_test-*/search.json)")
+        fail(f"--summarize: no search records under {folder} (pose_optimisation_runs/<scene>/<task>/runs.json, "
+             "search_test-*/search.json or *.fidelity.json)")
     _write(table(by_task), out)
     return 0
 
