@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from inputs import fail, scenes_or_exit  # noqa: E402
+from inputs import fail, scenes_or_exit
 
 
 def main(argv=None):
@@ -130,10 +130,9 @@ def replay(a):
 
 
 def write_md(path: Path, md: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(md)
-    tmp.replace(path)
+    from mobipi_pipeline.io.data_lake import atomic_write_bytes
+
+    atomic_write_bytes(path, md.encode())
     print(md)
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from inputs import fail, bank_or_exit, scenes_or_exit  # noqa: E402
+from inputs import fail, bank_or_exit, scenes_or_exit
 
 
 def grid_offsets(half: int, step_cm: float, step_deg: float) -> np.ndarray:

@@ -34,7 +34,6 @@ from inputs import bank_or_exit, fail, scenes_or_exit
 REACH_TARGET = 0.9  # issue 30: at least 90 % of searches reach K(training pose) - 0.01
 
 
-
 def load_runs(root: Path) -> dict[str, list[dict]]:
     by_task: dict[str, dict[tuple, dict]] = defaultdict(dict)
     for f in [*sorted(root.glob("search_test-*/search.json")), *sorted(root.glob("*.fidelity.json"))]:
@@ -89,9 +88,11 @@ def reaches(r: dict) -> bool | None:
     written before it existed; None where the training-relative pose was not scored or fails a check."""
     if "reaches_training_k" in r:
         return r["reaches_training_k"]
+    from mobipi_pipeline.search.pipeline import REACH_TOLERANCE
+
     if r.get("training_pose_score") is None or r.get("training_pose_code"):
         return None
-    return r["best_score"] >= r["training_pose_score"] - _reach_tolerance()
+    return r["best_score"] >= r["training_pose_score"] - REACH_TOLERANCE
 
 
 def _yes_no(v: bool | None) -> str:
@@ -103,13 +104,6 @@ def _train_k(r: dict) -> str:
     if r.get("training_pose_score") is None:
         return "—"
     return f"{r['training_pose_score']:.3f}" if not r.get("training_pose_code") else f"code {r['training_pose_code']}"
-
-
-
-def _reach_tolerance() -> float:
-    from mobipi_pipeline.search.pipeline import REACH_TOLERANCE
-
-    return REACH_TOLERANCE
 
 
 def main(argv=None):
@@ -185,12 +179,7 @@ def main(argv=None):
                   f"K {s['training_pose_score']}, code {s['training_pose_code']}; {time.perf_counter() - t:.0f} s",
                   flush=True)
         env.close()
-    _write(table({a.task: rows}), a.out)
-    if a.out:  # the per-search records beside the table, which --summarize reads back
-        from mobipi_pipeline.io.data_lake import atomic_write_bytes
-
-        atomic_write_bytes(a.out.with_name(a.out.stem + ".fidelity.json"),
-                           json.dumps(rows, indent=1, default=float).encode())
+    _write(table({a.task: rows}), a.out, rows)
     return 0
 
 
@@ -205,12 +194,17 @@ def summarize(folder: Path, out: Path | None) -> int:
     return 0
 
 
-def _write(md: str, out: Path | None) -> None:
+def _write(md: str, out: Path | None, rows: list[dict] | None = None) -> None:
+    """Print the table; with ``out``, write it there, and ``rows`` (the per-search records, which --summarize
+    reads back) beside it as ``<out stem>.fidelity.json``."""
     print(md)
     if out:
         from mobipi_pipeline.io.data_lake import atomic_write_bytes
 
         atomic_write_bytes(out, md.encode())
+        if rows is not None:
+            atomic_write_bytes(out.with_name(out.stem + ".fidelity.json"),
+                               json.dumps(rows, indent=1, default=float).encode())
 
 
 if __name__ == "__main__":
