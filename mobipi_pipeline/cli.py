@@ -100,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     from mobipi_pipeline.cli_search import add_search_parsers
 
     add_search_parsers(sub, _Parser)
+    from mobipi_pipeline.cli_stack import add_stack_parser
+
+    add_stack_parser(sub, _Parser)
 
     oc = sub.add_parser("occupancy", help="2-D occupancy grid from a scan folder")
     oc.add_argument("--scan", required=True)
@@ -306,6 +309,12 @@ def _cmd_search(args) -> int:
     return cmd_search(args)
 
 
+def _cmd_stack(args) -> int:
+    from mobipi_pipeline.cli_stack import cmd_stack
+
+    return cmd_stack(args)
+
+
 def _cmd_dagster(args) -> int:
     from mobipi_pipeline import cli_dagster
 
@@ -347,7 +356,8 @@ def main(argv: list[str] | None = None) -> int:
         commands = {"scenes": _cmd_scenes, "scene": _cmd_scene, "demos": _cmd_demos, "scan": _cmd_scan,
                     "splat": _cmd_splat, "occupancy": _cmd_occupancy, "policy": _cmd_policy,
                     "bank": _cmd_bank, "search": _cmd_search,
-                    "run": _cmd_dagster, "materialize": _cmd_dagster, "home": _cmd_dagster}
+                    "run": _cmd_dagster, "materialize": _cmd_dagster, "home": _cmd_dagster,
+                    "stack": _cmd_stack}
         if args.command not in commands:
             ap.print_help()
             return 2

@@ -15,6 +15,7 @@ import os
 import time
 from dataclasses import dataclass
 
+from mobipi_pipeline.cluster.executor import executor_name
 from mobipi_pipeline.errors import InputError, StepFailed
 from mobipi_pipeline.io.data_lake import atomic_write_bytes
 from mobipi_pipeline.process_control import OWNER_TAG, owner
@@ -110,6 +111,14 @@ class _Materializer:
         self.job_name = graph.job_name
         self.defs = dg.Definitions(assets=graph.ASSETS, asset_checks=graph.ASSET_CHECKS, jobs=graph.ASSET_JOBS,
                                    resources=self.resources)
+        self.remote = executor_name() != "default"
+
+    @staticmethod
+    def _reconstructable(job: str):
+        """The job as the workers load it: by name from the code location's module."""
+        from dagster._core.definitions.reconstruct import ReconstructableRepository
+
+        return ReconstructableRepository.for_module("mobipi_pipeline.definitions", "defs").get_reconstructable_job(job)
 
     def code_version(self, asset: str) -> str:
         a = self.assets[asset]
@@ -125,13 +134,20 @@ class _Materializer:
             key = dg.MultiPartitionKey({"scene": scene, "task": task})
         # the asset's own job (its checks included): the run is named by what it builds
         job = self.defs.resolve_job_def(self.job_name(asset))
-        res = job.execute_in_process(partition_key=key, instance=self.instance,
-                                     tags={"mobipi/profile": self.profile.name, "mobipi/main_job": "1", **self.tags,
-                                           OWNER_TAG: owner()},
-                                     # a step's failure reaches the console as one line of the main job's (its
-                                     # cause); Dagster's ERROR blocks with stack traces stay in the run's log
-                                     run_config={"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}},
-                                     raise_on_error=False)
+        tags = {"mobipi/profile": self.profile.name, "mobipi/main_job": "1", **self.tags, OWNER_TAG: owner()}
+        # a step's failure reaches the console as one line of the main job's (its cause); Dagster's ERROR blocks
+        # with stack traces stay in the run's log
+        run_config = {"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}}
+        if self.remote:  # the job's own executor (dagster-celery) sends the step to a worker
+            from mobipi_pipeline.cluster.executor import job_queues
+            from mobipi_pipeline.cluster.preflight import require_workers
+
+            require_workers(os.environ["MOBIPI_CELERY_BROKER"], job_queues(job))
+            res = dg.execute_job(self._reconstructable(self.job_name(asset)), self.instance, run_config=run_config,
+                                 tags={**tags, **(job.get_tags_for_partition_key(str(key), None) if key else {})})
+        else:
+            res = job.execute_in_process(partition_key=key, instance=self.instance, tags=tags,
+                                         run_config=run_config, raise_on_error=False)
         error = ""
         if not res.success:
             failures = [e for e in res.all_events if e.is_step_failure]
@@ -169,14 +185,22 @@ def _worker_step(asset: str, partition: str | None) -> tuple[bool, str, str]:
 
 
 def default_jobs() -> int:
-    """Steps run at once: ``$MOBIPI_JOBS``, else 2 where there are at least 2 cores. The CPU stages scale
-    poorly over threads (a tiny policy trains only ~1.1x faster on 2 threads than on 1), so two steps at one
-    thread each beat one step at two."""
+    """Steps run at once: ``$MOBIPI_JOBS``; else, with the Celery executor, one per worker of the stack; else 2
+    where there are at least 2 cores. The CPU stages scale poorly over threads (a tiny policy trains only ~1.1x
+    faster on 2 threads than on 1), so two steps at one thread each beat one step at two."""
     env = os.environ.get("MOBIPI_JOBS")
     if env:
         if not env.isdigit() or int(env) < 1:
             raise InputError(f"MOBIPI_JOBS={env!r}: expected a positive integer")
         return int(env)
+    if executor_name() == "celery":  # the runs only wait on the stack's workers: one in flight per worker
+        from mobipi_pipeline.cluster.stack import Stack
+
+        try:
+            cfg = Stack().load()
+            return max(1, cfg.workers + cfg.gpu_workers)
+        except InputError:
+            return 4
     return 2 if (os.cpu_count() or 1) >= 2 else 1
 
 

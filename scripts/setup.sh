@@ -5,10 +5,16 @@
 # compiles the modules it imports on first use instead (measured: ~1 s for the main libraries).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-# Debian's chromium for the browser tests (tests/test_browser.py): Playwright drives it and never downloads one
-if ! command -v chromium >/dev/null 2>&1; then
+# Debian packages: chromium for the browser tests (tests/test_browser.py: Playwright drives it and never
+# downloads one); postgresql and redis-server for the distributed stack (`mobipi stack up`, tests/test_stack.py)
+missing=""
+command -v chromium >/dev/null 2>&1 || missing="$missing chromium"
+ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || missing="$missing postgresql"
+command -v redis-server >/dev/null 2>&1 || missing="$missing redis-server"
+if [ -n "$missing" ]; then
   SUDO=""; [ "$(id -u)" = 0 ] || SUDO="sudo"
-  apt_install() { $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null; }
+  # shellcheck disable=SC2086
+  apt_install() { $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -q $missing >/dev/null; }
   apt_install || { $SUDO apt-get update -q >/dev/null && apt_install; }
 fi
 PY="${PYTHON:-python3.11}"

@@ -14,6 +14,7 @@ from mobipi_pipeline.assets.nav_demos import mimicgen_nav_demos
 from mobipi_pipeline.assets.policies import bc_with_nav_policy, bet_policy, diffusion_policy, manipulation_performance
 from mobipi_pipeline.assets.pose_search import pose_optimisation_runs
 from mobipi_pipeline.assets.scene_models import occupancy_maps, scene_scans, scene_splats
+from mobipi_pipeline.cluster.executor import job_executor
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 
 ASSETS = [kitchen_scenes, mimicgen_demos, scene_scans, occupancy_maps, scene_splats, dino_feature_banks, bet_policy,
@@ -29,8 +30,10 @@ def job_name(asset: str) -> str:
 
 # one job per asset, so that every run of the main job, and every run launched from an asset's own job, says on
 # the Runs page what it built (Dagster names ad-hoc asset runs "__ephemeral_asset_job__")
+# (executed by dagster-celery's workers where $MOBIPI_EXECUTOR is celery: cluster/executor.py)
 ASSET_JOBS = [dg.define_asset_job(job_name(a.key.to_user_string()), selection=dg.AssetSelection.assets(a),
-                                  description=f"Materialise {a.key.to_user_string()} (and its checks).")
+                                  description=f"Materialise {a.key.to_user_string()} (and its checks).",
+                                  executor_def=job_executor())
               for a in ASSETS]
 
 

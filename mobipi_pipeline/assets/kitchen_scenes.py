@@ -10,11 +10,12 @@ from mobipi_pipeline.assets.partitions import scene_partitions
 from mobipi_pipeline.resources.data_lake import DataLakeResource
 from mobipi_pipeline.scene_registry import load_scene
 from mobipi_pipeline.sim.scene_artifacts import CHECK_CAMERA, write_scene
+from mobipi_pipeline.assets.step_kinds import step_tags
 
 ASSET = "kitchen_scenes"
 
 
-@dg.asset(partitions_def=scene_partitions, code_version="kitchen-v2", group_name="simulation",
+@dg.asset(op_tags=step_tags("cpu"), partitions_def=scene_partitions, code_version="kitchen-v2", group_name="simulation",
           description="Procedural kitchen: scene spec JSON, MJCF, top-down image and a robot view per task.")
 def kitchen_scenes(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
     key = context.partition_key
@@ -37,7 +38,7 @@ def kitchen_scenes(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
     })
 
 
-@dg.asset_check(asset=kitchen_scenes, partitions_def=scene_partitions, blocking=True,
+@dg.asset_check(op_tags=step_tags("cpu"), asset=kitchen_scenes, partitions_def=scene_partitions, blocking=True,
                 description="Every task's training pose is collision-free and its target is visible from the right camera.")
 def kitchen_scene_training_poses(context: dg.AssetCheckExecutionContext, data_lake: DataLakeResource) -> dg.AssetCheckResult:
     key = context.partition_key

@@ -15,6 +15,7 @@ from mobipi_pipeline.profiles import ALL_TASKS, get_profile
 from mobipi_pipeline.resources.data_lake import DataLakeResource
 from mobipi_pipeline.sim.layout import TRAIN_SCENES
 from mobipi_pipeline.sim.scene_spec import SceneSpec
+from mobipi_pipeline.assets.step_kinds import step_tags
 
 ASSET = "mimicgen_demos"
 PROFILE = get_profile()
@@ -80,14 +81,14 @@ def materialize_demos(context, data_lake: DataLakeResource, asset: str, num: int
     })
 
 
-@dg.asset(partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-v3-{PROFILE.name}",
+@dg.asset(op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-v3-{PROFILE.name}",
           deps=[dg.AssetDep(kitchen_scenes, partition_mapping=TRAIN_SCENE_MAPPING)],
           description="MimicGen-style demos (robomimic HDF5) of one task in the profile's training scenes.")
 def mimicgen_demos(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
     return materialize_demos(context, data_lake, ASSET, get_profile(data_lake.profile).demos_per_task)
 
 
-@dg.asset_check(asset=mimicgen_demos, partitions_def=task_partitions,
+@dg.asset_check(op_tags=step_tags("cpu"), asset=mimicgen_demos, partitions_def=task_partitions,
                 description="Replays a sample of recorded actions from the recorded initial states: success again.")
 def mimicgen_demos_replay(context: dg.AssetCheckExecutionContext, data_lake: DataLakeResource) -> dg.AssetCheckResult:
     from mobipi_pipeline.demos.dataset import DemoDataset

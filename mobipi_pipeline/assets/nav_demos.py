@@ -10,12 +10,13 @@ from mobipi_pipeline.assets.partitions import task_partitions
 from mobipi_pipeline.assets.scene_models import occupancy_maps
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources.data_lake import DataLakeResource
+from mobipi_pipeline.assets.step_kinds import step_tags
 
 ASSET = "mimicgen_nav_demos"
 PROFILE = get_profile()
 
 
-@dg.asset(partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-nav-v4-{PROFILE.name}",
+@dg.asset(op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-nav-v4-{PROFILE.name}",
           deps=[dg.AssetDep(kitchen_scenes, partition_mapping=TRAIN_SCENE_MAPPING),
                 dg.AssetDep(occupancy_maps, partition_mapping=TRAIN_SCENE_MAPPING)],
           description="Mobile demos (navigation from a seeded start pose + manipulation, 10-D actions) for bc_with_nav.")

@@ -16,6 +16,7 @@ from mobipi_pipeline.seeds import partition_seed
 from mobipi_pipeline.profiles import ALL_TASKS, get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 from mobipi_pipeline.sim.layout import TEST_SCENES, TRAIN_SCENES
+from mobipi_pipeline.assets.step_kinds import step_tags
 
 PROFILE = get_profile()
 ALL_SCENE_MAPPING = dg.StaticPartitionMapping({s: list(ALL_TASKS) for s in (*TRAIN_SCENES, *TEST_SCENES)})
@@ -44,7 +45,7 @@ def _policy_asset(algo: str, name: str | None = None, demos=mimicgen_demos, desc
     description = description or (f"{'Behavior Transformer' if algo == 'bet' else 'Diffusion Policy'} trained on the "
                                   "task's demos from the fixed training pose (self-describing checkpoint folder).")
 
-    @dg.asset(name=name, partitions_def=task_partitions, deps=[demos], group_name="policies",
+    @dg.asset(op_tags=step_tags("gpu"), name=name, partitions_def=task_partitions, deps=[demos], group_name="policies",
               code_version=f"{algo}-v3-{PROFILE.name}", description=description)
     def _asset(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
         import dataclasses
@@ -97,7 +98,7 @@ bc_with_nav_policy = _policy_asset(
     "start pose + manipulation), 10-D actions (arm + base), run from the start pose with horizon 800.")
 
 
-@dg.asset(partitions_def=task_partitions, group_name="policies", code_version=f"performance-v4-{PROFILE.name}",
+@dg.asset(op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="policies", code_version=f"performance-v4-{PROFILE.name}",
           deps=[POLICY_ASSETS[PROFILE.policy_algo], dg.AssetDep(kitchen_scenes, partition_mapping=ALL_SCENE_MAPPING)],
           description="The profile's policy at its training pose, under N(0, sigma^2) base-pose noise (phi fit) "
                       "and at the training-relative pose of the test scenes; per-episode records as parquet.")

@@ -11,6 +11,7 @@ from mobipi_pipeline.seeds import partition_seed
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 from mobipi_pipeline.sim.scene_spec import SceneSpec
+from mobipi_pipeline.assets.step_kinds import step_tags
 
 PROFILE = get_profile()
 
@@ -19,7 +20,7 @@ def _scan_dir(lake, key: str):
     return lake.require("scene_scans", key, "transforms.json").parent
 
 
-@dg.asset(partitions_def=scene_partitions, deps=[kitchen_scenes], group_name="scene_models",
+@dg.asset(op_tags=step_tags("cpu"), partitions_def=scene_partitions, deps=[kitchen_scenes], group_name="scene_models",
           code_version=f"scan-v1-{PROFILE.name}",
           description="Seeded RGB-D + label scan (reference pattern, robot invisible), nerfstudio format + point cloud.")
 def scene_scans(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
@@ -43,7 +44,7 @@ def scene_scans(context: dg.AssetExecutionContext, data_lake: DataLakeResource) 
                                           "points": manifest["points"], "views_strip": md_images({"first views": strip}, 640)})
 
 
-@dg.asset(partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
+@dg.asset(op_tags=step_tags("cpu"), partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
           code_version="occupancy-v2", description="2-D occupancy grid (0.05-1.0 m obstacles + arm band) from the scan.")
 def occupancy_maps(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
     from mobipi_pipeline.scans.nerfstudio_format import read_scan
@@ -60,7 +61,7 @@ def occupancy_maps(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
                                           "occupancy_map": md_images({"occupancy (north up)": png}, 320)})
 
 
-@dg.asset(partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
+@dg.asset(op_tags=step_tags("gpu"), partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
           code_version=f"splat-v2-{PROFILE.name}",
           description="Labelled 3D Gaussian splat (gsplat on CUDA, the torch rasteriser elsewhere), held-out quality.")
 def scene_splats(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:

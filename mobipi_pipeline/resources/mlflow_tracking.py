@@ -1,4 +1,5 @@
-"""MLflow tracking resource: an embedded sqlite store under the data lake by default, any URI by config.
+"""MLflow tracking resource: an embedded sqlite store under the data lake by default; a tracking server (any URI)
+by config or ``$MOBIPI_MLFLOW_URI``.
 
 Every run it opens is tagged with the Dagster run id, the asset key and the partition key, so MLflow runs and
 Dagster materialisations point at each other. sqlite allows one writer at a time: ``start_run`` retries on
@@ -29,14 +30,14 @@ UI_WORKFLOW = "workflowType=machine_learning"
 
 
 class MlflowTracking(dg.ConfigurableResource):
-    tracking_uri: Optional[str] = None     # default: sqlite:///<data lake>/mlflow/mlflow.db
+    tracking_uri: Optional[str] = None     # default: $MOBIPI_MLFLOW_URI (a stack's server), else sqlite:///<lake>/mlflow/mlflow.db
     data_lake_root: Optional[str] = None
     experiment_prefix: str = "mobipi"
     ui_url: Optional[str] = None           # where the MLflow UI is served (links in Dagster's metadata)
 
     def resolved_uri(self) -> str:
-        if self.tracking_uri:
-            return self.tracking_uri
+        if self.tracking_uri or os.environ.get("MOBIPI_MLFLOW_URI"):
+            return self.tracking_uri or os.environ["MOBIPI_MLFLOW_URI"]
         root = DataLake(self.data_lake_root).root / "mlflow"
         root.mkdir(parents=True, exist_ok=True)
         return f"sqlite:///{root / 'mlflow.db'}"

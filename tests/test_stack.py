@@ -1,0 +1,181 @@
+"""The distributed stack with its real servers (`mobipi stack up`): PostgreSQL, Redis, an MLflow server and two
+Celery workers on loopback, started by the test. Steps sent through dagster-celery give the same artifacts as
+the embedded default; a worker killed mid-step hands its step to the other; concurrent runs on PostgreSQL all
+succeed; a queue without workers and a broker that does not answer are one-line errors."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mobipi_pipeline.cluster.services import free_port, pid_alive, read_pid
+
+MOBIPI = str(Path(sys.executable).with_name("mobipi"))
+pytestmark = pytest.mark.slow
+
+
+def _base_env(tmp: Path) -> dict:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MOBIPI_", "DAGSTER_"))}
+    env.update(MUJOCO_GL="egl", OMP_NUM_THREADS="1", MOBIPI_PROFILE="smoke", MOBIPI_CACHE=str(tmp / "cache"))
+    return env
+
+
+def _stack_env(state: Path, tmp: Path) -> dict:
+    out = subprocess.run([MOBIPI, "stack", "env", "--state", str(state)], env=_base_env(tmp), capture_output=True,
+                         text=True, check=True).stdout
+    env = _base_env(tmp)
+    for line in out.splitlines():
+        k, v = line[len("export "):].split("=", 1)
+        env[k] = v.strip("'")
+    return env
+
+
+def _tree_hashes(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    from mobipi_pipeline.cluster.stack import Stack
+
+    tmp = tmp_path_factory.mktemp("stack")
+    state, lake = tmp / "state", tmp / "lake"
+    lake.mkdir()
+    ports = [free_port() for _ in range(3)]
+    pids = []
+    try:
+        up = subprocess.run([MOBIPI, "stack", "up", "--state", str(state), "--workers", "2", "--lake", str(lake),
+                             "--pg-port", str(ports[0]), "--redis-port", str(ports[1]),
+                             "--mlflow-port", str(ports[2])], env=_base_env(tmp), capture_output=True, text=True,
+                            timeout=600)
+        assert up.returncode == 0, up.stdout + up.stderr
+        pids = [read_pid(p) for p in (state / "workers").glob("worker-*.pid")]
+        pids += [read_pid(state / "redis" / "redis.pid"), read_pid(state / "mlflow" / "mlflow.pid"),
+                 read_pid(Stack(state).postgres_root / "data" / "postmaster.pid")]
+        assert len(pids) == 5 and all(pids), pids
+        yield {"state": state, "lake": lake, "tmp": tmp, "env": _stack_env(state, tmp)}
+    finally:  # servers and workers go, whatever happened above
+        down = subprocess.run([MOBIPI, "stack", "down", "--state", str(state), "--purge"], env=_base_env(tmp),
+                              capture_output=True, text=True, timeout=300)
+    assert down.returncode == 0, down.stderr
+    time.sleep(0.5)
+    assert not [p for p in pids if p and pid_alive(p)], "stack down left processes running"
+    assert not Stack(state).postgres_root.exists() and not state.exists(), "--purge left the stack's data"
+
+
+def _materialize(env: dict, partition: str, asset: str = "kitchen_scenes", **kw) -> subprocess.Popen:
+    return subprocess.Popen([MOBIPI, "materialize", asset, "--partition", partition], env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+
+
+def _runs(env: dict) -> list:
+    code = ("import dagster as dg, json; i = dg.DagsterInstance.get(); print(json.dumps([[r.run_id, r.job_name, "
+            "r.status.value, r.tags.get('dagster/partition')] for r in i.get_runs()]))")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    import json
+
+    return json.loads(out.splitlines()[-1])
+
+
+def test_concurrent_runs_on_postgres_through_two_workers_match_the_embedded_default(stack):
+    env = stack["env"]
+    parts = ["train-0", "train-1", "train-2", "train-3"]
+    procs = [_materialize(env, p) for p in parts]
+    outs = [p.communicate(timeout=900) for p in procs]
+    for p, (out, err) in zip(procs, outs):
+        assert p.returncode == 0, err
+        assert "materialised" in out and not err.strip(), err  # the console: the project's line, no warnings
+    runs = {r[3]: r for r in _runs(env) if r[1] == "materialize_kitchen_scenes"}
+    assert all(runs[p][2] == "SUCCESS" for p in parts), runs
+    workers = set()
+    for log in (stack["state"] / "workers").glob("worker-*.log"):
+        if "succeeded" in log.read_text():
+            workers.add(log.name)
+    assert len(workers) == 2, "both workers should have executed steps"
+
+    # the embedded default (sqlite home, in-process) on another lake: the same bytes
+    emb = _base_env(stack["tmp"])
+    emb.update(DAGSTER_HOME=str(stack["tmp"] / "embedded_home"), MOBIPI_DATA_LAKE=str(stack["tmp"] / "embedded_lake"))
+    for p in parts[:2]:
+        r = subprocess.run([MOBIPI, "materialize", "kitchen_scenes", "--partition", p], env=emb,
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+        a = _tree_hashes(stack["tmp"] / "embedded_lake" / "smoke" / "kitchen_scenes" / p)
+        b = _tree_hashes(stack["lake"] / "smoke" / "kitchen_scenes" / p)
+        assert a and a == b
+
+
+def test_worker_killed_mid_step_hands_the_step_to_the_other_worker(stack):
+    env, logs = stack["env"], sorted((stack["state"] / "workers").glob("worker-*.log"))
+    seen = {log: log.read_text().count("received") for log in logs}
+    proc = _materialize(env, "test-0")
+    victim = None
+    deadline = time.monotonic() + 300
+    while victim is None and time.monotonic() < deadline:
+        for log in logs:
+            if log.read_text().count("received") > seen[log]:
+                victim = log
+        time.sleep(0.2)
+    assert victim is not None, "no worker received the step"
+    main = read_pid(victim.with_suffix(".pid"))
+    time.sleep(2.0)  # inside the step (it takes ~15 s)
+    children = subprocess.run(["pgrep", "-P", str(main)], capture_output=True, text=True).stdout.split()
+    assert len(children) == 1, children
+    os.kill(int(children[0]), signal.SIGKILL)
+    out, err = proc.communicate(timeout=900)
+    assert proc.returncode == 0, err
+    run = next(r for r in _runs(env) if r[3] == "test-0")
+    assert run[2] == "SUCCESS"
+    assert "WorkerLostError" in victim.read_text()
+    part = stack["lake"] / "smoke" / "kitchen_scenes" / "test-0"
+    assert (part / "manifest.json").is_file() and (part / "scene.xml").is_file()
+    tmp = stack["lake"] / "smoke" / ".tmp"
+    assert not tmp.exists() or not any(tmp.iterdir()), "a temp folder was left behind"
+
+
+def test_mlflow_server_keeps_runs_in_postgres(stack):
+    import psycopg2
+
+    from mobipi_pipeline.cluster.stack import Stack
+    from mobipi_pipeline.resources import MlflowTracking
+
+    st = Stack(stack["state"])
+    cfg = st.load()
+    tracking = MlflowTracking(tracking_uri=stack["env"]["MOBIPI_MLFLOW_URI"], data_lake_root=str(stack["lake"]))
+    with tracking.start_run("stack-check", "one") as run:
+        import mlflow
+
+        mlflow.log_metric("x", 1.5)
+    con = psycopg2.connect(st.postgres(cfg).dsn("mlflow"))
+    try:
+        with con.cursor() as cur:
+            cur.execute("SELECT value FROM metrics WHERE run_uuid = %s AND key = 'x'", (run.info.run_id,))
+            assert cur.fetchone() == (1.5,)
+    finally:
+        con.close()
+
+
+def test_a_queue_without_workers_is_a_one_line_error(stack):
+    env = {**stack["env"], "MOBIPI_GPU_QUEUE": "1"}  # GPU steps to the gpu queue: this stack has no GPU worker
+    proc = _materialize(env, "close_door", asset="dino_feature_banks")
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 2
+    assert err.strip().count("\n") == 0 and "no Celery worker listens on queue gpu-smoke" in err, err
+
+
+def test_a_broker_that_does_not_answer_is_a_one_line_error(tmp_path):
+    env = _base_env(tmp_path)
+    env.update(MOBIPI_EXECUTOR="celery", MOBIPI_CELERY_BROKER=f"redis://127.0.0.1:{free_port()}/0",
+               DAGSTER_HOME=str(tmp_path / "home"), MOBIPI_DATA_LAKE=str(tmp_path / "lake"))
+    proc = _materialize(env, "train-0")
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 2
+    assert err.strip().count("\n") == 0 and "the Celery broker redis://127.0.0.1:" in err and "does not answer" in err, err
