@@ -1,15 +1,24 @@
-"""The Celery app the workers run (``celery -A mobipi_pipeline.cluster.celery_app worker``): dagster-celery's
-step task on the broker and result store that ``$MOBIPI_CELERY_BROKER`` / ``$MOBIPI_CELERY_BACKEND`` name.
+"""The Celery app the workers run (``celery -A mobipi_pipeline.cluster.celery_app worker``), on the broker and
+result store that ``$MOBIPI_CELERY_BROKER`` / ``$MOBIPI_CELERY_BACKEND`` name.
 
-Each queue a worker listens on is declared with the routing key dagster-celery publishes to, so the broker
-routes a step of queue ``cpu-smoke`` to the workers of that queue."""
+Its one task takes dagster-celery's ``execute_plan`` messages and runs the step in a fresh process through
+Dagster's own step entry point (``dagster api execute_step``, as Dagster's multiprocess executor does), returning
+the step's events. A fresh process, not Celery's pool child: steps run process pools of their own (demos,
+rollouts), which Python refuses to a daemonic pool child, and a step's memory and threads end with it. The step
+process dies with the pool child (PR_SET_PDEATHSIG), so a worker killed mid-step leaves no orphan, and the step's
+message, acknowledged late, goes back to the queue for another worker.
+
+Each queue is declared with the routing key dagster-celery publishes to (``<queue>.execute_plan``)."""
 
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
+import sys
 
+from dagster_celery.config import TASK_EXECUTE_PLAN_NAME
 from dagster_celery.make_app import make_app
-from dagster_celery.tasks import create_task
 from kombu import Exchange, Queue
 
 from mobipi_pipeline.cluster.queues import CELERY_SETTINGS, routing_key
@@ -25,4 +34,74 @@ app = make_app({"broker": _broker, "backend": os.environ.get("MOBIPI_CELERY_BACK
 app.conf.update(CELERY_SETTINGS)
 _queues = [q for q in os.environ.get("MOBIPI_CELERY_QUEUES", "").split(",") if q]
 app.conf.task_queues = [Queue(q, Exchange(q, type="direct"), routing_key=routing_key(q)) for q in _queues]
-execute_plan = create_task(app)
+EVENT_PREFIX = '{"__class__": "DagsterEvent"'
+
+
+def _die_with_parent() -> None:
+    import ctypes
+
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+class StepProcessFailed(RuntimeError):
+    pass
+
+
+@app.task(bind=True, name=TASK_EXECUTE_PLAN_NAME)
+def execute_plan(self, execute_step_args_packed, executable_dict):
+    from dagster._grpc.types import ExecuteStepArgs
+    from dagster._serdes import unpack_value
+
+    args = unpack_value(execute_step_args_packed, as_type=ExecuteStepArgs)
+    env = dict(os.environ)
+    for item in args.get_command_env():
+        env[item["name"]] = item["value"]
+    # this machine's interpreter (the run's may live elsewhere on another machine); output to files, read at the end
+    import tempfile
+
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "dagster", "api", "execute_step"], env=env,
+                                stdin=subprocess.DEVNULL, stdout=out, stderr=err, text=True,
+                                preexec_fn=_die_with_parent)
+        stopped = _wait_or_stop(proc, args)
+        out.seek(0)
+        err.seek(0)
+        events = [ln.rstrip("\n") for ln in out if ln.startswith(EVENT_PREFIX)]
+        err_tail = ([ln for ln in err.read().splitlines() if ln.strip()] or ["(no output)"])[-1]
+    if stopped:
+        raise StepProcessFailed(f"step {', '.join(args.step_keys_to_execute or [])} stopped on "
+                                f"{self.request.hostname}: its run ended")
+    if proc.returncode != 0 and not events:
+        raise StepProcessFailed(f"step process of {', '.join(args.step_keys_to_execute or [])} exited "
+                                f"{proc.returncode} on {self.request.hostname}: {err_tail[:300]}")
+    return events
+
+
+def _wait_or_stop(proc, args, poll_s: float = 5.0) -> bool:
+    """Wait for the step process; end it (SIGTERM, then SIGKILL) if its Dagster run finishes meanwhile, or the
+    run's owner (the process that launched it, on this host) is gone: the run was stopped, and dagster-celery's
+    revoke does not reach a step already running. True if ended."""
+    from dagster import DagsterInstance
+
+    from mobipi_pipeline.process_control import OWNER_TAG, owner_alive
+
+    instance = None
+    while True:
+        try:
+            proc.wait(poll_s)
+            return False
+        except subprocess.TimeoutExpired:
+            pass
+        try:
+            instance = instance or DagsterInstance.from_ref(args.instance_ref)
+            run = instance.get_run_by_id(args.run_id)
+        except Exception:  # the instance unreachable for a moment: keep the step going
+            continue
+        if run is None or run.is_finished or not owner_alive(run.tags.get(OWNER_TAG, "")):
+            proc.terminate()
+            try:
+                proc.wait(20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            return True
