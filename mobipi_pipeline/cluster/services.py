@@ -219,9 +219,25 @@ class Postgres:
                                           "stop"]), capture_output=True, text=True)
 
 
+class _Detached:
+    """A process started by :func:`spawn`, found again by its pid file (``self.pidfile``); a server also answers
+    on ``self.host:self.port``."""
+
+    pidfile: Path
+
+    def running(self) -> bool:
+        port = getattr(self, "port", None)
+        return read_pid(self.pidfile) is not None and (port is None or port_open(self.host, port))
+
+    def stop(self, timeout_s: float = 20.0) -> None:
+        pid = read_pid(self.pidfile)
+        if pid is not None:
+            stop_pid(pid, timeout_s)
+
+
 # --------------------------------------------------------------------------------------------------- Redis
 
-class Redis:
+class Redis(_Detached):
     """A Redis server for Celery's broker and results, in-memory (no snapshots), password-protected."""
 
     def __init__(self, root: Path, host: str, port: int, password: str):
@@ -230,9 +246,6 @@ class Redis:
 
     def url(self, db: int) -> str:
         return f"redis://:{self.password}@{self.host}:{self.port}/{db}"
-
-    def running(self) -> bool:
-        return read_pid(self.pidfile) is not None and port_open(self.host, self.port)
 
     def start(self, timeout_s: float = 30.0) -> None:
         if self.running():
@@ -251,15 +264,10 @@ class Redis:
         proc = spawn([exe, str(conf)], self.log, self.pidfile)
         wait_port("Redis", self.host, self.port, timeout_s, self.log, proc)
 
-    def stop(self) -> None:
-        pid = read_pid(self.pidfile)
-        if pid is not None:
-            stop_pid(pid)
-
 
 # -------------------------------------------------------------------------------------------------- MLflow
 
-class MlflowServer:
+class MlflowServer(_Detached):
     """``mlflow server`` on a PostgreSQL backend store; artifacts go to ``artifacts`` (a path every worker
     shares), which the server also serves."""
 
@@ -271,9 +279,6 @@ class MlflowServer:
     @property
     def url(self) -> str:
         return f"http://{self.host}:{self.port}"
-
-    def running(self) -> bool:
-        return read_pid(self.pidfile) is not None and port_open(self.host, self.port)
 
     def start(self, timeout_s: float = 120.0) -> None:
         if self.running():
@@ -289,24 +294,16 @@ class MlflowServer:
                       "--port", str(self.port), "--workers", "2"], self.log, self.pidfile, env=env)
         wait_port("MLflow server", self.host, self.port, timeout_s, self.log, proc)
 
-    def stop(self) -> None:
-        pid = read_pid(self.pidfile)
-        if pid is not None:
-            stop_pid(pid)
-
 
 # ------------------------------------------------------------------------------------------ Celery workers
 
-class CeleryWorker:
+class CeleryWorker(_Detached):
     """One Celery worker serving ``queues``: one task at a time, each in a fresh child process (a step's torch
     threads and memory end with it). Its environment names the broker, the Dagster home and the data lake."""
 
     def __init__(self, root: Path, name: str, queues: list[str], env: dict):
         self.root, self.name, self.queues, self.env = Path(root), name, list(queues), dict(env)
         self.log, self.pidfile = self.root / f"worker-{name}.log", self.root / f"worker-{name}.pid"
-
-    def running(self) -> bool:
-        return read_pid(self.pidfile) is not None
 
     def start(self) -> None:
         if self.running():
@@ -318,7 +315,3 @@ class CeleryWorker:
                "--max-tasks-per-child", "1", "--prefetch-multiplier", "1", "--without-gossip", "--without-mingle"],
               self.log, self.pidfile, env={**os.environ, **self.env})
 
-    def stop(self, timeout_s: float = 30.0) -> None:
-        pid = read_pid(self.pidfile)
-        if pid is not None:
-            stop_pid(pid, timeout_s)

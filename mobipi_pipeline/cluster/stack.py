@@ -187,7 +187,7 @@ class Stack:
             return
         cfg = self.load()
         for w in self.workers_on_disk():
-            w.stop()
+            w.stop(timeout_s=30.0)
         self.mlflow(cfg).stop()
         self.redis(cfg).stop()
         self.postgres(cfg).stop()
