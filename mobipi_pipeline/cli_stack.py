@@ -56,7 +56,7 @@ def cmd_stack(args) -> int:
             cfg = None if args.workers_only else StackConfig(
                 host=args.host, pg_port=args.pg_port, redis_port=args.redis_port, mlflow_port=args.mlflow_port,
                 workers=args.workers, gpu_workers=args.gpu_workers, profile=profile.name,
-                lake=str(DataLake(args.lake).root) if args.lake else str(DataLake().root))
+                lake=str(DataLake(args.lake).root))
             cfg = stack.up(cfg, workers_only=args.workers_only)
             print(f"stack up in {stack.state}; point commands at it with: eval \"$(mobipi stack env"
                   + (f" --state {shlex.quote(str(stack.state))}" if args.state else "") + ')"')

@@ -119,6 +119,10 @@ class Stack:
     def up(self, cfg: StackConfig | None = None, workers_only: bool = False, log=print) -> StackConfig:
         if workers_only:
             cfg = self.load()
+        lake = Path(cfg.lake)  # checked before anything starts
+        if not lake.is_dir() or not os.access(lake, os.W_OK):
+            raise ServiceError(f"data lake {lake}: not a writable folder on this machine (workers must share it)")
+        if workers_only:
             for name, port in (("PostgreSQL", cfg.pg_port), ("Redis", cfg.redis_port), ("MLflow server", cfg.mlflow_port)):
                 if not port_open(cfg.host, port, timeout=3.0):
                     raise ServiceError(f"{name} of the stack in {self.state} does not answer on {cfg.host}:{port}: "
@@ -136,9 +140,6 @@ class Stack:
             self._write_dagster_home(pg)
             log(f"MLflow server on {self.mlflow(cfg).url} (backend PostgreSQL, artifacts under {cfg.lake})")
             self.mlflow(cfg).start()
-        lake = Path(cfg.lake)
-        if not lake.is_dir() or not os.access(lake, os.W_OK):
-            raise ServiceError(f"data lake {lake}: not a writable folder on this machine (workers must share it)")
         ws = self.workers(cfg)
         for w in ws:
             w.start()
@@ -148,19 +149,17 @@ class Stack:
         return cfg
 
     def _write_dagster_home(self, pg: Postgres) -> None:
-        import subprocess
-        import sys
+        from mobipi_pipeline.resources.store_init import prepare_dagster_home
 
         home = self.dagster_home
         home.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(home / "dagster.yaml", DAGSTER_YAML.format(url=pg.url("dagster")).encode())
         (home / "dagster.yaml").chmod(0o600)
-        # create the instance's schema once, before any worker or run opens it
-        out = subprocess.run([sys.executable, "-c", "import dagster as dg; dg.DagsterInstance.get().get_runs(limit=1)"],
-                             env={**os.environ, "DAGSTER_HOME": str(home)}, capture_output=True, text=True)
-        if out.returncode != 0:
-            raise ServiceError(f"the Dagster instance on PostgreSQL ({home}) did not open: "
-                               f"{(out.stderr.strip().splitlines() or ['?'])[-1][:200]}")
+        try:  # creates the instance's schema once, before any worker or run opens it
+            prepare_dagster_home(home)
+        except Exception as e:  # dagster-postgres / SQLAlchemy raise their own errors
+            last = (str(e).strip().splitlines() or [""])[-1][:200]
+            raise ServiceError(f"the Dagster instance on PostgreSQL ({home}) did not open: {type(e).__name__}: {last}") from None
 
     def _wait_workers(self, workers: list[CeleryWorker], timeout_s: float = 60.0) -> None:
         """Each worker is alive and has written its 'ready' line, or a ServiceError naming it and its log."""
