@@ -15,7 +15,14 @@ def add_dagster_parsers(sub, parser_class) -> None:
     rn = sub.add_parser("run", help="the main job: materialise every asset of a profile through Dagster")
     rn.add_argument("--profile", dest="run_profile", default=None, help="smoke (default), small or paper")
     rn.add_argument("--jobs", type=int, default=None,
-                    help="steps run at once (default: $MOBIPI_JOBS, else 2 on a machine with 2 or more cores)")
+                    help="CPU steps run at once (default: $MOBIPI_JOBS, else a quarter of the cores, at least 2)")
+    rn.add_argument("--gpu-slots", type=int, default=None,
+                    help="GPU steps at once, beside the CPU steps: the limit of Dagster's concurrency pool 'gpu' "
+                         "(default: $MOBIPI_GPU_SLOTS, else the instance's limit, else 4 per GPU; none without CUDA)")
+    rn.add_argument("--tasks", nargs="+", default=None, help="only these tasks of the profile (default: all)")
+    rn.add_argument("--scenes", nargs="+", default=None,
+                    help="only these test scenes of the profile (default: all); the report covers every "
+                         "evaluation in the lake, so split runs add up to one report")
     m = sub.add_parser("materialize", help="materialise one asset partition through Dagster (with its check)")
     m.add_argument("asset", help="asset key, e.g. kitchen_scenes")
     m.add_argument("--partition", default=None, help="partition key: a scene (train-0), a task, or scene|task")
@@ -50,9 +57,11 @@ def cmd_run(args) -> int:
     from mobipi_pipeline.resources import MlflowTracking
 
     print(f"mobipi run: profile {profile.name} ({profile.description}); Dagster instance {home}")
-    out = run_profile(profile.name, jobs=args.jobs)
+    out = run_profile(profile.name, jobs=args.jobs, gpu_slots=args.gpu_slots, tasks=_split(args.tasks),
+                      scenes=_split(args.scenes))
+    lanes = f"{out['jobs']} CPU steps" + (f" + {out['gpu_slots']} GPU steps" if out["gpu_slots"] else "")
     print(f"done in {out['seconds']:.0f} s: {out['materialised']} materialised, {out['up_to_date']} up to date "
-          f"({out['jobs']} at a time)")
+          f"({lanes} at a time)")
     print(f"report: {out['report']}")
     print(f"report page: {out['report_html'].as_uri()}  (one self-contained HTML file: tables, chart, maps)")
     print(f"Dagster UI:  DAGSTER_HOME={home} dagster dev -h 127.0.0.1 -p 3000  (then http://127.0.0.1:3000)")
@@ -60,6 +69,11 @@ def cmd_run(args) -> int:
     print(f"MLflow UI:   mlflow ui --backend-store-uri {tracking.resolved_uri()} -h 127.0.0.1 -p 5000  "
           f"(then {tracking.experiment_url(f'benchmark-{profile.name}')})")
     return 0
+
+
+def _split(values):
+    """``--tasks a b`` and ``--tasks a,b`` alike."""
+    return None if values is None else [v for x in values for v in x.split(",") if v]
 
 
 def cmd_materialize(args) -> int:

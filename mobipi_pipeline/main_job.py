@@ -29,16 +29,28 @@ class Step:
     upstream: tuple[tuple[str, str | None], ...]
 
 
-def plan(profile) -> list[Step]:
+def _subset(kind: str, chosen, valid) -> list[str]:
+    if not chosen:
+        return list(valid)
+    bad = [c for c in chosen if c not in valid]
+    if bad:
+        raise InputError(f"--{kind} {bad[0]!r}: not a {kind[:-1]} of this profile; valid: {', '.join(valid)}")
+    return [v for v in valid if v in chosen]
+
+
+def plan(profile, tasks=None, scenes=None) -> list[Step]:
     """Every step of ``profile``'s graph in dependency order; the mobile demos and BC w/ Nav only where the
-    profile's benchmark runs a mobile method. An unknown method is an InputError before anything runs."""
+    profile's benchmark runs a mobile method. ``tasks`` / ``scenes`` (test scenes) keep a part of it: every
+    kitchen is still built (the policy's performance sweep reads them all), and the report covers every
+    evaluation in the lake. An unknown method, task or scene is an InputError before anything runs."""
     from mobipi_pipeline.benchmark.methods import MOBILE_METHODS, profile_methods
 
     mobile = any(m in MOBILE_METHODS for m in profile_methods(profile))
-    scenes = list(dict.fromkeys([*profile.train_scenes, *profile.test_scenes]))
-    tasks, tests = list(profile.tasks), list(profile.test_scenes)
+    scenes_all = list(dict.fromkeys([*profile.train_scenes, *profile.test_scenes]))
+    tasks, tests = _subset("tasks", tasks, profile.tasks), _subset("scenes", scenes, profile.test_scenes)
+    scenes = [s for s in scenes_all if s in profile.train_scenes or s in tests]
     algo = f"{profile.policy_algo}_policy"
-    steps = [Step("kitchen_scenes", s, ()) for s in scenes]
+    steps = [Step("kitchen_scenes", s, ()) for s in scenes_all]
     steps += [Step("mimicgen_demos", t, tuple(("kitchen_scenes", s) for s in profile.train_scenes)) for t in tasks]
     for s in scenes:  # test scenes need scans, occupancy and splats; training layouts occupancy for mobile demos
         if s not in tests and not mobile:
@@ -49,7 +61,7 @@ def plan(profile) -> list[Step]:
     for t in tasks:
         steps += [Step("dino_feature_banks", t, (("mimicgen_demos", t),)),
                   *(Step(f"{a}_policy", t, (("mimicgen_demos", t),)) for a in profile.policy_algos),
-                  Step("manipulation_performance", t, ((algo, t), *(("kitchen_scenes", s) for s in scenes)))]
+                  Step("manipulation_performance", t, ((algo, t), *(("kitchen_scenes", s) for s in scenes_all)))]
         if mobile:
             steps += [Step("mimicgen_nav_demos", t, tuple(x for s in profile.train_scenes
                                                           for x in (("kitchen_scenes", s), ("occupancy_maps", s)))),
@@ -120,6 +132,12 @@ class _Materializer:
 
         return ReconstructableRepository.for_module("mobipi_pipeline.definitions", "defs").get_reconstructable_job(job)
 
+    def step_kind(self, asset: str) -> str:
+        """``gpu`` for the steps of the GPU pool (policies, splats, banks, searches), else ``cpu``."""
+        from mobipi_pipeline.assets.step_kinds import KIND_TAG
+
+        return self.assets[asset].op.tags.get(KIND_TAG, "cpu")
+
     def code_version(self, asset: str) -> str:
         a = self.assets[asset]
         return a.code_versions_by_key[a.key] or ""
@@ -185,9 +203,10 @@ def _worker_step(asset: str, partition: str | None) -> tuple[bool, str, str]:
 
 
 def default_jobs() -> int:
-    """Steps run at once: ``$MOBIPI_JOBS``; else, with the Celery executor, one per worker of the stack; else 2
-    where there are at least 2 cores. The CPU stages scale poorly over threads (a tiny policy trains only ~1.1x
-    faster on 2 threads than on 1), so two steps at one thread each beat one step at two."""
+    """CPU steps run at once: ``$MOBIPI_JOBS``; else, with the Celery executor, one per worker of the stack; else
+    a quarter of the cores, at least 2 where there are at least 2 (a simulation step runs its own pool of
+    episode workers, so more would oversubscribe the cores). The CPU stages scale poorly over threads (a tiny
+    policy trains only ~1.1x faster on 2 threads than on 1), so two steps at one thread each beat one at two."""
     env = os.environ.get("MOBIPI_JOBS")
     if env:
         if not env.isdigit() or int(env) < 1:
@@ -201,7 +220,42 @@ def default_jobs() -> int:
             return max(1, cfg.workers + cfg.gpu_workers)
         except InputError:
             return 4
-    return 2 if (os.cpu_count() or 1) >= 2 else 1
+    cores = os.cpu_count() or 1
+    return max(2, cores // 4) if cores >= 2 else 1
+
+
+def gpu_lane(instance, requested: int | None = None) -> int:
+    """GPU steps the main job keeps in flight beside its ``jobs`` CPU steps; 0: no lane of their own (GPU steps
+    take CPU slots, as on a machine without a GPU, where they run the CPU paths).
+
+    The bound itself is Dagster's: the limit of the instance's concurrency pool ``gpu``, which every run's
+    executor honours (a ``mobipi materialize`` or a launch from the UI beside this job too). ``requested``
+    (``--gpu-slots``, else ``$MOBIPI_GPU_SLOTS``) sets that limit; otherwise a limit already set on the instance
+    (the UI's Concurrency page, ``dagster instance concurrency set gpu N``) stays, and a machine with CUDA gets 4
+    slots per GPU: the small profile's splat trainings and searches are launch-bound and share a GPU well."""
+    from mobipi_pipeline.assets.step_kinds import GPU_POOL
+
+    env = os.environ.get("MOBIPI_GPU_SLOTS")
+    if requested is None and env:
+        if not env.isdigit():
+            raise InputError(f"MOBIPI_GPU_SLOTS={env!r}: expected a non-negative integer")
+        requested = int(env)
+    if requested is not None and requested < 0:
+        raise InputError(f"--gpu-slots {requested}: expected 0 or more")
+    storage = instance.event_log_storage
+    if requested is None:
+        import torch
+
+        gpus = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if gpus == 0:
+            return 0
+        held = {p.name: p.limit for p in storage.get_pool_limits()}.get(GPU_POOL)
+        if held:
+            return int(held)
+        requested = 4 * gpus
+    if requested > 0:
+        storage.set_concurrency_slots(GPU_POOL, requested)
+    return requested
 
 
 def stop_pool(pool, running, grace_s: float = 20.0) -> None:
@@ -221,9 +275,15 @@ def stop_pool(pool, running, grace_s: float = 20.0) -> None:
             proc.join(5)
 
 
-def run_profile(profile_name: str | None = None, printer=print, jobs: int | None = None) -> dict:
-    """Every step of the profile's plan, as soon as its upstream steps are done, ``jobs`` at a time (default
-    ``default_jobs()``; 1 runs them one after another in this process)."""
+def run_profile(profile_name: str | None = None, printer=print, jobs: int | None = None,
+                gpu_slots: int | None = None, tasks=None, scenes=None) -> dict:
+    """Every step of the profile's plan (or of its ``tasks`` x test ``scenes``), as soon as its upstream steps
+    are done: ``jobs`` CPU steps at a time (default ``default_jobs()``; 1, on a machine without a GPU lane, runs
+    them one after another in this process) and, beside them, the GPU lane's steps (``gpu_lane``).
+
+    Dagster runs one job per run and has no cross-run order short of an asset backfill, which needs the
+    dagster-daemon and a run launcher (a fresh code-server process per run); so the order, the skip of what is
+    up to date (the ledger) and the two lanes are this scheduler's, and the GPU bound is Dagster's pool."""
     import concurrent.futures as cf
     from concurrent.futures.process import BrokenProcessPool
     import multiprocessing as mp
@@ -235,9 +295,16 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
     if jobs < 1:
         raise InputError(f"--jobs {jobs}: expected at least 1")
     local = _Materializer(profile)
+    steps = plan(profile, tasks, scenes)
+    gpu = 0 if local.remote else gpu_lane(local.instance, gpu_slots)  # (on the stack, queues route GPU steps)
+    lanes = {"cpu": jobs, "gpu": gpu}
+    if gpu:
+        from mobipi_pipeline.assets.step_kinds import GPU_POOL
+
+        printer(f"GPU steps: {gpu} at once beside {jobs} CPU steps (Dagster concurrency pool '{GPU_POOL}'; "
+                "--gpu-slots or the UI's Concurrency page changes it)")
     lake = DataLakeResource(profile=profile.name).lake()
     ledger = Ledger(lake.root / ".main_job")
-    steps = plan(profile)
     index = {(s.asset, s.partition): i for i, s in enumerate(steps, 1)}
     t0 = time.perf_counter()
     done = skipped = 0
@@ -245,10 +312,13 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
     pending = list(steps)
     running: dict = {}   # future -> (step, inputs, started)
     pool = None
-    if jobs > 1:
-        threads = max(1, (os.cpu_count() or 1) // jobs)
-        pool = cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+    if jobs + gpu > 1:
+        threads = max(1, (os.cpu_count() or 1) // (jobs + gpu))
+        pool = cf.ProcessPoolExecutor(jobs + gpu, mp_context=mp.get_context("spawn"), initializer=_worker_init,
                                       initargs=(profile, local.instance.get_ref(), threads))
+
+    def lane(step):  # GPU steps take the GPU lane where there is one
+        return "gpu" if gpu and local.step_kind(step.asset) == "gpu" else "cpu"
 
     def label(step):
         return f"[{index[(step.asset, step.partition)]:3d}/{len(steps)}] {step.asset}" + (
@@ -267,12 +337,14 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
         printer(f"{label(step)}: materialised in {time.perf_counter() - started:.0f} s (run {run_id[:8]}); "
                 f"{time.perf_counter() - t0:.0f} s elapsed")
 
-    def next_ready():  # the first pending step whose upstream steps (those in the plan) are finished
-        return next((s for s in pending if all(u in finished or u not in index for u in s.upstream)), None)
+    def next_ready():  # the first pending step whose upstream steps (those in the plan) are done and whose lane has room
+        busy = [lane(s) for s, _, _ in running.values()]
+        return next((s for s in pending if all(u in finished or u not in index for u in s.upstream)
+                     and busy.count(lane(s)) < lanes[lane(s)]), None)
 
     try:
         while pending or running:
-            while len(running) < jobs and (step := next_ready()) is not None:  # start (or skip) what is ready
+            while (step := next_ready()) is not None:  # start (or skip) what is ready
                 pending.remove(step)
                 inputs = expected_inputs(step, local.code_version(step.asset), ledger)
                 entry = ledger.get(step.asset, step.partition)
@@ -308,4 +380,4 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
     report = lake.path("benchmark_report") / "report.md"
     return {"materialised": done, "up_to_date": skipped, "seconds": time.perf_counter() - t0, "report": report,
             "report_html": report.with_suffix(".html"),
-            "lake": lake.root, "jobs": jobs}
+            "lake": lake.root, "jobs": jobs, "gpu_slots": gpu}

@@ -129,7 +129,7 @@ def test_main_job_second_run_materialises_nothing(tmp_path, monkeypatch):
     # the two scenes and one scan: real steps (one with an upstream) without the slow tail of demos and policies
     sub = [s for s in full if s.asset == "kitchen_scenes" or (s.asset, s.partition) == ("scene_scans", "test-0")]
     assert [s.asset for s in sub] == ["kitchen_scenes", "kitchen_scenes", "scene_scans"]
-    monkeypatch.setattr(main_job, "plan", lambda p: sub)
+    monkeypatch.setattr(main_job, "plan", lambda p, *a: sub)
     with dg.instance_for_test() as instance:
         monkeypatch.setattr(dg.DagsterInstance, "get", staticmethod(lambda: instance))
         # two steps at a time in worker processes (the two scenes at once), then one at a time in this process
@@ -146,10 +146,10 @@ def test_main_job_second_run_materialises_nothing(tmp_path, monkeypatch):
 
         shutil.rmtree(tmp_path / "lake" / "jobtest" / "kitchen_scenes" / "test-0")
         # a step that fails (its scene is gone) stops the job with the step and the reason, in a worker or here
-        monkeypatch.setattr(main_job, "plan", lambda p: [main_job.Step("scene_scans", "test-0", ())])
+        monkeypatch.setattr(main_job, "plan", lambda p, *a: [main_job.Step("scene_scans", "test-0", ())])
         for jobs in (2, 1):
             with pytest.raises(RuntimeError, match=r"scene_scans test-0 failed \(run .*kitchen_scenes"):
                 main_job.run_profile("jobtest", printer=lambda *_: None, jobs=jobs)
-        monkeypatch.setattr(main_job, "plan", lambda p: sub)
+        monkeypatch.setattr(main_job, "plan", lambda p, *a: sub)
         third = main_job.run_profile("jobtest", printer=lambda *_: None, jobs=1)
         assert third["materialised"] == 2 and third["up_to_date"] == 1

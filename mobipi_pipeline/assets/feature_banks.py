@@ -8,12 +8,12 @@ from mobipi_pipeline.assets.partitions import task_partitions
 from mobipi_pipeline.seeds import partition_seed
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource
-from mobipi_pipeline.assets.step_kinds import step_tags
+from mobipi_pipeline.assets.step_kinds import GPU_POOL, step_tags
 
 PCA_DIM = 128
 
 
-@dg.asset(op_tags=step_tags("gpu"), partitions_def=task_partitions, deps=[mimicgen_demos], group_name="score", code_version="bank-v3",
+@dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=task_partitions, deps=[mimicgen_demos], group_name="score", code_version="bank-v3",
           description="Centred, PCA-reduced dense DINOv2 descriptors (and CLS vectors) of every demo's first frame, "
                       "and the target's coverage of a 16 x 16 grid of each (re-rendered from the demo's state).")
 def dino_feature_banks(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:

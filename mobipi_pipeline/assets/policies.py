@@ -16,7 +16,7 @@ from mobipi_pipeline.seeds import partition_seed
 from mobipi_pipeline.profiles import ALL_TASKS, get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 from mobipi_pipeline.sim.layout import TEST_SCENES, TRAIN_SCENES
-from mobipi_pipeline.assets.step_kinds import step_tags
+from mobipi_pipeline.assets.step_kinds import GPU_POOL, step_tags
 
 PROFILE = get_profile()
 ALL_SCENE_MAPPING = dg.StaticPartitionMapping({s: list(ALL_TASKS) for s in (*TRAIN_SCENES, *TEST_SCENES)})
@@ -45,7 +45,7 @@ def _policy_asset(algo: str, name: str | None = None, demos=mimicgen_demos, desc
     description = description or (f"{'Behavior Transformer' if algo == 'bet' else 'Diffusion Policy'} trained on the "
                                   "task's demos from the fixed training pose (self-describing checkpoint folder).")
 
-    @dg.asset(op_tags=step_tags("gpu"), name=name, partitions_def=task_partitions, deps=[demos], group_name="policies",
+    @dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, name=name, partitions_def=task_partitions, deps=[demos], group_name="policies",
               code_version=f"{algo}-v3-{PROFILE.name}", description=description)
     def _asset(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
         import dataclasses

@@ -13,14 +13,14 @@ from mobipi_pipeline.assets.partitions import SCENE_OF_TASK_SCENE, task_scene_pa
 from mobipi_pipeline.assets.scene_models import occupancy_maps, scene_splats
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
-from mobipi_pipeline.assets.step_kinds import step_tags
+from mobipi_pipeline.assets.step_kinds import GPU_POOL, step_tags
 
 PROFILE = get_profile()
 BY_TASK = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="task")
 BY_SCENE = SCENE_OF_TASK_SCENE
 
 
-@dg.asset(op_tags=step_tags("gpu"), partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v10-{PROFILE.name}",
+@dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v10-{PROFILE.name}",
           deps=[dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
                 dg.AssetDep(scene_splats, partition_mapping=BY_SCENE),
                 dg.AssetDep(occupancy_maps, partition_mapping=BY_SCENE),

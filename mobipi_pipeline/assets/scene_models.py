@@ -11,7 +11,7 @@ from mobipi_pipeline.seeds import partition_seed
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 from mobipi_pipeline.sim.scene_spec import SceneSpec
-from mobipi_pipeline.assets.step_kinds import step_tags
+from mobipi_pipeline.assets.step_kinds import GPU_POOL, step_tags
 
 PROFILE = get_profile()
 
@@ -61,7 +61,7 @@ def occupancy_maps(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
                                           "occupancy_map": md_images({"occupancy (north up)": png}, 320)})
 
 
-@dg.asset(op_tags=step_tags("gpu"), partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
+@dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
           code_version=f"splat-v2-{PROFILE.name}",
           description="Labelled 3D Gaussian splat (gsplat on CUDA, the torch rasteriser elsewhere), held-out quality.")
 def scene_splats(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:

@@ -3,7 +3,11 @@ queue dagster-celery routes the step to (``dagster-celery/queue``; read only by 
 
 GPU steps go to the profile's ``gpu`` queue only where the stack has GPU workers (``$MOBIPI_GPU_QUEUE=1``,
 which ``mobipi stack up --gpu-workers N`` sets); otherwise every step goes to the ``cpu`` queue, whose workers
-run the CPU paths (the torch rasteriser, the CPU GP)."""
+run the CPU paths (the torch rasteriser, the CPU GP).
+
+GPU steps also belong to Dagster's concurrency pool ``gpu`` (``GPU_POOL``). The pool has no limit until one is set
+on the instance (``mobipi run`` sets one on a machine with a GPU; the UI's Concurrency page shows and changes it);
+with a limit, the executor of every run on the instance starts a GPU step only when a slot is free."""
 
 from __future__ import annotations
 
@@ -14,6 +18,7 @@ from mobipi_pipeline.profiles import get_profile
 
 QUEUE_TAG = "dagster-celery/queue"
 KIND_TAG = "mobipi/step_kind"
+GPU_POOL = "gpu"
 
 
 def gpu_queue_enabled() -> bool:

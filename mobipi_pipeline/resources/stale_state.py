@@ -1,7 +1,7 @@
 """Repairs what a process killed mid-work (kill -9, a crash, a lost machine) leaves behind, on the next start.
 
 - Dagster runs left STARTING / STARTED / CANCELING whose owner process (the ``mobipi/owner`` tag) has ended
-  are reported failed, with a message that names the process.
+  are reported failed, with a message that names the process, and the concurrency-pool slots they held freed.
 - MLflow runs left RUNNING whose owner (the ``mobipi.owner`` tag) has ended are terminated as FAILED.
 - Temp folders under ``<lake>/<profile>/.tmp`` whose owner (in the folder's name) has ended are removed;
   unnamed ones from older versions once they are older than the host's boot or a day.
@@ -33,6 +33,8 @@ def sweep_dagster_runs(instance) -> list[str]:
         if who and not owner_alive(who):
             instance.report_run_failed(run, f"mobipi: the process that ran this run ({who}) is gone; marked failed "
                                             "on the next start")
+            if instance.event_log_storage.supports_global_concurrency_limits:  # its GPU-pool slots, else held forever
+                instance.event_log_storage.free_concurrency_slots_for_run(run.run_id)
             swept.append(run.run_id)
     return swept
 
