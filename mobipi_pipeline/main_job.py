@@ -179,7 +179,7 @@ class _Materializer:
 _WORKER: _Materializer | None = None
 
 
-def _worker_init(profile, instance_ref, threads: int) -> None:
+def _worker_init(profile, instance_ref, threads: int, cpu_jobs: int) -> None:
     global _WORKER
     from mobipi_pipeline import profiles
 
@@ -188,6 +188,10 @@ def _worker_init(profile, instance_ref, threads: int) -> None:
     os.setpgid(0, 0)  # a group of its own: a terminal's Ctrl-C reaches the main process only, which stops us
     follow_parent()
     profiles.PROFILES.setdefault(profile.name, profile)  # a profile registered at run time (tests) travels along
+    from mobipi_pipeline.parallel import STEP_CORES_ENV
+
+    # a CPU step's episode pool: twice its share of the cores (the steps are seldom all in their pool phase at once)
+    os.environ.setdefault(STEP_CORES_ENV, str(max(1, 2 * (os.cpu_count() or 1) // cpu_jobs)))
     import torch
 
     torch.set_num_threads(threads)
@@ -315,7 +319,7 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
     if jobs + gpu > 1:
         threads = max(1, (os.cpu_count() or 1) // (jobs + gpu))
         pool = cf.ProcessPoolExecutor(jobs + gpu, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                                      initargs=(profile, local.instance.get_ref(), threads))
+                                      initargs=(profile, local.instance.get_ref(), threads, jobs))
 
     def lane(step):  # GPU steps take the GPU lane where there is one
         return "gpu" if gpu and local.step_kind(step.asset) == "gpu" else "cpu"

@@ -15,3 +15,14 @@ def worker_init() -> None:
     import torch
 
     torch.set_num_threads(1)
+
+
+STEP_CORES_ENV = "MOBIPI_STEP_CORES"
+
+
+def step_workers(cap: int) -> int:
+    """Episode workers for one step's pool: the cores, at most ``cap``, and at most ``$MOBIPI_STEP_CORES``,
+    which the main job sets to each of its steps' share when it runs several at once."""
+    cores = os.cpu_count() or 1
+    share = os.environ.get(STEP_CORES_ENV, "")
+    return max(1, min(cores, cap, int(share) if share.isdigit() and int(share) > 0 else cores))

@@ -1,7 +1,6 @@
 """Assets ``evaluation_runs`` (task x scene: every placement method, navigation + the policy) and
 ``benchmark_report`` (the success table, phi and S_v, the paper's numbers, plots, drift flags; MLflow)."""
 
-import os
 
 import dagster as dg
 
@@ -16,6 +15,7 @@ from mobipi_pipeline.assets.scene_models import occupancy_maps, scene_splats
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 from mobipi_pipeline.assets.step_kinds import step_tags
+from mobipi_pipeline.parallel import step_workers
 
 PROFILE = get_profile()
 
@@ -42,7 +42,7 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
     profile = get_profile(data_lake.profile)
     lake = data_lake.lake()
     summary = evaluate_partition(lake, profile, task, scene, profile_methods(profile), DenseDino(load_dinov2()),
-                                 workers=max(1, min(os.cpu_count() or 1, 16)), log=context.log.info)
+                                 workers=step_workers(16), log=context.log.info)
     table = "| method | success | episodes |\n|---|---|---|\n" + "\n".join(
         f"| {m} | {v:.2f} | {summary['episodes'][m]} |" for m, v in summary["success"].items())
     return dg.MaterializeResult(metadata={

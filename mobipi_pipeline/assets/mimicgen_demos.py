@@ -1,7 +1,6 @@
 """Asset ``mimicgen_demos`` (by task): MimicGen-style demos in the profile's training scenes, and a replay check."""
 
 import json
-import os
 import time
 
 import dagster as dg
@@ -16,6 +15,7 @@ from mobipi_pipeline.resources.data_lake import DataLakeResource
 from mobipi_pipeline.sim.layout import TRAIN_SCENES
 from mobipi_pipeline.sim.scene_spec import SceneSpec
 from mobipi_pipeline.assets.step_kinds import step_tags
+from mobipi_pipeline.parallel import step_workers
 
 ASSET = "mimicgen_demos"
 PROFILE = get_profile()
@@ -45,7 +45,7 @@ def materialize_demos(context, data_lake: DataLakeResource, asset: str, num: int
     profile = get_profile(data_lake.profile)
     lake = data_lake.lake()
     specs = load_training_specs(lake, profile.train_scenes)
-    workers = max(1, min(os.cpu_count() or 1, 8))
+    workers = step_workers(16)
     seed = partition_seed(asset, task)
     kind = "mobile demos (navigation + manipulation)" if occupancy else "demos"
     context.log.info(f"{task}: generating {num} {kind} over {len(specs)} scenes, {workers} workers")

@@ -2,7 +2,6 @@
 algorithm on the mobile demos, 10-D actions) and ``manipulation_performance`` (by task)."""
 
 import json
-import os
 
 import dagster as dg
 
@@ -17,13 +16,14 @@ from mobipi_pipeline.profiles import ALL_TASKS, get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 from mobipi_pipeline.sim.layout import TEST_SCENES, TRAIN_SCENES
 from mobipi_pipeline.assets.step_kinds import GPU_POOL, step_tags
+from mobipi_pipeline.parallel import step_workers
 
 PROFILE = get_profile()
 ALL_SCENE_MAPPING = dg.StaticPartitionMapping({s: list(ALL_TASKS) for s in (*TRAIN_SCENES, *TEST_SCENES)})
 
 
 def _workers() -> int:
-    return max(1, min(os.cpu_count() or 1, 16))
+    return step_workers(16)
 
 
 def loss_curve_png(losses: list[float], title: str) -> bytes:

@@ -1,0 +1,113 @@
+#!/usr/bin/env bash
+# `mobipi run` on a bare GPU machine without network (this workplace's GPU image: Python 3.12, PyTorch, CUDA).
+#   scripts/gpu.sh bundle                  # here, after setup.sh: .gpu/ (git-ignored) with what the image lacks
+#   scripts/gpu.sh start [mobipi run args] # there (carrying .gpu/wheels .gpu/site.tgz .gpu/gl): install, start
+#                                          # `mobipi run` in the background, then wait as below
+#   scripts/gpu.sh wait [seconds]          # there (carrying .gpu/dino): progress; results in $OUT
+# .gpu/dino (the DINO weights, 43 MB) travels with the second call: one call carries at most 64 MiB.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+B=$PWD/.gpu
+W=/tmp/mobipi_gpu            # the install, the run's Dagster home, lake and log (outside the synced tree)
+OUT=${OUT:-$W/out}
+cmd=${1:-}; shift || true
+
+bundle() {
+  grep -qx "/.gpu/" .git/info/exclude 2>/dev/null || echo "/.gpu/" >> .git/info/exclude
+  rm -rf "$B.tmp" && mkdir -p "$B.tmp/wheels" "$B.tmp/gl"
+  # what mobipi imports on the GPU that the image lacks (its torch, numpy, CUDA libraries and the rest stay)
+  python3 -m pip download -q --only-binary=:all: --python-version 3.12 --implementation cp \
+    --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_24_x86_64 \
+    --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 -d "$B.tmp/wheels" \
+    dagster==1.13.27 mlflow-skinny==3.18.0 sqlalchemy==2.1.10 alembic==1.20.1 mujoco==3.3.7 gsplat==1.5.3 \
+    diffusers==0.43.0 fast-simplification==0.2.0 glfw==2.11.1 PyOpenGL==4.0.0 termcolor cma==4.5.0 2>&1 \
+    | grep -v "^WARNING: Location" || true
+  local have="absl-py annotated-doc anyio certifi charset-normalizer click cloudpickle cuda-bindings cuda-pathfinder
+    etils filelock fsspec grpcio h11 hf-xet huggingface-hub idna jaxtyping jinja2 markdown-it-py markupsafe mdurl
+    mpmath networkx ninja numpy pillow protobuf pygments pyyaml regex requests rich safetensors six sympy tabulate
+    torch tqdm triton typing-extensions urllib3 wadler-lindig zipp"
+  for f in "$B.tmp"/wheels/*.whl; do
+    n=$(basename "$f" | cut -d- -f1 | tr '[:upper:]_.' '[:lower:]--')
+    case " $(echo $have) " in *" $n "*) rm "$f";; esac
+    [[ $n != nvidia-* ]] || rm "$f"
+  done
+  # robosuite without the assets mobipi never loads (the wheel is 157 MB); the EGL / GL loaders
+  .venv/bin/python - "$B.tmp/site.tgz" <<'PY'
+import os, sys, tarfile, robosuite
+site = os.path.dirname(os.path.dirname(robosuite.__file__)) + "/"
+keep = ("robosuite/models/assets/robots/panda/", "robosuite/models/assets/bases/meshes/omron_mobile_base/",
+        "robosuite/models/assets/grippers/meshes/panda_gripper/")
+with tarfile.open(sys.argv[1], "w:gz") as t:
+    for root, dirs, files in os.walk(site + "robosuite"):
+        dirs[:] = [d for d in dirs if d != "__pycache__"]
+        for f in files:
+            rel = os.path.join(root, f)[len(site):]
+            if "/models/assets/" not in rel or rel.endswith(".xml") and "/robots/" not in rel or rel.startswith(keep):
+                t.add(site + rel, arcname=rel)
+PY
+  o='-oAPT::Architecture=amd64 -oAPT::Architectures=amd64 -oDir::State::Lists=/tmp/amd64'
+  mkdir -p /tmp/amd64/partial && apt-get $o update > /dev/null
+  (cd "$B.tmp/gl" && apt-get $o download libvulkan1 libegl1 libglvnd0 libopengl0 libgl1 libglx0 libgles2 > /dev/null 2>&1)
+  .venv/bin/python -c "
+import torch, sys
+from mobipi_pipeline.features.dino_weights import load_dinov2
+load_dinov2().to(torch.bfloat16).save_pretrained(sys.argv[1])" "$B.tmp/dino"
+  rm -rf "$B" && mv "$B.tmp" "$B"
+  du -sh "$B"/*
+}
+
+setup() {  # once per machine: the loaders, the wheels into $W/site, robosuite beside them
+  mkdir -p "$W" "$OUT"
+  for f in "$B"/gl/*.deb; do dpkg -x "$f" /; done; ldconfig
+  if [ ! -f "$W/site.done" ]; then
+    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target "$W/site" "$B"/wheels/*.whl
+    tar xzf "$B/site.tgz" -C "$W/site" && touch "$W/site.done"
+  fi
+  # the run reads its code from a copy: each call resyncs the tree under it
+  [ -f "$W/run.started" ] || { rm -rf "$W/repo" && mkdir -p "$W/repo" && cp -r mobipi_pipeline pyproject.toml "$W/repo/"; }
+}
+
+environment() {
+  export PYTHONPATH=$W/site:$W/repo PYTHONUNBUFFERED=1 MUJOCO_GL=egl PYOPENGL_PLATFORM=egl CUDA_HOME=/usr/local/cuda \
+    TORCH_EXTENSIONS_DIR=$W/torch_extensions MAX_JOBS=16 TORCH_CUDA_ARCH_LIST=9.0 DAGSTER_HOME=$W/dagster_home \
+    MOBIPI_DATA_LAKE=$W/lake MOBIPI_CACHE=$W/cache MOBIPI_DINO_WEIGHTS=$W/dino
+  if [ -d "$B/dino" ] && [ ! -d "$W/dino" ]; then cp -r "$B/dino" "$W/dino.tmp" && mv "$W/dino.tmp" "$W/dino"; fi
+}
+
+results() {  # what comes back: the log, the report, the ledger's step timings and the lake's small records
+  cp "$W/run.log" "$OUT/" 2>/dev/null || true
+  local r; r=$(ls -d "$W"/lake/*/benchmark_report 2>/dev/null | head -1)
+  [ -z "$r" ] || cp "$r/report.md" "$r/report.html" "$OUT/" 2>/dev/null || true
+  (cd "$W/lake" 2>/dev/null && find . -path '*/.tmp' -prune -o \( -name '*.json' -o -name '*.md' -o -name '*.png' \
+     -o -name '*.parquet' -o -name '*.csv' \) -size -2M -print | tar czf "$OUT/.lake.tgz" -T - && mv "$OUT/.lake.tgz" "$OUT/lake.tgz") || true
+  { nvidia-smi --query-gpu=name,utilization.gpu,memory.used,memory.total --format=csv,noheader; nproc; uptime; } \
+    > "$OUT/machine.txt" 2>&1 || true
+}
+
+wait_run() {
+  local end=$(( $(date +%s) + ${1:-540} )) n=0
+  while [ "$(date +%s)" -lt "$end" ] && [ ! -f "$W/run.rc" ]; do
+    sleep 10; n=$((n + 1)); [ $((n % 6)) -ne 0 ] || results   # every minute: a call cut off still brings them
+  done
+  grep -v "Warning\|warn(" "$W/run.log" | tail -25 || true
+  [ ! -f "$W/run.rc" ] || echo "mobipi run ended: exit $(cat "$W/run.rc")"
+  results
+}
+
+case "$cmd" in
+  bundle) bundle ;;
+  start)
+    setup; environment
+    python3 -c "import dagster, mlflow, robosuite, mujoco, gsplat, torch; print('dagster', dagster.__version__, \
+'mlflow', mlflow.__version__, 'torch', torch.__version__, 'cuda', torch.cuda.is_available())"
+    if [ ! -f "$W/run.started" ]; then
+      touch "$W/run.started"
+      # gsplat's CUDA extension builds once (minutes) while the first steps run; the splat steps wait on its lock
+      (cd /tmp && setsid nohup python3 -c "from gsplat.cuda._backend import _C" > "$W/gsplat_build.log" 2>&1 < /dev/null &)
+      (cd "$W/repo" && setsid nohup bash -c 'python3 -m mobipi_pipeline.cli run "$@"; echo $? > "$0/run.rc"' "$W" "$@" \
+         > "$W/run.log" 2>&1 < /dev/null &)
+    fi
+    wait_run "${WAIT:-240}" ;;
+  wait) environment; wait_run "${1:-540}" ;;
+  *) echo "usage: scripts/gpu.sh bundle | start [mobipi run args] | wait [seconds]" >&2; exit 2 ;;
+esac
