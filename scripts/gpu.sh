@@ -9,7 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 B=$PWD/.gpu
 W=/tmp/mobipi_gpu            # the install, the run's Dagster home, lake and log (outside the synced tree)
-OUT=${OUT:-$W/out}
+OUT=${OUT:-$W/out}; mkdir -p "$OUT"
 cmd=${1:-}; shift || true
 
 bundle() {
@@ -24,7 +24,7 @@ bundle() {
     | grep -v "^WARNING: Location" || true
   local have="absl-py annotated-doc anyio certifi charset-normalizer click cloudpickle cuda-bindings cuda-pathfinder
     etils filelock fsspec grpcio h11 hf-xet huggingface-hub idna jaxtyping jinja2 markdown-it-py markupsafe mdurl
-    mpmath networkx ninja numpy pillow protobuf pygments pyyaml regex requests rich safetensors six sympy tabulate
+    mpmath networkx ninja numpy pillow pygments pyyaml regex requests rich safetensors six sympy tabulate
     torch tqdm triton typing-extensions urllib3 wadler-lindig zipp"
   for f in "$B.tmp"/wheels/*.whl; do
     n=$(basename "$f" | cut -d- -f1 | tr '[:upper:]_.' '[:lower:]--')
@@ -78,8 +78,9 @@ results() {  # what comes back: the log, the report, the ledger's step timings a
   cp "$W/run.log" "$OUT/" 2>/dev/null || true
   local r; r=$(ls -d "$W"/lake/*/benchmark_report 2>/dev/null | head -1)
   [ -z "$r" ] || cp "$r/report.md" "$r/report.html" "$OUT/" 2>/dev/null || true
-  (cd "$W/lake" 2>/dev/null && find . -path '*/.tmp' -prune -o \( -name '*.json' -o -name '*.md' -o -name '*.png' \
-     -o -name '*.parquet' -o -name '*.csv' \) -size -2M -print | tar czf "$OUT/.lake.tgz" -T - && mv "$OUT/.lake.tgz" "$OUT/lake.tgz") || true
+  (cd "$W/lake" 2>/dev/null && find . -path '*/.tmp' -prune -o \( -name '*.json' -o -name '*.md' -o -name '*.parquet' \
+     -o -name '*.csv' -o -path '*/benchmark_report/*.png' \) -size -2M -print | tar czf "$OUT/.lake.tgz" -T - \
+     && mv "$OUT/.lake.tgz" "$OUT/lake.tgz") || true
   { nvidia-smi --query-gpu=name,utilization.gpu,memory.used,memory.total --format=csv,noheader; nproc; uptime; } \
     > "$OUT/machine.txt" 2>&1 || true
 }

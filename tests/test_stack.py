@@ -141,6 +141,51 @@ def test_worker_killed_mid_step_hands_the_step_to_the_other_worker(stack):
     assert not tmp.exists() or not any(tmp.iterdir()), "a temp folder was left behind"
 
 
+def _seed_records(root: Path) -> None:
+    """The same stored evaluation records, sweep fit and occupancy in a lake, as the benchmark leaves them."""
+    import json
+
+    import numpy as np
+
+    from mobipi_pipeline.io.data_lake import DataLake
+    from mobipi_pipeline.scans.occupancy import OccupancyGrid
+    from test_report_and_main_job import _records
+
+    lake = DataLake(root / "smoke")
+    rates = {"mobipi": 0.6, "policy_default": 0.8, "nav_to_object": 0.3, "random_valid": 0.1}
+    for k, scene in enumerate(("test-0", "test-1")):
+        with lake.writing("evaluation_runs", f"{scene}|close_door") as tmp:
+            _records("close_door", scene, rates, rng=np.random.default_rng(k)).to_parquet(tmp / "records.parquet")
+            (tmp / "summary.json").write_text(json.dumps({"visual_feasibility": 0.2}))
+        occ = OccupancyGrid(np.zeros((80, 100), bool), np.zeros(2), 0.05, np.array([0, 0, 5.0, 4.0]),
+                            np.zeros((80, 100), bool))
+        with lake.writing("occupancy_maps", scene) as tmp:
+            occ.to_npz(tmp / "occupancy.npz")
+    with lake.writing("manipulation_performance", "close_door") as tmp:
+        (tmp / "summary.json").write_text(json.dumps({"fit": {"phi": 0.12, "gamma": 3.0, "c0": 0.8}}))
+
+
+def test_the_report_through_a_worker_matches_the_embedded_default(stack):
+    """benchmark_report over the same stored records: built by a worker (MLflow server, PostgreSQL instance) and
+    in-process (sqlite), the same report, table and page."""
+    emb = _base_env(stack["tmp"])
+    emb.update(DAGSTER_HOME=str(stack["tmp"] / "embedded_home"), MOBIPI_DATA_LAKE=str(stack["tmp"] / "report_lake"))
+    _seed_records(stack["lake"])
+    _seed_records(stack["tmp"] / "report_lake")
+    for env in (stack["env"], emb):
+        r = subprocess.run([MOBIPI, "materialize", "benchmark_report"], env=env, capture_output=True, text=True,
+                           timeout=600)
+        assert r.returncode == 0 and "benchmark_report: materialised" in r.stdout, r.stderr
+    run = next(r for r in _runs(stack["env"]) if r[1] == "materialize_benchmark_report")
+    assert run[2] == "SUCCESS"
+    assert any("benchmark_report" in log.read_text() for log in (stack["state"] / "workers").glob("worker-*.log"))
+    a = stack["lake"] / "smoke" / "benchmark_report"
+    b = stack["tmp"] / "report_lake" / "smoke" / "benchmark_report"
+    for name in ("report.md", "success_table.csv", "report.html"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    assert "| close_door |" in (a / "report.md").read_text()
+
+
 def test_mlflow_server_keeps_runs_in_postgres(stack):
     import psycopg2
 
