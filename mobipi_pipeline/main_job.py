@@ -253,11 +253,12 @@ def gpu_lane(instance, requested: int | None = None) -> int:
         gpus = torch.cuda.device_count() if torch.cuda.is_available() else 0
         if gpus == 0:
             return 0
-        held = {p.name: p.limit for p in storage.get_pool_limits()}.get(GPU_POOL)
+        held = {p.name: p.limit for p in storage.get_pool_limits()}.get(GPU_POOL) \
+            if storage.supports_global_concurrency_limits else None
         if held:
             return int(held)
         requested = 4 * gpus
-    if requested > 0:
+    if requested > 0 and storage.supports_global_concurrency_limits:  # (an old home without the table: the lane alone)
         storage.set_concurrency_slots(GPU_POOL, requested)
     return requested
 
