@@ -299,8 +299,8 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
     jobs = default_jobs() if jobs is None else int(jobs)
     if jobs < 1:
         raise InputError(f"--jobs {jobs}: expected at least 1")
+    steps = plan(profile, tasks, scenes)  # (bad tasks or scenes: before the asset graph loads)
     local = _Materializer(profile)
-    steps = plan(profile, tasks, scenes)
     gpu = 0 if local.remote else gpu_lane(local.instance, gpu_slots)  # (on the stack, queues route GPU steps)
     lanes = {"cpu": jobs, "gpu": gpu}
     if gpu:
