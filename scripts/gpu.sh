@@ -13,7 +13,6 @@ OUT=${OUT:-$W/out}; mkdir -p "$OUT"
 cmd=${1:-}; shift || true
 
 bundle() {
-  grep -qx "/.gpu/" .git/info/exclude 2>/dev/null || echo "/.gpu/" >> .git/info/exclude
   rm -rf "$B.tmp" && mkdir -p "$B.tmp/wheels" "$B.tmp/gl"
   # what mobipi imports on the GPU that the image lacks (its torch, numpy, CUDA libraries and the rest stay)
   python3 -m pip download -q --only-binary=:all: --python-version 3.12 --implementation cp \
