@@ -26,16 +26,12 @@ MOBIPI = str(Path(sys.executable).with_name("mobipi"))
 TASKS = ("close_door", "turn_on_stove", "close_drawer", "turn_on_faucet")
 
 
-def _env(state: Path | None, base: dict) -> dict:
-    if state is None:
-        return base
-    out = subprocess.run([MOBIPI, "stack", "env", "--state", str(state)], env=base, capture_output=True, text=True,
-                         check=True).stdout
-    env = dict(base)
-    for line in out.splitlines():
-        k, v = line[len("export "):].split("=", 1)
-        env[k] = v.strip("'")
-    return env
+def _env(state: Path, base: dict) -> dict:
+    """``base`` plus the variables ``mobipi stack env`` would export for the stack in ``state``."""
+    from mobipi_pipeline.cluster.stack import Stack
+
+    stack = Stack(state)
+    return {**base, **stack.env(stack.load())}
 
 
 def _materialize_all(env: dict, asset: str, partitions: list[str]) -> float:
