@@ -37,13 +37,16 @@ TARGET_RATIO = 0.9
 NEAR_M, NEAR_DEG = 0.05, 5.0  # "near the training pose": the width of the policies' basin on the GPU (issue 30)
 
 
-def task_inputs(task: str, work: Path, demos: int, steps: int, workers: int, log=print) -> tuple[Path, Path]:
-    """(policy checkpoint folder, bank file) of ``task``, built under ``work/<task>-<settings hash>/`` if absent."""
+def task_inputs(task: str, work: Path, demos: int, steps: int, workers: int, log=print,
+                bank_offsets=(0.0, 0.0)) -> tuple[Path, Path]:
+    """(policy checkpoint folder, bank file) of ``task``, built under ``work/<task>-<settings hash>/`` if absent;
+    a bank with view offsets (cm, deg; ``features/view_offsets.py``) is a file of its own beside the plain one."""
     from mobipi_pipeline.demos.dataset import write_dataset
     from mobipi_pipeline.demos.mimicgen import generate_demos
     from mobipi_pipeline.features.bank import bank_from_demos
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.features.view_offsets import view_offsets
     from mobipi_pipeline.policies.config import preset, with_steps
     from mobipi_pipeline.policies.data import load_training_data
     from mobipi_pipeline.policies.pipeline import train_and_save
@@ -54,7 +57,9 @@ def task_inputs(task: str, work: Path, demos: int, steps: int, workers: int, log
     settings = {"task": task, "demos": demos, "steps": steps, "policy": "bet tiny", "bank_input": 112}
     folder = work / f"{task}-{hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:8]}"
     folder.mkdir(parents=True, exist_ok=True)
-    demos_path, ckpt, bank_path = folder / "demos.hdf5", folder / "policy", folder / "bank.pt"
+    off = tuple(float(v) for v in bank_offsets)
+    bank_name = "bank.pt" if off == (0.0, 0.0) else f"bank_offsets_{off[0]:g}cm_{off[1]:g}deg.pt"
+    demos_path, ckpt, bank_path = folder / "demos.hdf5", folder / "policy", folder / bank_name
     if not demos_path.is_file():
         t = time.perf_counter()
         rep = generate_demos(task, [load_scene(k) for k in TRAIN_SCENES], demos, seed=partition_seed("proxy", task),
@@ -67,8 +72,8 @@ def task_inputs(task: str, work: Path, demos: int, steps: int, workers: int, log
         log(f"{task}: BeT tiny {s['steps']} steps in {s['seconds']:.0f} s, loss {s['loss_first']:.3f} -> "
             f"{s['loss_last']:.3f}")
     if not bank_path.is_file():
-        bank_from_demos(demos_path, DenseDino(load_dinov2(), input_size=112), seed=partition_seed("bank", task)) \
-            .save(bank_path)
+        bank_from_demos(demos_path, DenseDino(load_dinov2(), input_size=112), seed=partition_seed("bank", task),
+                        offsets=view_offsets(*off)).save(bank_path)
     (folder / "settings.json").write_text(json.dumps(settings, indent=2) + "\n")
     return ckpt, bank_path
 
@@ -196,6 +201,7 @@ def summarize(folders: list[Path], out: Path) -> int:
 def main(argv=None) -> int:
     from mobipi_pipeline.benchmark.methods import METHODS, MOBILE_METHODS
     from mobipi_pipeline.errors import InputError
+    from mobipi_pipeline.features.view_offsets import view_offsets
     from mobipi_pipeline.profiles import get_profile
     from mobipi_pipeline.scene_registry import load_scene
     from mobipi_pipeline.search.pipeline import SearchBudget
@@ -214,6 +220,8 @@ def main(argv=None) -> int:
                     default=[small.search_init, small.search_iterations, small.search_batch, small.search_refine],
                     help="the search budget (default: the small profile's)")
     ap.add_argument("--horizon", type=int, default=500, help="step limit of an episode")
+    ap.add_argument("--bank-offsets", type=float, nargs=2, default=(0.0, 0.0), metavar=("CM", "DEG"),
+                    help="the bank's first views also at +-CM forward / sideways and +-DEG yaw (default 0 0)")
     ap.add_argument("--workers", type=int, default=max(1, min(os.cpu_count() or 1, 16)))
     ap.add_argument("--work", type=Path, default=Path("data_lake/cpu_proxy/work"),
                     help="cache of each task's demos, policy and bank")
@@ -237,6 +245,10 @@ def main(argv=None) -> int:
             load_scene(k)
     except InputError as e:
         problems.append(f"--scenes: {e}")
+    try:
+        view_offsets(*a.bank_offsets)
+    except InputError as e:
+        problems.append(f"--bank-offsets: {e}")
     if problems:
         print(problems[0], file=sys.stderr)
         return 2
@@ -250,7 +262,7 @@ def main(argv=None) -> int:
 
     records = []
     for task in a.tasks:
-        ckpt, bank = task_inputs(task, a.work, a.demos, a.policy_steps, a.workers, log)
+        ckpt, bank = task_inputs(task, a.work, a.demos, a.policy_steps, a.workers, log, a.bank_offsets)
         records += evaluate_task(task, ckpt, bank, a.scenes, a.methods, a.seeds, a.episodes, budget, a.workers,
                                  a.horizon, log)
     from mobipi_pipeline.evaluation.rollout import write_records
@@ -260,7 +272,7 @@ def main(argv=None) -> int:
     write_records(records, a.out / "records.parquet")
     md = (f"CPU proxy (simulator renders): {len(a.scenes)} test scenes x {a.seeds} seeds x {a.episodes} episodes "
           f"per method, step limit {a.horizon}, search budget {a.budget}, {a.demos} demos and a {a.policy_steps}-step "
-          f"tiny BeT per task; {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "
+          f"tiny BeT per task, bank view offsets {a.bank_offsets[0]:g} cm / {a.bank_offsets[1]:g} deg; {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "
           f"{time.perf_counter() - t0:.0f} s\n\n" + summary(records, a.tasks, a.methods))
     atomic_write_bytes(a.out / "summary.md", md.encode())
     print(md)

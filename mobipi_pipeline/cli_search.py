@@ -18,6 +18,10 @@ def add_search_parsers(sub, parser_class) -> None:
     b.add_argument("--dino-size", type=int, default=224,
                    help="DINO input side in px, a multiple of 14 (default 224, the reference's: 16 x 16 patches); "
                         "searches with the bank score their views at the same side")
+    b.add_argument("--view-offsets", type=float, nargs=2, default=(0.0, 0.0), metavar=("CM", "DEG"),
+                   help="also render each demo's first view with the base moved +-CM forward and sideways and "
+                        "+-DEG in yaw; a demo scores as its best view, which widens K's peak (default 0 0: the "
+                        "recorded views alone)")
     s = sub.add_parser("search", help="search a base pose for a task in a scene (prints pose, score, distance)")
     s.add_argument("--task", required=True)
     s.add_argument("--scene", required=True)
@@ -44,6 +48,7 @@ def cmd_bank(args) -> int:
     from mobipi_pipeline.features.bank import CAMERA_KEYS, bank_from_demos
     from mobipi_pipeline.features.dense import DenseDino, check_input_size
     from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.features.view_offsets import view_offsets
 
     if not (8 <= args.dim <= 1024):
         raise InputError(f"--dim must be between 8 and 1024, got {args.dim}")
@@ -54,12 +59,15 @@ def cmd_bank(args) -> int:
         check_input_size(args.dino_size, "--dino-size")
     except ValueError as e:
         raise InputError(str(e)) from None
-    bank = bank_from_demos(args.demos, DenseDino(load_dinov2(args.weights), input_size=args.dino_size), dim=args.dim)
-    task, names = bank.task, bank.demo_names
+    offsets = view_offsets(*args.view_offsets)
+    bank = bank_from_demos(args.demos, DenseDino(load_dinov2(args.weights), input_size=args.dino_size), dim=args.dim,
+                           offsets=offsets)
+    task, names = bank.task, bank.demo_names[bank.recorded_views()]
     out.resolve().parent.mkdir(parents=True, exist_ok=True)
     bank.save(out.resolve())
     cover = ", ".join(f"{float(c):.1%}" for c in bank.target_masks.mean((0, 2, 3)))
-    print(f"wrote bank of {task}: {len(names)} demos x {len(CAMERA_KEYS)} cameras, {bank.dense.shape[2]} patches "
+    print(f"wrote bank of {task}: {len(names)} demos x {bank.views_per_demo} views x {len(CAMERA_KEYS)} cameras, "
+          f"{bank.dense.shape[2]} patches "
           f"({bank.dino_input_size} px DINO input), "
           f"PCA {bank.basis.shape[1]}, target coverage per camera {cover} -> {out}")
     return 0

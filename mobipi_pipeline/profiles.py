@@ -47,6 +47,8 @@ class Profile:
     score_render_size: int = 224     # splat render side for K(p) (the reference's 224; smoke: 112, for CPU time)
     dino_input_size: int = 224       # DINO's input side for the bank and K_id (the reference's 224: 16 x 16 patches;
                                      # smoke: 112, 8 x 8 patches, four times cheaper on a CPU)
+    bank_view_offsets: tuple[float, float] = (0.0, 0.0)  # (cm, deg): each demo's first view also rendered this far
+                                     # off its pose, a demo scoring as its best view (features/view_offsets.py)
     # evaluation
     eval_episodes: int = 1           # per test scene and seed
     eval_seeds: int = 1
@@ -65,6 +67,9 @@ class Profile:
         if self.policy_algo not in self.policy_algos:
             raise InputError(f"profile {self.name!r}: policy_algo {self.policy_algo!r} is not among policy_algos "
                              f"{list(self.policy_algos)}")
+        from mobipi_pipeline.features.view_offsets import view_offsets
+
+        view_offsets(*self.bank_view_offsets)
         if not 0.0 < self.eval_horizon_scale <= 1.0:
             raise ValueError(f"profile {self.name!r}: eval_horizon_scale must be in (0, 1], got {self.eval_horizon_scale}")
 

@@ -7,6 +7,7 @@ import h5py
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+import torch
 
 from mobipi_pipeline.cli import main
 from mobipi_pipeline.demos.dataset import DatasetError, DemoDataset, write_dataset
@@ -14,7 +15,8 @@ from mobipi_pipeline.demos.lerobot_export import export_lerobot
 from mobipi_pipeline.demos.mimicgen import generate_demos
 from mobipi_pipeline.demos.replay import replay_demo
 from mobipi_pipeline.errors import InputError
-from mobipi_pipeline.features.target_masks import demo_target_masks
+from mobipi_pipeline.features.cameras import CAMERA_KEYS
+from mobipi_pipeline.features.target_masks import demo_first_views, demo_target_masks
 from mobipi_pipeline.sim.geometry import QUAT_REFERENCE_XYZW, hemisphere_quat, world_to_local_xy
 from mobipi_pipeline.sim.scene_spec import SceneSpec
 from mobipi_pipeline.sim.style import DEMO_STYLE_RANGE, TEST_STYLE_BASE
@@ -159,6 +161,29 @@ def test_first_frame_target_masks_re_render_from_the_recorded_states(generated, 
         f["data/demo_1/states"][0, 1:] += 0.2
     with pytest.raises(InputError, match="demo_1's first agentview_left frame does not re-render"):
         demo_target_masks(moved, grid=4, progress=False)
+
+
+def test_first_views_at_base_offsets_move_the_image_the_right_way(generated):
+    """A bank's first views off the recorded pose (``view_offsets``): the zero offset is the recorded frame
+    itself, the others differ; turning the base left (+yaw) moves the stove right in the image, turning it
+    right moves it left."""
+    _, path = generated["turn_on_stove"]
+    offsets = np.array([[0, 0, 0], [0, 0, np.radians(5)], [0, 0, -np.radians(5)], [0.02, 0, 0]])
+    frames, masks = demo_first_views(path, 16, offsets, progress=False)
+    assert masks.shape == (2, 4, 2, 16, 16)
+    with DemoDataset(path) as ds:
+        for k in CAMERA_KEYS:
+            recorded = np.stack(list(ds.first_frames(k).values()))
+            assert frames[k].shape == (2, 4, *recorded.shape[1:])
+            np.testing.assert_array_equal(frames[k][:, 0], recorded)
+            for j in (1, 2, 3):
+                assert np.abs(frames[k][:, j].astype(int) - recorded).mean() > 1.0
+    cols = torch.arange(16, dtype=torch.float32)
+    for d in range(2):
+        cam = int(masks[d, 0].sum((-1, -2)).argmax())   # the camera that sees most of the stove
+        centre = [float((masks[d, j, cam].sum(0) * cols).sum() / masks[d, j, cam].sum()) for j in range(3)]
+        assert centre[1] > centre[0] + 0.2 and centre[0] > centre[2] + 0.2, centre
+    torch.testing.assert_close(masks[:, 0], demo_target_masks(path, grid=16, progress=False))
 
 
 def test_lerobot_export_matches_episodes(generated, tmp_path):

@@ -180,6 +180,32 @@ def test_placement_matches_bank_images_one_at_a_time():
     assert k_place(ref, used, half, top_k=1).item() == pytest.approx(0.5)
 
 
+def test_a_demo_with_several_views_counts_once_at_its_best_view():
+    """A bank of 2 demos x 2 views (``views_per_demo``): K_id and K_place score each demo by its best view, then
+    take the top-k over demos, so a view matching both views of one demo counts once, not twice."""
+    D, P = 3, 2
+    a, b, c = (torch.eye(D)[i].expand(P, D) for i in range(3))
+    dense = torch.stack([torch.stack([v, v]) for v in (b, b, a, c)])   # (4, cams=2, P, D): demo 0 (b, b), demo 1 (a, c)
+    per_image = FeatureBank("t", torch.zeros(D), torch.eye(D), dense, torch.zeros(D), torch.zeros(4, 2, D),
+                            ["p"] * 4, ["d0", "d0", "d1", "d1"])
+    per_demo = FeatureBank(**{**per_image.__dict__, "views_per_demo": 2})
+    query = torch.stack([b, b])[None]
+    assert k_id(per_image, query, top_k=2).item() == pytest.approx(1.0)
+    assert k_id(per_demo, query, top_k=2).item() == pytest.approx(0.5)
+    assert k_id(per_demo, torch.stack([c, c])[None], top_k=1).item() == pytest.approx(1.0)  # demo 1's second view
+    assert per_demo.demo_names[per_demo.recorded_views()] == ["d0", "d1"]
+    left, right = torch.zeros(4, 4), torch.zeros(4, 4)
+    left[:, :2], right[:, 2:] = 1.0, 1.0
+    masks = torch.stack([torch.stack([m, m]) for m in (left, left, right, torch.zeros(4, 4))])
+    view = torch.stack([left, left])[None]
+    used = torch.tensor([True, True])
+    assert k_place(masks, used, view, top_k=2).item() == pytest.approx(1.0)
+    assert k_place(masks, used, view, top_k=2, views_per_demo=2).item() == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="3 images are not a whole number of demos x 2 views"):
+        build_bank({k: np.zeros((3, 56, 56, 3), np.uint8) for k in ("agentview_left_image", "agentview_right_image")},
+                   None, "t", "p", views_per_demo=2)
+
+
 def test_placement_chunks_agree():
     g = torch.Generator().manual_seed(0)
     masks = (torch.rand(7, 2, 5, 5, generator=g) > 0.6).float()

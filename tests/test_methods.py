@@ -89,7 +89,7 @@ def test_cli_bank_build_and_search(ctx, tmp_path, capsys):
 
     demos = ctx.policy_checkpoint.parent / "demos.hdf5"
     assert main(["bank", "build", "--demos", str(demos), "--out", str(tmp_path / "bank.pt"), "--dim", "16"]) == 0
-    assert "wrote bank of close_drawer: 2 demos x 2 cameras" in capsys.readouterr().out
+    assert "wrote bank of close_drawer: 2 demos x 1 views x 2 cameras" in capsys.readouterr().out
     write_occupancy(ctx.occupancy, tmp_path / "occ")
     args = ["search", "--task", TASK, "--scene", "test-0", "--splat", str(ctx.splat_dir), "--occupancy",
             str(tmp_path / "occ"), "--bank", str(tmp_path / "bank.pt"), "--seed", "0", "--init", "8", "--iters", "1",
@@ -105,6 +105,10 @@ def test_cli_bank_build_and_search(ctx, tmp_path, capsys):
     assert main(bad) == 2 and "has no occupancy.npz" in capsys.readouterr().err
     assert not (tmp_path / "map2.png").exists()
     assert main(["bank", "build", "--demos", str(tmp_path / "missing.hdf5"), "--out", str(tmp_path / "b.pt")]) == 2
+    capsys.readouterr()
+    assert main(["bank", "build", "--demos", str(demos), "--out", str(tmp_path / "b.pt"), "--view-offsets", "20", "1"]) == 2
+    assert "bank view offsets must lie in [0, 10] cm and deg, got 20.0 cm / 1.0 deg" in capsys.readouterr().err
+    assert not (tmp_path / "b.pt").exists()
     assert main(["search", *args[1:3], "--method", "grid", *args[3:]]) == 2
     # a bank without target masks (built before they existed): K_obj by placement says so; the paper's K_obj runs
     from mobipi_pipeline.features.bank import FeatureBank

@@ -130,7 +130,8 @@ def mobipi_policy_encoder(ctx):
         dim = min(128, feats.trunk.pool.proj.in_channels)
         ctx.cache["policy_features"] = feats
         ctx.cache["policy_bank"] = build_bank(ctx.bank_frames, feats, ctx.task, ctx.bank.phrases[0], dim=dim,
-                                              demo_names=ctx.bank.demo_names, target_masks=ctx.bank.target_masks)
+                                              demo_names=ctx.bank.demo_names[ctx.bank.recorded_views()],
+                                              target_masks=ctx.bank.target_masks[ctx.bank.recorded_views()])
     return _search(ctx, ScoreConfig(), dino=ctx.cache["policy_features"], bank=ctx.cache["policy_bank"])
 
 

@@ -18,7 +18,8 @@ from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.features.cameras import CAMERA_KEYS
 from mobipi_pipeline.io.data_lake import atomic_write_bytes
 
-__all__ = ["CAMERA_KEYS", "FeatureBank", "bank_from_demos", "build_bank", "demo_first_frames", "k_id", "k_id_cls"]
+__all__ = ["CAMERA_KEYS", "FeatureBank", "bank_from_demos", "best_view", "build_bank", "demo_first_frames", "k_id",
+           "k_id_cls"]
 
 
 @dataclass
@@ -37,6 +38,9 @@ class FeatureBank:
     # the side the first frames were resized to for DINO (``dense.py``); scorers ask for the same, so candidate
     # views have this bank's patch grid. Banks saved before it existed were built at 224.
     dino_input_size: int = 224
+    # images per demo (``view_offsets.py``): the M entries are demo-major, each demo's recorded first view first,
+    # then its views at the base offsets; scores take the best of a demo's views before the top-k over demos
+    views_per_demo: int = 1
 
     def to(self, device) -> "FeatureBank":
         """This bank with its tensors on ``device`` (itself when they are there already). Scoring moves the
@@ -64,6 +68,10 @@ class FeatureBank:
         masks = None if self.target_masks is None else self.target_masks[idx.to(self.target_masks.device)]
         return replace(self, dense=self.dense[idx], cls=self.cls[idx], phrases=[self.phrases[i] for i in keep],
                        demo_names=[self.demo_names[i] for i in keep], target_masks=masks)
+
+    def recorded_views(self) -> slice:
+        """The entries of the demos' recorded first views (one per demo)."""
+        return slice(None, None, self.views_per_demo)
 
     def save(self, path: Path) -> None:
         """Write atomically (temp file, then rename)."""
@@ -95,11 +103,14 @@ class FeatureBank:
 
 def build_bank(first_frames: dict[str, np.ndarray], dino, task: str, phrase: str, dim: int = 128,
                max_pca_patches: int = 200_000, seed: int = 0, demo_names: list[str] | None = None,
-               target_masks: torch.Tensor | None = None) -> FeatureBank:
-    """``first_frames``: camera key -> (M, H, W, 3) uint8 (the same M demos for each camera);
-    ``target_masks``: optional (M, cams, g, g) target coverage of g x g image cells (``target_masks.py``)."""
+               target_masks: torch.Tensor | None = None, views_per_demo: int = 1) -> FeatureBank:
+    """``first_frames``: camera key -> (M, H, W, 3) uint8 (the same M entries for each camera: demo-major,
+    ``views_per_demo`` per demo); ``target_masks``: optional (M, cams, g, g) target coverage of g x g image cells
+    (``target_masks.py``)."""
     cams = [first_frames[k] for k in CAMERA_KEYS]
     M = len(cams[0])
+    if views_per_demo < 1 or M % views_per_demo:
+        raise ValueError(f"{task}'s bank: {M} images are not a whole number of demos x {views_per_demo} views")
     raw = torch.stack([dino.tokens(c) for c in cams], 1)  # (M, cams, 1 + P, D), at the model's input side
     patches, cls_tok = raw[:, :, 1:], raw[:, :, 0]
     flat = patches.reshape(-1, patches.shape[-1])
@@ -112,7 +123,7 @@ def build_bank(first_frames: dict[str, np.ndarray], dino, task: str, phrase: str
     basis = V[:dim].T.contiguous()
     bank = FeatureBank(task, mean, basis, torch.empty(0), cls_tok.reshape(-1, cls_tok.shape[-1]).mean(0), torch.empty(0),
                        [phrase] * M, list(demo_names) if demo_names else [f"frame_{i}" for i in range(M)],
-                       dino_input_size=int(dino.input_size))
+                       dino_input_size=int(dino.input_size), views_per_demo=int(views_per_demo))
     bank.dense = bank.project(patches)
     bank.cls = bank.project_cls(cls_tok)
     if target_masks is not None:
@@ -140,15 +151,22 @@ def k_id(bank: FeatureBank, view_patches: torch.Tensor, top_k: int = 5, cameras:
                          f"bank's input side")
     v = bank.project(view_patches)                       # (B, cams, P, d)
     sim = torch.einsum("bcpd,mcpd->bcm", v, bank.dense.to(v.device)) / v.shape[2]  # (B, cams, M)
-    best = sim.max(1).values if cameras == "max" else sim.mean(1)  # (B, M)
+    best = best_view(sim.max(1).values if cameras == "max" else sim.mean(1), bank.views_per_demo)  # (B, demos)
     k = min(top_k, best.shape[1])
     return best.topk(k, dim=1).values.mean(1).clamp(min=0.0)
+
+
+def best_view(per_image: torch.Tensor, views_per_demo: int) -> torch.Tensor:
+    """(B, M) scores per bank image -> (B, M / views_per_demo): each demo's best view."""
+    if views_per_demo == 1:
+        return per_image
+    return per_image.reshape(per_image.shape[0], -1, views_per_demo).max(-1).values
 
 
 def k_id_cls(bank: FeatureBank, view_cls: torch.Tensor, top_k: int = 5) -> torch.Tensor:
     """The CLS-vector ablation of K_id: views (B, cams, D)."""
     v = bank.project_cls(view_cls)
-    sim = torch.einsum("bcd,mcd->bcm", v, bank.cls.to(v.device)).max(1).values
+    sim = best_view(torch.einsum("bcd,mcd->bcm", v, bank.cls.to(v.device)).max(1).values, bank.views_per_demo)
     return sim.topk(min(top_k, sim.shape[1]), dim=1).values.mean(1).clamp(min=0.0)
 
 
@@ -161,13 +179,25 @@ def demo_first_frames(demos_path) -> tuple[str, dict[str, np.ndarray], list[str]
         return ds.task, frames, list(ds.demo_names)
 
 
-def bank_from_demos(demos_path, dino, dim: int = 128, seed: int = 0, target_masks: bool = True) -> FeatureBank:
+def bank_from_demos(demos_path, dino, dim: int = 128, seed: int = 0, target_masks: bool = True,
+                    offsets=None) -> FeatureBank:
     """The task's bank of a demo dataset's first frames, tagged with the task's object phrase; with
-    ``target_masks``, also where the target sits in each first frame (re-rendered from the demos' states)."""
-    from mobipi_pipeline.features.target_masks import PLACEMENT_GRID, demo_target_masks
+    ``target_masks``, also where the target sits in each first frame (re-rendered from the demos' states).
+    ``offsets`` (J, 3) (``view_offsets.py``): each demo's first view also rendered with the base moved by
+    each offset (the first offset must be zero: the recorded view); target masks come with them."""
+    from mobipi_pipeline.features.target_masks import PLACEMENT_GRID, demo_first_views, demo_target_masks
     from mobipi_pipeline.sim.tasks import get_task
 
     task, frames, names = demo_first_frames(demos_path)
-    masks = demo_target_masks(demos_path, PLACEMENT_GRID) if target_masks else None
-    return build_bank(frames, dino, task, get_task(task).object_phrase, dim=dim, seed=seed, demo_names=names,
-                      target_masks=masks)
+    phrase = get_task(task).object_phrase
+    if offsets is None or len(offsets) == 1:
+        masks = demo_target_masks(demos_path, PLACEMENT_GRID) if target_masks else None
+        return build_bank(frames, dino, task, phrase, dim=dim, seed=seed, demo_names=names, target_masks=masks)
+    offsets = np.asarray(offsets, dtype=float)
+    if np.any(offsets[0] != 0.0):
+        raise ValueError("bank view offsets: the first must be zero (the recorded first view)")
+    views, masks = demo_first_views(demos_path, PLACEMENT_GRID, offsets)
+    J = len(offsets)
+    flat = {k: v.reshape(-1, *v.shape[2:]) for k, v in views.items()}
+    return build_bank(flat, dino, task, phrase, dim=dim, seed=seed, demo_names=[n for n in names for _ in range(J)],
+                      target_masks=masks.reshape(-1, *masks.shape[2:]) if target_masks else None, views_per_demo=J)

@@ -123,7 +123,8 @@ class PoseScorer:
                 if self.placing:
                     place[todo[seen]] = k_place(self.place_ref, self.place_cams,
                                                 cover[torch.as_tensor(seen, device=cover.device)],
-                                                self.cfg.top_k).cpu().numpy()
+                                                self.cfg.top_k, views_per_demo=self.bank.views_per_demo
+                                                ).cpu().numpy()
                 todo, rgb = todo[seen], rgb[keep]
             else:
                 rgb, _ = self.renderer.render(poses[todo], labels=False)

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import torch
 
+from mobipi_pipeline.features.bank import best_view
+
 # a camera takes part where the target covers at least this fraction of its first frames on average
 MIN_BANK_COVERAGE = 0.002
 
@@ -32,10 +34,12 @@ def placement_reference(bank) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def k_place(masks: torch.Tensor, used: torch.Tensor, cover: torch.Tensor, top_k: int = 5,
-            chunk: int = 256) -> torch.Tensor:
+            chunk: int = 256, views_per_demo: int = 1) -> torch.Tensor:
     """Candidate coverage (B, cams, g, g) -> (B,): soft IoU with each bank image's ``masks`` (M, cams, g, g),
-    mean over the ``used`` cameras, mean of the top-k bank images. ``chunk`` candidates at a time keep the
-    (chunk, M, cams, g, g) intermediates small (~50 MB for a 100-image bank)."""
+    mean over the ``used`` cameras, each demo's best view (``views_per_demo`` images each, as in K_id), mean
+    of the top-k demos. ``chunk`` candidates at a time keep the (chunk, M, cams, g, g) intermediates small
+    (~50 MB for a 100-image bank)."""
+
     ref = masks.to(cover.device)[None]                                   # (1, M, cams, g, g)
     used = used.to(cover.device)
     out = []
@@ -43,6 +47,6 @@ def k_place(masks: torch.Tensor, used: torch.Tensor, cover: torch.Tensor, top_k:
         c = cover[i:i + chunk, None].float()                              # (b, 1, cams, g, g)
         inter = torch.minimum(c, ref).sum((-1, -2))
         union = torch.maximum(c, ref).sum((-1, -2)).clamp(min=1e-6)
-        iou = (inter / union)[..., used].mean(-1)                         # (b, M)
+        iou = best_view((inter / union)[..., used].mean(-1), views_per_demo)  # (b, demos)
         out.append(iou.topk(min(top_k, iou.shape[1]), dim=1).values.mean(1))
     return torch.cat(out) if out else cover.new_zeros(0)
