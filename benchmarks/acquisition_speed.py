@@ -7,6 +7,10 @@ device also checks that the two gradients agree.
 
 The paper-budget search conditions its GP on 256 initial poses plus every BO observation (up to 500), so one
 search sees 256-756 points. ``search_speed.py --bo-only`` times the whole BO loop.
+
+The limit each call is measured against: its two largest products alone, (20 x n) @ (n x n) for the 4 x 5
+candidates against the training side's L^-T, once in the forward and once in the backward (the (1,280 x n) @
+(n x n) product for the raw samples).
 """
 
 from __future__ import annotations
@@ -40,6 +44,45 @@ def _per_call(fn, calls: int, sync) -> float:
         fn()
     sync()
     return (time.perf_counter() - t) / calls * 1e3
+
+
+def gemm_floor_ms(n: int, rows: int, products: int, device: str, calls: int = 50) -> float:
+    """Milliseconds of ``products`` float64 (rows x n) @ (n x n) matrix products: the floor of one call."""
+    import torch
+
+    sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
+    g = torch.Generator().manual_seed(n)
+    A = torch.rand(rows, n, generator=g, dtype=torch.float64).to(device)
+    B = torch.rand(n, n, generator=g, dtype=torch.float64).to(device)
+
+    def prods():
+        for _ in range(products):
+            A @ B
+
+    return _per_call(prods, calls, sync)
+
+
+def call_ms(n: int, device: str, calls: int = 100) -> tuple[float, float]:
+    """(ms per 4 x q=5 forward + backward, ms per 256 x q=5 forward) of ``CachedQUCB`` at ``n`` points."""
+    import torch
+
+    from mobipi_pipeline.search.cached_qucb import CachedQUCB
+
+    sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
+    acq = CachedQUCB(_gp(n, device), beta=1.96 ** 2, q=5, samples=128, seed=0)
+    g = torch.Generator().manual_seed(1)
+    x = torch.rand(4, 5, 3, generator=g, dtype=torch.float64).to(device).requires_grad_(True)
+    X256 = torch.rand(256, 5, 3, generator=g, dtype=torch.float64).to(device)
+
+    def step():
+        x.grad = None
+        acq(x).sum().backward()
+
+    def raw():
+        with torch.no_grad():
+            acq(X256)
+
+    return _per_call(step, calls, sync), _per_call(raw, max(calls // 10, 1), sync)
 
 
 def main(argv=None) -> None:
@@ -86,8 +129,10 @@ def main(argv=None) -> None:
                 grads[name] = x.grad.detach().clone()
             err = float((grads["closed form"] - grads["autograd"]).abs().max() / grads["autograd"].abs().max())
             (c1, c2), (a1, a2) = row["closed form"], row["autograd"]
+            f1, f2 = gemm_floor_ms(n, 20, 2, dev), gemm_floor_ms(n, 1280, 1, dev, calls=10)
             print(f"  {dev:4s} n={n:4d}: closed form {c1:6.3f} ms ({c2:6.2f} raw), autograd {a1:6.3f} ms "
-                  f"({a2:6.2f} raw), gradients agree to {err:.1e} (relative)", flush=True)
+                  f"({a2:6.2f} raw), gradients agree to {err:.1e} (relative); limit (its largest products alone) "
+                  f"{f1:6.3f} ms ({f2:6.2f} raw): closed form at {f1 / c1:.2f} ({f2 / c2:.2f} raw) of it", flush=True)
             if not err < 1e-6:
                 raise SystemExit(f"the closed-form gradient differs from autograd's on {dev} (n={n}): {err:.2e}")
 

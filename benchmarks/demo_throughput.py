@@ -3,7 +3,10 @@ and the eye-in-hand camera rendered at 128^2 for every kept step.
 
     .venv/bin/python benchmarks/demo_throughput.py [--num 4] [--tasks close_door,...] [--scenes 2]
 
-Runs one worker pinned to one core (LP_NUM_THREADS=1), so the rate is per core.
+Runs one worker pinned to one core (LP_NUM_THREADS=1), so the rate is per core. Each task's limit is printed
+beside it: the demos per core-hour if every attempt's steps cost only an env step with the three cameras
+rendered (the kept demos' mean length x attempts per kept demo), without the expert, the re-targeting or the
+writing.
 """
 
 from __future__ import annotations
@@ -29,14 +32,36 @@ def main() -> None:
     from mobipi_pipeline.sim.layout import scene_for_key
 
     specs = [scene_for_key(f"train-{i}") for i in range(args.scenes)]
-    print(f"{'task':20s} {'attempts':>8s} {'kept':>5s} {'rate':>6s} {'steps/demo':>10s} {'s/demo':>7s} {'demos/core-h':>12s}")
+    print(f"{'task':20s} {'attempts':>8s} {'kept':>5s} {'rate':>6s} {'steps/demo':>10s} {'s/demo':>7s} {'demos/core-h':>12s}"
+          f" {'limit':>7s} {'ratio':>5s}")
     for task in args.tasks.split(","):
         t = time.perf_counter()
         rep = generate_demos(task, specs, args.num, seed=args.seed, workers=1, progress=False)
         dt = time.perf_counter() - t
         steps = sum(len(e.actions) for e in rep.episodes) / max(len(rep.episodes), 1)
+        rate = rep.successes / (dt / 3600)
+        limit = 3600 / (steps * rep.attempts / max(rep.successes, 1) * env_step_seconds(specs[0], task))
         print(f"{task:20s} {rep.attempts:8d} {rep.successes:5d} {rep.success_rate:6.0%} {steps:10.0f} "
-              f"{dt / max(rep.successes, 1):7.1f} {rep.successes / (dt / 3600):12.0f}", flush=True)
+              f"{dt / max(rep.successes, 1):7.1f} {rate:12.0f} {limit:7.0f} {rate / limit:5.2f}", flush=True)
+
+
+def env_step_seconds(spec, task: str, steps: int = 60) -> float:
+    """Seconds of one env step with both base cameras and the eye-in-hand camera rendered at 128^2."""
+    import numpy as np
+
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+
+    cams = ["agentview_left", "agentview_right", "robot0_eye_in_hand"]
+    env = KitchenTaskEnv(spec, task, camera_names=(), use_camera_obs=False)
+    env.reset_episode(0)
+    a = np.zeros(7)
+    t = time.perf_counter()
+    for _ in range(steps):
+        env.step_arm(a)
+        env.render_views(cams, size=128, depth=False, segmentation=False)
+    dt = (time.perf_counter() - t) / steps
+    env.close()
+    return dt
 
 
 if __name__ == "__main__":

@@ -104,6 +104,7 @@ def main() -> None:
         print("every pose passing the cheap checks (so every one is rendered; the DINO share is the visible one):")
         near = goal + rng.normal(0, [0.3, 0.3, 0.3], size=(16 * max(a.batches), 3))
         near = near[scorer.cheap_codes(near) == 0]
+        rates = {}
         for b in a.batches:
             poses = near[np.arange(b) % len(near)]
             scorer(poses[: min(b, 4)])
@@ -116,9 +117,15 @@ def main() -> None:
                 seen += int((r.codes >= 0).sum())
             sync()
             dt = time.perf_counter() - t
-            print(f"  batch {b:4d}: {reps * b / dt:10.1f} evaluations/s ({seen / (reps * b):.0%} visible, DINO-scored)")
+            rates[b] = reps * b / dt
+            print(f"  batch {b:4d}: {rates[b]:10.1f} evaluations/s ({seen / (reps * b):.0%} visible, DINO-scored)")
         split = max(a.batches) if gpu else min(max(a.batches), 64)  # the CPU rasteriser takes ~0.4 s a pose
-        stage_split(scorer, near[np.arange(split) % len(near)], sync, gpu)
+        stages = stage_split(scorer, near[np.arange(split) % len(near)], sync, gpu)
+        if split in rates:
+            serial, overlapped = split / sum(stages.values()), split / max(stages.values())
+            print(f"  limits at batch {split}: the stages one after another {serial:.1f} evaluations/s (measured "
+                  f"{rates[split] / serial:.2f} of it); overlapped, the slowest stage alone {overlapped:.1f}/s "
+                  f"({rates[split] / overlapped:.2f} of it)")
     scorer = first
     prof = get_profile(a.profile)
     budgets = [(f"{prof.name} profile", prof.search_init, prof.search_iterations, prof.search_batch)]
@@ -177,8 +184,9 @@ def dino_compiled(scorer, poses, sync) -> None:
     print(f"    largest token difference, relative to the largest token: {diff:.2e}")
 
 
-def stage_split(scorer, poses, sync, gpu: bool) -> None:
-    """Where a batch's time goes: the splat render of the target channel, DINO on the rendered views, K_id."""
+def stage_split(scorer, poses, sync, gpu: bool) -> dict[str, float]:
+    """Where a batch's time goes: the splat render of the target channel, DINO on the rendered views, K_id.
+    Returns each stage's seconds per batch."""
     import torch
 
     from mobipi_pipeline.features.bank import k_id
@@ -192,6 +200,7 @@ def stage_split(scorer, poses, sync, gpu: bool) -> None:
               f"DINO on {B * C} views": lambda: scorer.descriptors(rgb),
               "K_id against the bank": lambda: k_id(scorer.bank, tok[:, :, 1:], scorer.cfg.top_k)}
     print(f"  time per stage at batch {B} (each alone, {reps} repetitions):")
+    seconds = {}
     for name, fn in stages.items():
         sync()
         t = time.perf_counter()
@@ -200,7 +209,9 @@ def stage_split(scorer, poses, sync, gpu: bool) -> None:
                 fn()
         sync()
         dt = (time.perf_counter() - t) / reps
+        seconds[name] = dt
         print(f"    {name:36s} {dt * 1e3:9.1f} ms  ({B / dt:9.1f} poses/s)")
+    return seconds
 
 
 def _maxiter(text: str) -> int | None:
@@ -212,8 +223,14 @@ def _maxiter(text: str) -> int | None:
 
 
 def bo_only(iterations: int, devices: list[str] | None = None, seeds=(0,), maxiters=(None,)) -> None:
+    """The BO loop at the paper's budget on the closed-form score, per device, cap and seed; beside each, its
+    limit: the acquisition's own calls (every L-BFGS-B forward + backward and raw-sample forward it made, at
+    the cost one such call takes alone at its conditioning-set size, ``acquisition_speed.call_ms``) plus the GP
+    fits, i.e. the loop without BoTorch's optimiser around the acquisition."""
     import torch
 
+    from acquisition_speed import call_ms
+    from mobipi_pipeline.search import cached_qucb
     from mobipi_pipeline.search.bayes_opt import bayes_opt_search, pose_bounds
     from mobipi_pipeline.search.closed_form import FLOOR, START_YAW, narrow_peak_score as score
 
@@ -224,21 +241,56 @@ def bo_only(iterations: int, devices: list[str] | None = None, seeds=(0,), maxit
     print(f"BO loop alone (closed-form score, best possible 1.0), 2500 + {iterations} x 5:")
     if devices and "cuda" in devices and not gpu:
         raise SystemExit("--bo-devices cuda: no CUDA device here")
-    for dev in devices or (["cuda"] if gpu else []) + ["cpu"]:
-        for cap in maxiters:
-            for seed in seeds:
-                t = time.perf_counter()
+    calls: list[tuple[int, int]] = []  # (candidate batches in the call, conditioning points)
+    forward = cached_qucb.CachedQUCB.forward
 
-                def progress(it, best, t=t, dev=dev):  # a cut-off run still shows how far it got
-                    if it % 20 == 0:
-                        print(f"    {dev}: iteration {it} at {time.perf_counter() - t:.1f} s", flush=True)
+    def counted(self, X):
+        calls.append((X.shape[0] if X.dim() == 3 else 1, len(self._Xt)))
+        return forward(self, X)
 
-                r = bayes_opt_search(score, bounds, 2500, iterations, 5, seed, gp_device=dev, progress=progress,
-                                     acq_maxiter=cap)
-                if dev == "cuda":
-                    torch.cuda.synchronize()
-                print(f"  GP on {dev:4s}, L-BFGS-B cap {cap or 'none':>4}, seed {seed}: {time.perf_counter() - t:6.1f} s, "
-                      f"best score {r.best_score:.4f} ({_parts(r)})", flush=True)
+    cached_qucb.CachedQUCB.forward = counted
+    try:
+        for dev in devices or (["cuda"] if gpu else []) + ["cpu"]:
+            for cap in maxiters:
+                for seed in seeds:
+                    calls.clear()
+                    t = time.perf_counter()
+
+                    def progress(it, best, t=t, dev=dev):  # a cut-off run still shows how far it got
+                        if it % 20 == 0:
+                            print(f"    {dev}: iteration {it} at {time.perf_counter() - t:.1f} s", flush=True)
+
+                    r = bayes_opt_search(score, bounds, 2500, iterations, 5, seed, gp_device=dev, progress=progress,
+                                         acq_maxiter=cap)
+                    if dev == "cuda":
+                        torch.cuda.synchronize()
+                    wall = time.perf_counter() - t
+                    print(f"  GP on {dev:4s}, L-BFGS-B cap {cap or 'none':>4}, seed {seed}: {wall:6.1f} s, "
+                          f"best score {r.best_score:.4f} ({_parts(r)})", flush=True)
+                    made = list(calls)  # (the floor's own timing calls append to ``calls``)
+                    floor = _acquisition_floor(made, dev, call_ms) + r.extra["seconds_fit"]
+                    small = sum(1 for b, _ in made if b < 64)
+                    print(f"    limit: {small} L-BFGS-B calls and {len(made) - small} raw-sample calls of the "
+                          f"acquisition at their one-call cost, plus the fits: {floor:.1f} s (the loop at "
+                          f"{floor / wall:.2f} of it)", flush=True)
+    finally:
+        cached_qucb.CachedQUCB.forward = forward
+
+
+def _acquisition_floor(calls, device: str, call_ms) -> float:
+    """Seconds of ``calls`` (batches, points) at the one-call cost, measured at three conditioning-set sizes and
+    interpolated linearly between them."""
+    import numpy as np
+
+    if not calls:
+        return 0.0
+    ns = np.array([n for _, n in calls])
+    grid = sorted({int(ns.min()), int(np.median(ns)), int(ns.max())})
+    cost = [call_ms(n, device, calls=30) for n in grid]           # (L-BFGS-B call ms, raw call ms)
+    step = np.interp(ns, grid, [c[0] for c in cost])
+    raw = np.interp(ns, grid, [c[1] for c in cost])
+    big = np.array([b >= 64 for b, _ in calls])
+    return float(np.where(big, raw, step).sum() / 1000.0)
 
 
 if __name__ == "__main__":

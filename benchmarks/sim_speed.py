@@ -1,5 +1,7 @@
 """Simulation speed on one core: env build, reset, and steps/s with no camera, one 128^2 RGB camera, and both
-base cameras as RGB-D + segmentation (fixture labels).
+base cameras as RGB-D + segmentation (fixture labels). Each row's limit is printed beside it: the raw physics
+(``mujoco.mj_step`` for an env step's substeps, no controller, no robosuite) for the no-camera row, and the
+no-camera row for the rows that render.
 
     .venv/bin/python benchmarks/sim_speed.py [--scene train-0] [--task turn_on_stove] [--steps 200]
 
@@ -59,9 +61,35 @@ def main() -> None:
         sps = args.steps / (time.perf_counter() - t)
         rows.append((label, build, float(np.median(resets)), sps))
         env.close()
-    print(f"{'config':34s} {'build s':>8s} {'reset ms':>9s} {'steps/s':>8s}")
-    for label, build, reset, sps in rows:
-        print(f"{label:34s} {build:8.2f} {reset * 1000:9.1f} {sps:8.1f}")
+    raw = raw_physics_steps_per_second(spec, args.task, args.steps)
+    print(f"{'config':34s} {'build s':>8s} {'reset ms':>9s} {'steps/s':>8s}  limit: what it is measured against")
+    for i, (label, build, reset, sps) in enumerate(rows):
+        limit, what = (raw, "raw mj_step alone") if i == 0 else (rows[0][3], "the no-camera row")
+        print(f"{label:34s} {build:8.2f} {reset * 1000:9.1f} {sps:8.1f}  {sps / limit:5.2f} of {limit:.1f} ({what})")
+
+
+def raw_physics_steps_per_second(spec, task: str, steps: int) -> float:
+    """Env steps per second of MuJoCo alone: an env step's substeps of ``mujoco.mj_step`` on the same model and
+    state, with the actuators held (no controller, no observation, no robosuite code)."""
+    import mujoco
+    import numpy as np
+
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+
+    env = KitchenTaskEnv(spec, task, camera_names=[])
+    env.reset_episode(0)
+    model, data = env.sim.model._model, env.sim.data._data
+    substeps = int(round(env.control_timestep / env.model_timestep))
+    for _ in range(10 * substeps):
+        mujoco.mj_step(model, data)
+    t = time.perf_counter()
+    for _ in range(steps * substeps):
+        mujoco.mj_step(model, data)
+    sps = steps / (time.perf_counter() - t)
+    print(f"raw physics: {substeps} mj_step substeps per env step, {sps:.1f} env steps/s "
+          f"({np.mean(model.opt.timestep) * 1000:.1f} ms timestep)")
+    env.close()
+    return sps
 
 
 if __name__ == "__main__":

@@ -1,6 +1,10 @@
 """Splat speed: training time for K steps on a scan (GPU: gsplat; CPU: the torch rasteriser), batched render
 throughput at 224^2 for 1, 16, 64, 256 cameras, and the torch rasteriser's time per 128^2 view.
 
+A training run's limit, printed beside it: the same number of steps of the rasteriser alone (one training view
+rendered and a plain sum backpropagated, at the trained splat's Gaussian count), without the losses, the
+optimiser or densification.
+
     python benchmarks/splat_speed.py --scan DIR [--steps 7000,30000] [--backend auto]
 """
 
@@ -41,8 +45,11 @@ def main() -> None:
         row = {"steps": steps, "seconds": round(res.seconds, 1), "gaussians": res.n_gaussians,
                "heldout_psnr": round(res.heldout["psnr"], 2), "heldout_ssim": round(res.heldout["ssim"], 3),
                "depth_l1_m": round(res.heldout["depth_l1_m"], 3), "init_psnr": round(res.init_heldout["psnr"], 2)}
+        row["limit_seconds"] = round(steps * raster_step_seconds(params, scan, rast, dev), 1)
         figures["train"].append(row)
         print(json.dumps(row), flush=True)
+        print(f"  limit: {steps} rasteriser forward + backward steps alone take {row['limit_seconds']} s; the training "
+              f"run is at {row['limit_seconds'] / max(row['seconds'], 1e-9):.2f} of it", flush=True)
     vm_all = torch.tensor(gl_c2w_to_viewmat(scan.c2w), dtype=torch.float32, device=dev)
     K224 = torch.tensor(scan.K * (224 / scan.size[0]), dtype=torch.float32, device=dev)
     K224[2, 2] = 1.0
@@ -84,6 +91,31 @@ def main() -> None:
     if args.out:
         with open(args.out, "w") as f:
             json.dump(figures, f, indent=2)
+
+
+def raster_step_seconds(params, scan, rast, dev: str, reps: int = 20) -> float:
+    """Seconds of one training view rendered at the scan's size and a sum backpropagated to the Gaussians."""
+    from mobipi_pipeline.splats.model import gl_c2w_to_viewmat, render
+
+    leaf = {k: v.detach().clone().requires_grad_(True) for k, v in params.items()}
+    vm = torch.tensor(gl_c2w_to_viewmat(scan.c2w[:1]), dtype=torch.float32, device=dev)
+    K = torch.tensor(scan.K, dtype=torch.float32, device=dev)[None]
+    w, h = scan.size
+    reps = reps if dev == "cuda" else 2
+
+    def step():
+        out, d, _, _, _ = render(leaf, vm, K, w, h, rast)
+        (out.sum() + d.sum()).backward()
+
+    step()
+    if dev == "cuda":
+        torch.cuda.synchronize()
+    t = time.perf_counter()
+    for _ in range(reps):
+        step()
+    if dev == "cuda":
+        torch.cuda.synchronize()
+    return (time.perf_counter() - t) / reps
 
 
 if __name__ == "__main__":
