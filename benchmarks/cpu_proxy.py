@@ -78,8 +78,10 @@ def task_inputs(task: str, work: Path, demos: int, steps: int, workers: int, log
     return ckpt, bank_path
 
 
-def evaluate_task(task, ckpt, bank_path, scenes, methods, seeds, episodes, budget, workers, horizon, log=print):
-    """Every (scene, seed, episode, method) episode of ``task``: the records, as ``evaluation_runs`` writes them."""
+def evaluate_task(task, ckpt, bank_path, scenes, methods, seeds, episodes, budget, workers, horizon, log=print,
+                  on_scene=None):
+    """Every (scene, seed, episode, method) episode of ``task``: the records, as ``evaluation_runs`` writes them.
+    ``on_scene(records)`` sees each scene's records as soon as they are done."""
     from mobipi_pipeline.benchmark.evaluation import evaluation_seeds, run_mobile_evaluation
     from mobipi_pipeline.features.bank import FeatureBank
     from mobipi_pipeline.features.dense import DenseDino
@@ -108,6 +110,8 @@ def evaluate_task(task, ckpt, bank_path, scenes, methods, seeds, episodes, budge
         finally:
             env.close()
         records += recs
+        if on_scene is not None:
+            on_scene(recs)
         ok = {m: sum(r["success"] for r in recs if r["method"] == m) for m in methods}
         log(f"{task} {key}: {len(recs)} episodes in {time.perf_counter() - t:.0f} s; successes {ok}")
     return records
@@ -260,16 +264,20 @@ def main(argv=None) -> int:
     def log(msg):
         print(f"[{time.perf_counter() - t0:6.0f} s] {msg}", flush=True)
 
-    records = []
-    for task in a.tasks:
-        ckpt, bank = task_inputs(task, a.work, a.demos, a.policy_steps, a.workers, log, a.bank_offsets)
-        records += evaluate_task(task, ckpt, bank, a.scenes, a.methods, a.seeds, a.episodes, budget, a.workers,
-                                 a.horizon, log)
     from mobipi_pipeline.evaluation.rollout import write_records
     from mobipi_pipeline.io.data_lake import atomic_write_bytes
 
+    records = []
     a.out.mkdir(parents=True, exist_ok=True)
-    write_records(records, a.out / "records.parquet")
+
+    def keep(recs):  # records.parquet after every scene: a run cut short keeps what it did (--summarize reads it)
+        records.extend(recs)
+        write_records(records, a.out / "records.parquet")
+
+    for task in a.tasks:
+        ckpt, bank = task_inputs(task, a.work, a.demos, a.policy_steps, a.workers, log, a.bank_offsets)
+        evaluate_task(task, ckpt, bank, a.scenes, a.methods, a.seeds, a.episodes, budget, a.workers, a.horizon, log,
+                      on_scene=keep)
     md = (f"CPU proxy (simulator renders): {len(a.scenes)} test scenes x {a.seeds} seeds x {a.episodes} episodes "
           f"per method, step limit {a.horizon}, search budget {a.budget}, {a.demos} demos and a {a.policy_steps}-step "
           f"tiny BeT per task, bank view offsets {a.bank_offsets[0]:g} cm / {a.bank_offsets[1]:g} deg; {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "
