@@ -28,10 +28,16 @@ def main() -> None:
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    from env_timing import env_step_seconds
     from mobipi_pipeline.demos.mimicgen import generate_demos
     from mobipi_pipeline.sim.layout import scene_for_key
 
     specs = [scene_for_key(f"train-{i}") for i in range(args.scenes)]
+    cams = ["agentview_left", "agentview_right", "robot0_eye_in_hand"]
+
+    def render3(env):  # what every kept step renders
+        env.render_views(cams, size=128, depth=False, segmentation=False)
+
     print(f"{'task':20s} {'attempts':>8s} {'kept':>5s} {'rate':>6s} {'steps/demo':>10s} {'s/demo':>7s} {'demos/core-h':>12s}"
           f" {'limit':>7s} {'ratio':>5s}")
     for task in args.tasks.split(","):
@@ -40,28 +46,9 @@ def main() -> None:
         dt = time.perf_counter() - t
         steps = sum(len(e.actions) for e in rep.episodes) / max(len(rep.episodes), 1)
         rate = rep.successes / (dt / 3600)
-        limit = 3600 / (steps * rep.attempts / max(rep.successes, 1) * env_step_seconds(specs[0], task))
+        limit = 3600 / (steps * rep.attempts / max(rep.successes, 1) * env_step_seconds(specs[0], task, render3))
         print(f"{task:20s} {rep.attempts:8d} {rep.successes:5d} {rep.success_rate:6.0%} {steps:10.0f} "
               f"{dt / max(rep.successes, 1):7.1f} {rate:12.0f} {limit:7.0f} {rate / limit:5.2f}", flush=True)
-
-
-def env_step_seconds(spec, task: str, steps: int = 60) -> float:
-    """Seconds of one env step with both base cameras and the eye-in-hand camera rendered at 128^2."""
-    import numpy as np
-
-    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
-
-    cams = ["agentview_left", "agentview_right", "robot0_eye_in_hand"]
-    env = KitchenTaskEnv(spec, task, camera_names=(), use_camera_obs=False)
-    env.reset_episode(0)
-    a = np.zeros(7)
-    t = time.perf_counter()
-    for _ in range(steps):
-        env.step_arm(a)
-        env.render_views(cams, size=128, depth=False, segmentation=False)
-    dt = (time.perf_counter() - t) / steps
-    env.close()
-    return dt
 
 
 if __name__ == "__main__":

@@ -101,7 +101,14 @@ def main() -> None:
 
     spec = load_scene("train-0")
     pose = training_base_pose(spec, "close_drawer")
-    limit = env_alone_steps_per_second(spec, "close_drawer", pose, a.rollout_steps)
+    from env_timing import env_step_seconds
+    from mobipi_pipeline.sim.observations import robot_observation
+
+    # the rollout's observation (``robot_observation`` of both base cameras at 128^2, as ``evaluation.rollout``
+    # takes it), zero actions from the same pose
+    cams = ("agentview_left", "agentview_right")
+    limit = 1.0 / env_step_seconds(spec, "close_drawer", lambda env: robot_observation(env, cams, 128),
+                                   a.rollout_steps, pose=pose)
     print(f"  limit: the env alone, the same two 128^2 cameras observed, zero actions: {limit:.1f} env steps/s")
     for label, path in ckpts.items():
         evaluate(path, "close_drawer", spec, [pose], [0], workers=1, max_steps=5, progress=False)  # build + warm
@@ -111,30 +118,6 @@ def main() -> None:
         steps = sum(r["steps"] for r in recs)
         sps = steps / (time.perf_counter() - t)
         print(f"  {label:15s}: {sps:8.1f} env steps/s (2 cameras rendered at 128^2), {sps / limit:.2f} of the limit")
-
-
-def env_alone_steps_per_second(spec, task: str, pose, steps: int) -> float:
-    """Env steps per second without a policy: the rollout's env and observation (``robot_observation`` of both
-    base cameras at 128^2, as ``evaluation.rollout`` takes it) stepped with zero arm actions from ``pose``."""
-    import numpy as np
-
-    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
-    from mobipi_pipeline.sim.observations import robot_observation
-
-    cams = ("agentview_left", "agentview_right")
-    env = KitchenTaskEnv(spec, task, camera_names=(), use_camera_obs=False, camera_size=128)
-    env.reset_episode(1, base_pose=pose)
-    a = np.zeros(7)
-    for _ in range(5):
-        robot_observation(env, cams, 128)
-        env.step_arm(a)
-    t = time.perf_counter()
-    for _ in range(steps):
-        robot_observation(env, cams, 128)
-        env.step_arm(a)
-    sps = steps / (time.perf_counter() - t)
-    env.close()
-    return sps
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ import os
 from dataclasses import dataclass
 
 from mobipi_pipeline.errors import InputError, unknown_choice
+from mobipi_pipeline.features.view_offsets import view_offsets
 
 ALL_TASKS = ("close_door", "turn_on_faucet", "turn_on_microwave", "close_drawer", "turn_on_stove")
 
@@ -67,8 +68,6 @@ class Profile:
         if self.policy_algo not in self.policy_algos:
             raise InputError(f"profile {self.name!r}: policy_algo {self.policy_algo!r} is not among policy_algos "
                              f"{list(self.policy_algos)}")
-        from mobipi_pipeline.features.view_offsets import view_offsets
-
         view_offsets(*self.bank_view_offsets)
         if not 0.0 < self.eval_horizon_scale <= 1.0:
             raise ValueError(f"profile {self.name!r}: eval_horizon_scale must be in (0, 1], got {self.eval_horizon_scale}")

@@ -190,12 +190,12 @@ def bank_from_demos(demos_path, dino, dim: int = 128, seed: int = 0, target_mask
 
     task, frames, names = demo_first_frames(demos_path)
     phrase = get_task(task).object_phrase
-    if offsets is None or len(offsets) == 1:
-        masks = demo_target_masks(demos_path, PLACEMENT_GRID) if target_masks else None
-        return build_bank(frames, dino, task, phrase, dim=dim, seed=seed, demo_names=names, target_masks=masks)
-    offsets = np.asarray(offsets, dtype=float)
+    offsets = np.zeros((1, 3)) if offsets is None else np.asarray(offsets, dtype=float).reshape(-1, 3)
     if np.any(offsets[0] != 0.0):
         raise ValueError("bank view offsets: the first must be zero (the recorded first view)")
+    if len(offsets) == 1:
+        masks = demo_target_masks(demos_path, PLACEMENT_GRID) if target_masks else None
+        return build_bank(frames, dino, task, phrase, dim=dim, seed=seed, demo_names=names, target_masks=masks)
     views, masks = demo_first_views(demos_path, PLACEMENT_GRID, offsets)
     J = len(offsets)
     flat = {k: v.reshape(-1, *v.shape[2:]) for k, v in views.items()}
