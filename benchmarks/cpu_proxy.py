@@ -208,6 +208,7 @@ def main(argv=None) -> int:
     from mobipi_pipeline.features.view_offsets import view_offsets
     from mobipi_pipeline.profiles import get_profile
     from mobipi_pipeline.scene_registry import load_scene
+    from mobipi_pipeline.search.acquisitions import ACQUISITIONS
     from mobipi_pipeline.search.pipeline import SearchBudget
     from mobipi_pipeline.sim.tasks import TASKS
 
@@ -223,6 +224,8 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=int, nargs=4, metavar=("INIT", "ITERS", "BATCH", "REFINE"),
                     default=[small.search_init, small.search_iterations, small.search_batch, small.search_refine],
                     help="the search budget (default: the small profile's)")
+    ap.add_argument("--acquisition", default=small.search_acquisition,
+                    help="BO's batch acquisition, qucb or greedy_ucb (default: the small profile's)")
     ap.add_argument("--horizon", type=int, default=500, help="step limit of an episode")
     ap.add_argument("--bank-offsets", type=float, nargs=2, default=(0.0, 0.0), metavar=("CM", "DEG"),
                     help="the bank's first views also at +-CM forward / sideways and +-DEG yaw (default 0 0)")
@@ -253,10 +256,12 @@ def main(argv=None) -> int:
         view_offsets(*a.bank_offsets)
     except InputError as e:
         problems.append(f"--bank-offsets: {e}")
+    if a.acquisition not in ACQUISITIONS:
+        problems.append(f"--acquisition: unknown {a.acquisition!r} (valid: {', '.join(ACQUISITIONS)})")
     if problems:
         print(problems[0], file=sys.stderr)
         return 2
-    budget = SearchBudget(*a.budget, feasible_init=True)
+    budget = SearchBudget(*a.budget, feasible_init=True, acquisition=a.acquisition)
     t0 = time.perf_counter()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus; tasks {a.tasks}, "
           f"{len(a.scenes)} scenes x {a.seeds} seeds x {a.episodes} episodes per method, budget {a.budget}", flush=True)

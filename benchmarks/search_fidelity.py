@@ -14,7 +14,8 @@ random valid poses', and the share of searches whose best K reaches K(training p
 
     python benchmarks/search_fidelity.py --bank FILE.pt --task turn_on_stove --scenes test-0 test-1 --seeds 2 \
         [--profile small | --budget INIT ITERS BATCH REFINE] [--floor-margin M] [--cameras max|mean] \
-        [--kobj visible|placement] [--render-size 112] [--out FILE.md]
+        [--kobj visible|placement] [--render-size 112] [--acquisition qucb|greedy_ucb] [--out FILE.md]
+        [--histories DIR]
     python benchmarks/search_fidelity.py --summarize DIR [--out FILE.md]
 """
 
@@ -126,12 +127,16 @@ def main(argv=None):
     ap.add_argument("--profile", default="small", help="the profile whose search budget to use (default small)")
     ap.add_argument("--budget", type=int, nargs=4, default=None, metavar=("INIT", "ITERS", "BATCH", "REFINE"),
                     help="a budget instead of the profile's (feasible initial design)")
+    ap.add_argument("--acquisition", default=None, help="BO's batch acquisition, qucb or greedy_ucb (default: the "
+                    "profile's)")
     ap.add_argument("--floor-margin", type=float, default=None, help="override ScoreConfig.floor_margin")
     ap.add_argument("--render-size", type=int, default=112)
     ap.add_argument("--cameras", choices=["max", "mean"], default=None, help="override ScoreConfig.cameras")
     ap.add_argument("--kobj", choices=["visible", "placement"], default=None, help="override ScoreConfig.kobj")
     ap.add_argument("--random", type=int, default=100, help="random valid poses per search")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--histories", type=Path, default=None, metavar="DIR",
+                    help="also write each search's evaluated poses and scores (<scene>/history_seed<K>.npz) here")
     a = ap.parse_args(argv)
     if a.summarize is not None:
         return summarize(a.summarize, a.out)
@@ -147,7 +152,12 @@ def main(argv=None):
     if a.budget is not None:
         if min(a.budget) < 0 or a.budget[0] < 1 or a.budget[2] < 1:
             fail(f"--budget: expected INIT >= 1, ITERS >= 0, BATCH >= 1, REFINE >= 0, got {a.budget}")
-        budget = SearchBudget(*a.budget, feasible_init=True)
+        budget = SearchBudget(*a.budget, feasible_init=True, acquisition=budget.acquisition)
+    if a.acquisition is not None:
+        try:
+            budget = dataclasses.replace(budget, acquisition=a.acquisition)
+        except InputError as e:
+            fail(f"--acquisition: {e}")
     bank = bank_or_exit(a.bank, a.task)
     cfg = ScoreConfig()
     if a.floor_margin is not None:
@@ -157,7 +167,7 @@ def main(argv=None):
     if a.kobj is not None:
         cfg = dataclasses.replace(cfg, kobj=a.kobj)
     print(f"budget: {budget.init} + {budget.iterations} x {budget.batch} + {budget.refine} x {budget.batch} "
-          f"refinement, feasible initial design {budget.feasible_init}", flush=True)
+          f"refinement, feasible initial design {budget.feasible_init}, acquisition {budget.acquisition}", flush=True)
     dino = DenseDino(load_dinov2())
     specs = scenes_or_exit(a.scenes)  # every key checked before the first scan
     rows = []
@@ -171,7 +181,11 @@ def main(argv=None):
             start = sample_start_pose(spec, a.task, seed=seed, episode=0)
             scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], config=cfg,
                                 floor_rect=occ.floor)
-            s = run_budget(scorer, spec, a.task, seed, budget, plots=False).summary()
+            run = run_budget(scorer, spec, a.task, seed, budget, plots=False)
+            if a.histories is not None:
+                (a.histories / key).mkdir(parents=True, exist_ok=True)
+                run.save(a.histories / key)
+            s = run.summary()
             s.update(random_valid_summary(scorer, spec, a.task, a.random, seed))
             rows.append(s)
             print(f"{a.task} {key} seed {seed}: {s['distance_cm']} cm, {s['yaw_error_deg']} deg, best K "

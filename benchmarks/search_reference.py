@@ -2,6 +2,7 @@
 narrow peak of 1.0, a second mode of 0.6), at the same number of evaluations, seeds side by side.
 
     .venv/bin/python benchmarks/search_reference.py [--budgets small paper] [--seeds 0 1 2 3 4] [--no-reference]
+        [--acquisition qucb|greedy_ucb]
 
 Ours: ``bayes_opt_search`` with a profile's budget (initial design, BO iterations x batch, compass rounds x
 batch). The reference: scikit-optimize's ``Optimizer`` as the Mobi-pi code configures it (ExtraTrees, LCB with
@@ -14,6 +15,7 @@ best score on every seed.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import time
@@ -26,7 +28,7 @@ def ours(budget, seed: int):
     from mobipi_pipeline.search.closed_form import FLOOR, START_YAW, narrow_peak_score
 
     return bayes_opt_search(narrow_peak_score, pose_bounds(FLOOR, START_YAW), budget.init, budget.iterations,
-                            budget.batch, seed, refine=budget.refine, gp_device="cpu")
+                            budget.batch, seed, refine=budget.refine, gp_device="cpu", acquisition=budget.acquisition)
 
 
 def reference(n_init: int, evaluations: int, batch: int, seed: int) -> float:
@@ -59,6 +61,8 @@ def main(argv=None) -> int:
                     help="whose search budget (the profile's)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     ap.add_argument("--no-reference", action="store_true", help="ours only (scikit-optimize not needed)")
+    ap.add_argument("--acquisition", choices=["qucb", "greedy_ucb"], default=None,
+                    help="our BO's batch acquisition (default: each profile's)")
     a = ap.parse_args(argv)
     import torch
 
@@ -71,9 +75,11 @@ def main(argv=None) -> int:
     for name in a.budgets:
         p = get_profile(name)
         b = SearchBudget.of(p)
+        if a.acquisition:
+            b = dataclasses.replace(b, acquisition=a.acquisition)
         total = b.init + (b.iterations + b.refine) * b.batch
-        print(f"\n{name} budget: {b.init} + {b.iterations} x {b.batch} BO + {b.refine} x {b.batch} compass "
-              f"= {total} evaluations")
+        print(f"\n{name} budget: {b.init} + {b.iterations} x {b.batch} BO ({b.acquisition}) + {b.refine} x "
+              f"{b.batch} compass = {total} evaluations")
         print("| seed | ours | ours s | reference | reference s | ours >= reference |")
         print("|---|---|---|---|---|---|")
         for seed in a.seeds:

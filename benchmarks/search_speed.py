@@ -3,7 +3,7 @@ the poses that pass the cheap checks), and the wall time of whole searches (the 
 --paper the paper's 2,500 + 100 x 5).
 
     .venv/bin/python benchmarks/search_speed.py [--scene test-1] [--task turn_on_stove] [--paper]
-    .venv/bin/python benchmarks/search_speed.py --bo-only [--bo-iters 100]   # the BO loop alone
+    .venv/bin/python benchmarks/search_speed.py --bo-only [--bo-iters 100] [--acquisitions qucb greedy_ucb]   # the BO loop alone
     .venv/bin/python benchmarks/search_speed.py --bo-only --bo-devices cpu --bo-seeds 0 1 2 --acq-maxiters none 20
 
 ``--bo-only`` times ``bayes_opt_search`` at the paper's budget with a closed-form score (a narrow peak and a
@@ -48,6 +48,8 @@ def main() -> None:
     ap.add_argument("--bo-devices", nargs="+", choices=["cuda", "cpu"], default=None,
                     help="where --bo-only runs the GP (default: cuda when present, then cpu)")
     ap.add_argument("--bo-seeds", type=int, nargs="+", default=[0], help="the --bo-only searches' seeds")
+    ap.add_argument("--acquisitions", nargs="+", choices=["qucb", "greedy_ucb"], default=["qucb", "greedy_ucb"],
+                    help="the batch acquisitions to time, each in turn (whole searches and --bo-only)")
     ap.add_argument("--acq-maxiters", nargs="+", default=[None], type=_maxiter,
                     help="--bo-only: L-BFGS-B iteration caps of the acquisition to compare ('none' = BoTorch's)")
     a = ap.parse_args()
@@ -55,7 +57,7 @@ def main() -> None:
     import torch
 
     if a.bo_only:
-        return bo_only(a.bo_iters, a.bo_devices, a.bo_seeds, a.acq_maxiters)
+        return bo_only(a.bo_iters, a.bo_devices, a.bo_seeds, a.acq_maxiters, a.acquisitions)
 
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
@@ -133,15 +135,17 @@ def main() -> None:
         budgets.append(("paper budget", 2500, 100, 5))
     if a.gp_devices and "cuda" in a.gp_devices and not gpu:
         raise SystemExit("--gp-devices cuda: no CUDA device here")
-    print("\nwhole searches (BoTorch qUCB, seed 0):")
-    for dev in a.gp_devices or [None]:
-        for label, n_init, iters, batch in budgets:
-            t = time.perf_counter()
-            run = run_search(scorer, spec, a.task, seed=0, method="bo", n_init=n_init, iterations=iters, batch=batch,
-                             plots=False, score_training_pose=False, gp_device=dev)
-            sync()
-            print(f"  {label}{', GP on ' + dev if dev else ''}: {n_init} + {iters} x {batch} = "
-                  f"{len(run.result.scores)} evaluations in {time.perf_counter() - t:.1f} s ({_parts(run.result)})")
+    print("\nwhole searches (seed 0), per batch acquisition:")
+    for acq in a.acquisitions:
+        for dev in a.gp_devices or [None]:
+            for label, n_init, iters, batch in budgets:
+                t = time.perf_counter()
+                run = run_search(scorer, spec, a.task, seed=0, method="bo", n_init=n_init, iterations=iters,
+                                 batch=batch, plots=False, score_training_pose=False, gp_device=dev, acquisition=acq)
+                sync()
+                print(f"  {acq}, {label}{', GP on ' + dev if dev else ''}: {n_init} + {iters} x {batch} = "
+                      f"{len(run.result.scores)} evaluations in {time.perf_counter() - t:.1f} s "
+                      f"({_parts(run.result)})")
     if gpu and not a.no_compile:  # last: the compile takes the better part of a minute
         dino_compiled(scorer, near[np.arange(max(a.batches)) % len(near)], sync)
 
@@ -222,15 +226,19 @@ def _maxiter(text: str) -> int | None:
     return int(text)
 
 
-def bo_only(iterations: int, devices: list[str] | None = None, seeds=(0,), maxiters=(None,)) -> None:
-    """The BO loop at the paper's budget on the closed-form score, per device, cap and seed; beside each, its
-    limit: the acquisition's own calls (every L-BFGS-B forward + backward and raw-sample forward it made, at
-    the cost one such call takes alone at its conditioning-set size, ``acquisition_speed.call_ms``) plus the GP
-    fits, i.e. the loop without BoTorch's optimiser around the acquisition."""
+def bo_only(iterations: int, devices: list[str] | None = None, seeds=(0,), maxiters=(None,),
+            acquisitions=("qucb", "greedy_ucb")) -> None:
+    """The BO loop at the paper's budget on the closed-form score, per acquisition, device, cap and seed; beside
+    each, its limit. qucb: the acquisition's own calls (every L-BFGS-B forward + backward and raw-sample
+    forward it made, at the cost one such call takes alone at its conditioning-set size,
+    ``acquisition_speed.call_ms``) plus the GP fits, i.e. the loop without BoTorch's optimiser around the
+    acquisition. greedy_ucb: its candidates' kernel rows and variance product (the (c x n) @ (n x n) one) at
+    each iteration's sizes, timed alone, plus the fits. A short search per acquisition and device runs first,
+    untimed, so that no row pays the imports and first calls (on this machine's Python, ~5 s)."""
     import torch
 
     from acquisition_speed import call_ms
-    from mobipi_pipeline.search import cached_qucb
+    from mobipi_pipeline.search import cached_qucb, greedy_ucb
     from mobipi_pipeline.search.bayes_opt import bayes_opt_search, pose_bounds
     from mobipi_pipeline.search.closed_form import FLOOR, START_YAW, narrow_peak_score as score
 
@@ -249,32 +257,86 @@ def bo_only(iterations: int, devices: list[str] | None = None, seeds=(0,), maxit
         return forward(self, X)
 
     cached_qucb.CachedQUCB.forward = counted
+    proposals: list[tuple[int, int]] = []  # greedy_ucb: (candidates, conditioning points) per iteration
+    propose = greedy_ucb.GreedyUCB.propose
+
+    def counted_propose(self, C, q):
+        proposals.append((len(C), len(self._X)))
+        return propose(self, C, q)
+
+    greedy_ucb.GreedyUCB.propose = counted_propose
     try:
-        for dev in devices or (["cuda"] if gpu else []) + ["cpu"]:
-            for cap in maxiters:
-                for seed in seeds:
-                    calls.clear()
-                    t = time.perf_counter()
+        for acq in acquisitions:
+            for dev in devices or (["cuda"] if gpu else []) + ["cpu"]:
+                bayes_opt_search(score, bounds, 64, 2, 5, 99, gp_device=dev, acquisition=acq)  # warm-up, untimed
+                for cap in maxiters if acq == "qucb" else [None]:
+                    for seed in seeds:
+                        calls.clear()
+                        proposals.clear()
+                        t = time.perf_counter()
 
-                    def progress(it, best, t=t, dev=dev):  # a cut-off run still shows how far it got
-                        if it % 20 == 0:
-                            print(f"    {dev}: iteration {it} at {time.perf_counter() - t:.1f} s", flush=True)
+                        def progress(it, best, t=t, dev=dev):  # a cut-off run still shows how far it got
+                            if it % 20 == 0:
+                                print(f"    {dev}: iteration {it} at {time.perf_counter() - t:.1f} s", flush=True)
 
-                    r = bayes_opt_search(score, bounds, 2500, iterations, 5, seed, gp_device=dev, progress=progress,
-                                         acq_maxiter=cap)
-                    if dev == "cuda":
-                        torch.cuda.synchronize()
-                    wall = time.perf_counter() - t
-                    print(f"  GP on {dev:4s}, L-BFGS-B cap {cap or 'none':>4}, seed {seed}: {wall:6.1f} s, "
-                          f"best score {r.best_score:.4f} ({_parts(r)})", flush=True)
-                    made = list(calls)  # (the floor's own timing calls append to ``calls``)
-                    floor = _acquisition_floor(made, dev, call_ms) + r.extra["seconds_fit"]
-                    small = sum(1 for b, _ in made if b < 64)
-                    print(f"    limit: {small} L-BFGS-B calls and {len(made) - small} raw-sample calls of the "
-                          f"acquisition at their one-call cost, plus the fits: {floor:.1f} s (the loop at "
-                          f"{floor / wall:.2f} of it)", flush=True)
+                        r = bayes_opt_search(score, bounds, 2500, iterations, 5, seed, gp_device=dev,
+                                             progress=progress, acq_maxiter=cap, acquisition=acq)
+                        if dev == "cuda":
+                            torch.cuda.synchronize()
+                        wall = time.perf_counter() - t
+                        cap_txt = f", L-BFGS-B cap {cap or 'none':>4}" if acq == "qucb" else ""
+                        print(f"  {acq}, GP on {dev:4s}{cap_txt}, seed {seed}: {wall:6.1f} s, best score "
+                              f"{r.best_score:.4f} ({_parts(r)})", flush=True)
+                        if acq == "qucb":
+                            made = list(calls)  # (the floor's own timing calls append to ``calls``)
+                            floor = _acquisition_floor(made, dev, call_ms) + r.extra["seconds_fit"]
+                            small = sum(1 for b, _ in made if b < 64)
+                            what = (f"{small} L-BFGS-B calls and {len(made) - small} raw-sample calls of the "
+                                    f"acquisition at their one-call cost")
+                        else:
+                            made = list(proposals)
+                            floor = _greedy_floor(made, dev) + r.extra["seconds_fit"]
+                            what = f"{len(made)} iterations' candidate kernel rows and variance product alone"
+                        print(f"    limit: {what}, plus the fits: {floor:.1f} s (the loop at {floor / wall:.2f} "
+                              f"of it)", flush=True)
     finally:
         cached_qucb.CachedQUCB.forward = forward
+        greedy_ucb.GreedyUCB.propose = propose
+
+
+def _greedy_floor(proposals, device: str, reps: int = 10) -> float:
+    """Seconds of every iteration's two largest greedy_ucb operations alone: the candidates' kernel rows
+    K(c, Xt) (float64) and the variance product K(c, Xt) @ L^-T (float32), timed at three conditioning-set sizes
+    and interpolated linearly between them."""
+    import numpy as np
+    import torch
+
+    if not proposals:
+        return 0.0
+    ns = np.array([n for _, n in proposals])
+    c = int(np.median([c for c, _ in proposals]))
+    grid = sorted({int(ns.min()), int(np.median(ns)), int(ns.max())})
+    dev = torch.device(device)
+    cost = []
+    for n in grid:
+        C = torch.rand(c, 3, dtype=torch.float64, device=dev)
+        X = torch.rand(n, 3, dtype=torch.float64, device=dev)
+        Lt = torch.triu(torch.rand(n, n, dtype=torch.float32, device=dev))
+
+        def once():
+            K = torch.exp(-0.5 * torch.cdist(C, X).square())
+            return K.to(torch.float32) @ Lt
+
+        once()
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+        t = time.perf_counter()
+        for _ in range(reps):
+            once()
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+        cost.append((time.perf_counter() - t) / reps)
+    return float(np.interp(ns, grid, cost).sum())
 
 
 def _acquisition_floor(calls, device: str, call_ms) -> float:

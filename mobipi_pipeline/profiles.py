@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from mobipi_pipeline.errors import InputError, unknown_choice
 from mobipi_pipeline.features.view_offsets import view_offsets
+from mobipi_pipeline.search.acquisitions import ACQUISITIONS
 
 ALL_TASKS = ("close_door", "turn_on_faucet", "turn_on_microwave", "close_drawer", "turn_on_stove")
 
@@ -45,6 +46,8 @@ class Profile:
     search_refine: int = 6           # local refinement rounds after BO (x search_batch poses; 0 = BO alone). small and
                                      # paper trade BO iterations for them at the same total (paper: 2,500 + 100 x 5)
     search_feasible_init: bool = True  # initial poses drawn inside the view cone and free footprint (paper: uniform)
+    search_acquisition: str = "qucb"  # BO's batch acquisition: qucb (BoTorch's MC batch UCB, L-BFGS-B) or greedy_ucb
+                                     # (UCB ranked over sampled candidates, the official code's way; search/greedy_ucb.py)
     score_render_size: int = 224     # splat render side for K(p) (the reference's 224; smoke: 112, for CPU time)
     dino_input_size: int = 224       # DINO's input side for the bank and K_id (the reference's 224: 16 x 16 patches;
                                      # smoke: 112, 8 x 8 patches, four times cheaper on a CPU)
@@ -69,6 +72,8 @@ class Profile:
             raise InputError(f"profile {self.name!r}: policy_algo {self.policy_algo!r} is not among policy_algos "
                              f"{list(self.policy_algos)}")
         view_offsets(*self.bank_view_offsets)
+        if self.search_acquisition not in ACQUISITIONS:
+            raise unknown_choice(f"search acquisition in profile {self.name!r}", self.search_acquisition, ACQUISITIONS)
         if not 0.0 < self.eval_horizon_scale <= 1.0:
             raise ValueError(f"profile {self.name!r}: eval_horizon_scale must be in (0, 1], got {self.eval_horizon_scale}")
 

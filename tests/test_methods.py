@@ -110,6 +110,10 @@ def test_cli_bank_build_and_search(ctx, tmp_path, capsys):
     assert "bank view offsets must lie in [0, 10] cm and deg, got 20.0 cm / 1.0 deg" in capsys.readouterr().err
     assert not (tmp_path / "b.pt").exists()
     assert main(["search", *args[1:3], "--method", "grid", *args[3:]]) == 2
+    capsys.readouterr()
+    assert main([*args, "--acquisition", "ei"]) == 2
+    assert "unknown --acquisition 'ei'; valid choices: qucb, greedy_ucb" in capsys.readouterr().err
+    assert main([*args, "--acquisition", "greedy_ucb"]) == 0 and "12 evaluations" in capsys.readouterr().out
     # a bank without target masks (built before they existed): K_obj by placement says so; the paper's K_obj runs
     from mobipi_pipeline.features.bank import FeatureBank
 

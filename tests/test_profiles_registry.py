@@ -62,3 +62,15 @@ def test_a_profile_trains_the_policy_it_evaluates():
         dataclasses.replace(get_profile("smoke"), name="x", policy_algo="diffusion", policy_algos=("bet",))
     with pytest.raises(InputError, match="unknown policy algorithm in profile 'x' 'gpt'"):
         dataclasses.replace(get_profile("smoke"), name="x", policy_algos=("bet", "gpt"))
+
+
+def test_a_profile_names_a_known_search_acquisition():
+    from mobipi_pipeline.search.pipeline import SearchBudget
+
+    with pytest.raises(InputError, match="unknown search acquisition in profile 'x' 'ei'; valid choices: qucb, greedy_ucb"):
+        dataclasses.replace(get_profile("smoke"), name="x", search_acquisition="ei")
+    for name in ("smoke", "small", "paper"):
+        p = get_profile(name)
+        assert SearchBudget.of(p).acquisition == p.search_acquisition
+    with pytest.raises(InputError, match="unknown search acquisition 'ei'"):
+        SearchBudget(10, 1, 5, acquisition="ei")

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from mobipi_pipeline.search.acquisitions import ACQUISITIONS
+
 
 @dataclass
 class SearchResult:
@@ -71,7 +73,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
                      progress=None, refit_every: int = 5, gp_device: str | None = None,
                      refine: int = 0, feasible=None, fit_points: int = 512,
                      condition_points: int | None = 256, refit_growth: float = 0.1,
-                     acq_maxiter: int | None = None, refine_starts: int = REFINE_STARTS) -> SearchResult:
+                     acq_maxiter: int | None = None, refine_starts: int = REFINE_STARTS,
+                     acquisition: str = "qucb") -> SearchResult:
     """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from.
 
     ``n_init`` initial poses (uniform in the box, or from the poses ``feasible(poses) -> bool mask`` accepts),
@@ -83,7 +86,10 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     observation plus ``condition_points`` of the initial design (None = all), chosen once the same way.
     ``acq_maxiter`` caps L-BFGS-B's iterations per acquisition (None = BoTorch's 2,000). ``gp_device``: where
     the GP and the acquisition run (default CUDA when present). ``refine_starts``: the refinement's compasses
-    start from this many distinct modes. Why each of these: ``docs/design/search.md``.
+    start from this many distinct modes. ``acquisition``: ``"qucb"`` (BoTorch's MC batch UCB optimised by
+    L-BFGS-B) or ``"greedy_ucb"`` (UCB ranked over sampled candidates, the batch built greedily with the kriging
+    believer: ``search/greedy_ucb.py``; ``acq_maxiter`` does not apply). Why each of these:
+    ``docs/design/search.md``.
     """
     from botorch.fit import fit_gpytorch_mll
     from botorch.models import SingleTaskGP
@@ -92,7 +98,10 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     from gpytorch.mlls import ExactMarginalLogLikelihood
 
     from mobipi_pipeline.search.cached_qucb import CachedQUCB
+    from mobipi_pipeline.search.greedy_ucb import GPHyper, GreedyUCB, candidates
 
+    if acquisition not in ACQUISITIONS:
+        raise ValueError(f"acquisition must be one of {', '.join(ACQUISITIONS)}, got {acquisition!r}")
     if refit_every < 1:
         raise ValueError(f"refit_every must be >= 1, got {refit_every}")
     if acq_maxiter is not None and acq_maxiter < 1:
@@ -102,6 +111,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     dev = torch.device(gp_device or ("cuda" if torch.cuda.is_available() else "cpu"))
     rng = np.random.default_rng([int(seed), 0xB0])
     fit_rng = np.random.default_rng([int(seed), 0xF17])
+    cand_rng = np.random.default_rng([int(seed), 0xCA4D])  # greedy_ucb's candidates
+    greedy = GreedyUCB(kappa) if acquisition == "greedy_ucb" else None
     torch.manual_seed(int(seed))
     lo, hi = bounds[:, 0], bounds[:, 1]
     d = len(bounds)
@@ -134,16 +145,24 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
             fit_gpytorch_mll(ExactMarginalLogLikelihood(fit_gp.likelihood, fit_gp))
             hyper = {k: v.detach().clone() for k, v in fit_gp.state_dict().items()
                      if not k.startswith("outcome_transform")}
+            if greedy is not None:
+                fitted = GPHyper(fit_gp)
         spent["fit"] += time.perf_counter() - t
         t = time.perf_counter()
-        gp = SingleTaskGP(Xt, Yt, outcome_transform=Standardize(m=1))
-        gp.load_state_dict(hyper, strict=False)
-        gp.eval()
-        # BoTorch's qUCB with a 128-sample Sobol sampler, evaluated from a cache of the GP's training side
-        acq = CachedQUCB(gp, beta=kappa**2, q=batch, samples=128, seed=int(seed) + it)
-        cand, _ = optimize_acqf(acq, bounds=torch.tensor([[0.0] * d, [1.0] * d], dtype=torch.float64, device=dev), q=batch,
-                                num_restarts=4, raw_samples=256, options=acq_options | {"seed": int(seed) + it})
-        cand = cand.detach().cpu().numpy().clip(0, 1)
+        if greedy is not None:
+            greedy.condition(Xt, Yt[:, 0], fitted)
+            C = candidates(cand_rng, np.concatenate(xs), np.concatenate(ys), fitted.lengthscale.cpu().numpy())
+            cand = C[greedy.propose(torch.tensor(C, dtype=torch.float64, device=dev), batch)]
+        else:
+            gp = SingleTaskGP(Xt, Yt, outcome_transform=Standardize(m=1))
+            gp.load_state_dict(hyper, strict=False)
+            gp.eval()
+            # BoTorch's qUCB with a 128-sample Sobol sampler, evaluated from a cache of the GP's training side
+            acq = CachedQUCB(gp, beta=kappa**2, q=batch, samples=128, seed=int(seed) + it)
+            cand, _ = optimize_acqf(acq, bounds=torch.tensor([[0.0] * d, [1.0] * d], dtype=torch.float64, device=dev),
+                                    q=batch, num_restarts=4, raw_samples=256,
+                                    options=acq_options | {"seed": int(seed) + it})
+            cand = cand.detach().cpu().numpy().clip(0, 1)
         spent["acquisition"] += time.perf_counter() - t
         t = time.perf_counter()
         _score_batch(score_fn, lo, hi, cand, it, hist, exclusions, exclusion_radius)
@@ -160,7 +179,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     best = best_index(S, C)
     return SearchResult(best_pose=P_all[best], best_score=float(S[best]), poses=P_all, scores=S, codes=C,
                         iteration=I, seconds=time.perf_counter() - t0,
-                        method="bo_qucb" + ("+refine" if refine else ""),
+                        method=f"bo_{acquisition}" + ("+refine" if refine else ""),
                         extra={f"seconds_{k}": round(v, 3) for k, v in spent.items()})
 
 
