@@ -47,7 +47,9 @@ class Profile:
                                      # paper trade BO iterations for them at the same total (paper: 2,500 + 100 x 5)
     search_feasible_init: bool = True  # initial poses drawn inside the view cone and free footprint (paper: uniform)
     search_acquisition: str = "qucb"  # BO's batch acquisition: qucb (BoTorch's MC batch UCB, L-BFGS-B) or greedy_ucb
-                                     # (UCB ranked over sampled candidates, the official code's way; search/greedy_ucb.py)
+                                     # (UCB ranked over sampled candidates, the official code's way; search/greedy_ucb.py).
+                                     # small and paper: greedy_ucb (docs/design/search.md); smoke keeps qucb, with which
+                                     # its report was measured
     score_render_size: int = 224     # splat render side for K(p) (the reference's 224; smoke: 112, for CPU time)
     dino_input_size: int = 224       # DINO's input side for the bank and K_id (the reference's 224: 16 x 16 patches;
                                      # smoke: 112, 8 x 8 patches, four times cheaper on a CPU)
@@ -103,7 +105,8 @@ PROFILES: dict[str, Profile] = {
         tasks=("close_drawer", "turn_on_stove"), train_scenes=_TRAIN, test_scenes=_TEST,
         demos_per_task=100, nav_demos_per_task=500, policy_train_steps=5_000, policy_size="small", scan_positions=100, scan_image_size=256, splat_steps=7_000,
         splat_init_points=None,
-        search_init=1_000, search_iterations=35, search_batch=5, search_refine=15, eval_episodes=4, eval_seeds=2,
+        search_init=1_000, search_iterations=35, search_batch=5, search_refine=15, search_acquisition="greedy_ucb",
+        eval_episodes=4, eval_seeds=2,
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=10,
     ),
     "paper": Profile(
@@ -113,6 +116,7 @@ PROFILES: dict[str, Profile] = {
         scan_positions=250, scan_image_size=512, splat_steps=30_000,
         splat_init_points=None,
         search_init=2_500, search_iterations=80, search_batch=5, search_refine=20, search_feasible_init=False,
+        search_acquisition="greedy_ucb",
         eval_episodes=10, eval_seeds=3,
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=50,
     ),
