@@ -36,10 +36,10 @@ TOP_SCAN = 512                     # the local starts are looked for among this 
 
 
 def flush_tiny(K: torch.Tensor) -> torch.Tensor:
-    """``K`` with entries below 1e-300 set to 0, in place. Kernel values of far-apart points underflow into
-    subnormal floats, and x86 arithmetic on subnormals is some 100 times slower: a product with a kernel matrix
-    full of them took several times as long (measured: the greedy batch's products at n = 756). Below 1e-300 a
-    kernel value cannot change a sum of the others' size, so the values are the same."""
+    """``K`` with entries below 1e-300 set to 0, in place: a guard. Kernel values of points some 37 lengthscales
+    apart underflow into subnormal floats, on which x86 arithmetic is far slower. A term below 1e-300 cannot
+    change a product's sum of ordinary-sized terms. (In the searches measured so far no value fell that low, so
+    it changed neither their results nor their time.)"""
     return K.masked_fill_(K < 1e-300, 0.0)
 
 
