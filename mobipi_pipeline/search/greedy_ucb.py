@@ -105,9 +105,9 @@ class GreedyUCB:
     def propose(self, C: torch.Tensor, q: int) -> list[int]:
         """``C``: (c, d) candidates (normalised inputs) -> the indices of the ``q`` picks, in order.
 
-        The mean is computed in float64 (alpha's terms cancel), the variance's product V = K(c, Xt) L^-T in
-        float32: it is the one (c x n x n) product, and on the 2-core CPU it ran at memory speed. Its error in
-        s2 is ~1e-6 against the noise floor of 1e-4 (standardised units). The greedy picks are then made
+        The mean is computed in float64 (alpha's terms cancel), the variance's product V = K(c, Xt) L^-T, the one
+        (c x n x n) product, in float32: its largest error in s2 was 1.7e-6 at n = 756 and c = 1,280, against the
+        noise floor of 1e-4 (standardised units). The greedy picks are then made
         among the ``SHORTLIST`` best candidates by the first UCB: the variance only drops as picks are added,
         so a candidate outside them cannot beat the shortlist's pick while that pick's UCB is at least the best
         outside value; where it is not, the pick is made over all candidates (the same batch either way)."""
