@@ -56,12 +56,14 @@ def reference(n_init: int, evaluations: int, batch: int, seed: int) -> float:
 
 
 def main(argv=None) -> int:
+    from mobipi_pipeline.search.acquisitions import ACQUISITIONS
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budgets", nargs="+", choices=BUDGETS, default=list(BUDGETS),
                     help="whose search budget (the profile's)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     ap.add_argument("--no-reference", action="store_true", help="ours only (scikit-optimize not needed)")
-    ap.add_argument("--acquisition", choices=["qucb", "greedy_ucb"], default=None,
+    ap.add_argument("--acquisition", choices=ACQUISITIONS, default=None,
                     help="our BO's batch acquisition (default: each profile's)")
     a = ap.parse_args(argv)
     import torch

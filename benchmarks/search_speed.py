@@ -29,6 +29,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def main() -> None:
+    from mobipi_pipeline.search.acquisitions import ACQUISITIONS
+
     ap = argparse.ArgumentParser()
     ap.add_argument("--scene", default="test-1")
     ap.add_argument("--task", default="turn_on_stove")
@@ -48,7 +50,7 @@ def main() -> None:
     ap.add_argument("--bo-devices", nargs="+", choices=["cuda", "cpu"], default=None,
                     help="where --bo-only runs the GP (default: cuda when present, then cpu)")
     ap.add_argument("--bo-seeds", type=int, nargs="+", default=[0], help="the --bo-only searches' seeds")
-    ap.add_argument("--acquisitions", nargs="+", choices=["qucb", "greedy_ucb"], default=["qucb", "greedy_ucb"],
+    ap.add_argument("--acquisitions", nargs="+", choices=ACQUISITIONS, default=list(ACQUISITIONS),
                     help="the batch acquisitions to time, each in turn (whole searches and --bo-only)")
     ap.add_argument("--acq-maxiters", nargs="+", default=[None], type=_maxiter,
                     help="--bo-only: L-BFGS-B iteration caps of the acquisition to compare ('none' = BoTorch's)")

@@ -128,7 +128,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     hyper = None  # the last fitted hyperparameters (state dict without the training data)
     n_fit = 0     # observations when they were fitted
     for it in range(1, iterations + 1):
-        X_all, Y_all = np.concatenate(xs), np.concatenate(ys)
+        X_obs, Y_obs = np.concatenate(xs), np.concatenate(ys)  # every observation so far
+        X_all, Y_all = X_obs, Y_obs                               # the GP's conditioning set
         n_obs = len(Y_all)
         if len(keep) < len(ys[0]):  # the initial design's subset, then every BO observation
             idx = np.concatenate([keep, np.arange(len(ys[0]), n_obs)])
@@ -151,7 +152,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
         t = time.perf_counter()
         if greedy is not None:
             greedy.condition(Xt, Yt[:, 0], fitted)
-            C = candidates(cand_rng, np.concatenate(xs), np.concatenate(ys), fitted.lengthscale.cpu().numpy())
+            C = candidates(cand_rng, X_obs, Y_obs, fitted.lengthscale.cpu().numpy())
             cand = C[greedy.propose(torch.tensor(C, dtype=torch.float64, device=dev), batch)]
         else:
             gp = SingleTaskGP(Xt, Yt, outcome_transform=Standardize(m=1))

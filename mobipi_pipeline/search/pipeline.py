@@ -21,9 +21,9 @@ METHODS = ("bo", "random", "cma")
 
 @dataclass(frozen=True)
 class SearchBudget:
-    """A BO search's budget and extensions: ``init`` initial poses, ``iterations`` x ``batch`` qUCB poses,
+    """A BO search's budget and extensions: ``init`` initial poses, ``iterations`` x ``batch`` BO poses,
     ``refine`` rounds x ``batch`` local refinement poses, initial design inside the cheap checks or not, and
-    BO's batch acquisition (``bayes_opt.ACQUISITIONS``)."""
+    BO's batch acquisition (``search/acquisitions.py``)."""
     init: int
     iterations: int
     batch: int
@@ -141,7 +141,7 @@ def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo
     """One search and its record. ``score_training_pose``: also score the training-relative pose for the summary's
     diagnostic (one more render; callers that use only the chosen pose, or time the search, turn it off).
     ``gp_device``: where BO's GP and acquisition run (``bayes_opt_search``'s default: CUDA when present).
-    ``acquisition``: BO's batch acquisition (``bayes_opt.ACQUISITIONS``)."""
+    ``acquisition``: BO's batch acquisition (``search/acquisitions.py``)."""
     from mobipi_pipeline.sim.tasks import training_base_pose
 
     if method not in METHODS:
