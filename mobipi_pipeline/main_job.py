@@ -280,6 +280,21 @@ def stop_pool(pool, running, grace_s: float = 20.0) -> None:
             proc.join(5)
 
 
+def _fail_runs_of_stopped_workers(instance) -> None:
+    """After :func:`stop_pool`: a worker that did not record its run's failure within the grace (killed, or
+    stopped between Dagster's handlers) leaves its Dagster run STARTED and its MLflow run RUNNING; their owner is
+    now dead, so they are marked failed here and not only on the next start. Best effort: where a store cannot be
+    reached, the next start repairs it."""
+    from mobipi_pipeline.resources import MlflowTracking
+    from mobipi_pipeline.resources.stale_state import sweep_dagster_runs, sweep_mlflow_runs
+
+    for sweep in (lambda: sweep_dagster_runs(instance), lambda: sweep_mlflow_runs(MlflowTracking().resolved_uri())):
+        try:
+            sweep()
+        except Exception:  # (the interrupt being handled is what the user must see)
+            pass
+
+
 def run_profile(profile_name: str | None = None, printer=print, jobs: int | None = None,
                 gpu_slots: int | None = None, tasks=None, scenes=None) -> dict:
     """Every step of the profile's plan (or of its ``tasks`` x test ``scenes``), as soon as its upstream steps
@@ -378,6 +393,7 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
         if pool is not None:
             stop_pool(pool, running)
             pool = None
+            _fail_runs_of_stopped_workers(local.instance)
         raise
     finally:
         if pool is not None:
