@@ -6,7 +6,7 @@ them. A proxy for the GPU table (splat renders): the score sees the real scene, 
 
     .venv/bin/python benchmarks/cpu_proxy.py [--tasks close_door turn_on_stove close_drawer] \
         [--scenes test-0 ... test-4] [--seeds 2] [--episodes 2] [--methods mobipi policy_default ...] \
-        [--demos 100] [--policy-steps 3000] [--budget 1000 35 5 15] [--workers 2] [--work DIR] [--out DIR]
+        [--demos 100] [--policy-steps 3000] [--budget 1000 35 5 15] [--acquisition A] [--refinement R] [--workers 2] [--work DIR] [--out DIR]
 
 Demos, policy and bank are built once per task under ``--work`` (reused while their settings match) from the
 library's own steps (``generate_demos``, ``train_and_save``, ``bank_from_demos``). Writes
@@ -208,7 +208,7 @@ def main(argv=None) -> int:
     from mobipi_pipeline.features.view_offsets import view_offsets
     from mobipi_pipeline.profiles import get_profile
     from mobipi_pipeline.scene_registry import load_scene
-    from mobipi_pipeline.search.acquisitions import ACQUISITIONS
+    from mobipi_pipeline.search.acquisitions import ACQUISITIONS, REFINEMENTS
     from mobipi_pipeline.search.pipeline import SearchBudget
     from mobipi_pipeline.sim.tasks import TASKS
 
@@ -226,6 +226,8 @@ def main(argv=None) -> int:
                     help="the search budget (default: the small profile's)")
     ap.add_argument("--acquisition", default=small.search_acquisition,
                     help="BO's batch acquisition, qucb or greedy_ucb (default: the small profile's)")
+    ap.add_argument("--refinement", default=small.search_refinement,
+                    help="the refinement's method, compass or trust_region (default: the small profile's)")
     ap.add_argument("--horizon", type=int, default=500, help="step limit of an episode")
     ap.add_argument("--bank-offsets", type=float, nargs=2, default=(0.0, 0.0), metavar=("CM", "DEG"),
                     help="the bank's first views also at +-CM forward / sideways and +-DEG yaw (default 0 0)")
@@ -258,10 +260,12 @@ def main(argv=None) -> int:
         problems.append(f"--bank-offsets: {e}")
     if a.acquisition not in ACQUISITIONS:
         problems.append(f"--acquisition: unknown {a.acquisition!r} (valid: {', '.join(ACQUISITIONS)})")
+    if a.refinement not in REFINEMENTS:
+        problems.append(f"--refinement: unknown {a.refinement!r} (valid: {', '.join(REFINEMENTS)})")
     if problems:
         print(problems[0], file=sys.stderr)
         return 2
-    budget = SearchBudget(*a.budget, feasible_init=True, acquisition=a.acquisition)
+    budget = SearchBudget(*a.budget, feasible_init=True, acquisition=a.acquisition, refinement=a.refinement)
     t0 = time.perf_counter()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus; tasks {a.tasks}, "
           f"{len(a.scenes)} scenes x {a.seeds} seeds x {a.episodes} episodes per method, budget {a.budget}", flush=True)

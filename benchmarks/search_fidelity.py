@@ -14,7 +14,8 @@ random valid poses', and the share of searches whose best K reaches K(training p
 
     python benchmarks/search_fidelity.py --bank FILE.pt --task turn_on_stove --scenes test-0 test-1 --seeds 2 \
         [--profile small | --budget INIT ITERS BATCH REFINE] [--floor-margin M] [--cameras max|mean] \
-        [--kobj visible|placement] [--render-size 112] [--acquisition qucb|greedy_ucb] [--out FILE.md]
+        [--kobj visible|placement] [--render-size 112] [--acquisition qucb|greedy_ucb]
+        [--refinement compass|trust_region] [--out FILE.md]
         [--histories DIR]
     python benchmarks/search_fidelity.py --summarize DIR [--out FILE.md]
 """
@@ -129,6 +130,8 @@ def main(argv=None):
                     help="a budget instead of the profile's (feasible initial design)")
     ap.add_argument("--acquisition", default=None, help="BO's batch acquisition, qucb or greedy_ucb (default: the "
                     "profile's)")
+    ap.add_argument("--refinement", default=None, help="the refinement's method, compass or trust_region (default: "
+                    "the profile's)")
     ap.add_argument("--floor-margin", type=float, default=None, help="override ScoreConfig.floor_margin")
     ap.add_argument("--render-size", type=int, default=112)
     ap.add_argument("--cameras", choices=["max", "mean"], default=None, help="override ScoreConfig.cameras")
@@ -152,12 +155,18 @@ def main(argv=None):
     if a.budget is not None:
         if min(a.budget) < 0 or a.budget[0] < 1 or a.budget[2] < 1:
             fail(f"--budget: expected INIT >= 1, ITERS >= 0, BATCH >= 1, REFINE >= 0, got {a.budget}")
-        budget = SearchBudget(*a.budget, feasible_init=True, acquisition=budget.acquisition)
+        budget = SearchBudget(*a.budget, feasible_init=True, acquisition=budget.acquisition,
+                              refinement=budget.refinement)
     if a.acquisition is not None:
         try:
             budget = dataclasses.replace(budget, acquisition=a.acquisition)
         except InputError as e:
             fail(f"--acquisition: {e}")
+    if a.refinement is not None:
+        try:
+            budget = dataclasses.replace(budget, refinement=a.refinement)
+        except InputError as e:
+            fail(f"--refinement: {e}")
     bank = bank_or_exit(a.bank, a.task)
     cfg = ScoreConfig()
     if a.floor_margin is not None:
@@ -167,7 +176,8 @@ def main(argv=None):
     if a.kobj is not None:
         cfg = dataclasses.replace(cfg, kobj=a.kobj)
     print(f"budget: {budget.init} + {budget.iterations} x {budget.batch} + {budget.refine} x {budget.batch} "
-          f"refinement, feasible initial design {budget.feasible_init}, acquisition {budget.acquisition}", flush=True)
+          f"refinement ({budget.refinement}), feasible initial design {budget.feasible_init}, acquisition "
+          f"{budget.acquisition}", flush=True)
     dino = DenseDino(load_dinov2())
     specs = scenes_or_exit(a.scenes)  # every key checked before the first scan
     rows = []

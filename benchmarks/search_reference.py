@@ -2,9 +2,9 @@
 narrow peak of 1.0, a second mode of 0.6), at the same number of evaluations, seeds side by side.
 
     .venv/bin/python benchmarks/search_reference.py [--budgets small paper] [--seeds 0 1 2 3 4] [--no-reference]
-        [--acquisition qucb|greedy_ucb]
+        [--acquisition qucb|greedy_ucb] [--refinement compass|trust_region]
 
-Ours: ``bayes_opt_search`` with a profile's budget (initial design, BO iterations x batch, compass rounds x
+Ours: ``bayes_opt_search`` with a profile's budget (initial design, BO iterations x batch, refinement rounds x
 batch). The reference: scikit-optimize's ``Optimizer`` as the Mobi-pi code configures it (ExtraTrees, LCB with
 kappa = 1.96, acquisition by sampling), the same initial-design size, then ``ask(batch)`` / ``tell`` until the
 evaluations match ours. scikit-optimize is a benchmark-only dependency (``pip install -e ".[bench]"``).
@@ -28,7 +28,8 @@ def ours(budget, seed: int):
     from mobipi_pipeline.search.closed_form import FLOOR, START_YAW, narrow_peak_score
 
     return bayes_opt_search(narrow_peak_score, pose_bounds(FLOOR, START_YAW), budget.init, budget.iterations,
-                            budget.batch, seed, refine=budget.refine, gp_device="cpu", acquisition=budget.acquisition)
+                            budget.batch, seed, refine=budget.refine, gp_device="cpu", acquisition=budget.acquisition,
+                            refine_method=budget.refinement)
 
 
 def reference(n_init: int, evaluations: int, batch: int, seed: int) -> float:
@@ -56,7 +57,7 @@ def reference(n_init: int, evaluations: int, batch: int, seed: int) -> float:
 
 
 def main(argv=None) -> int:
-    from mobipi_pipeline.search.acquisitions import ACQUISITIONS
+    from mobipi_pipeline.search.acquisitions import ACQUISITIONS, REFINEMENTS
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budgets", nargs="+", choices=BUDGETS, default=list(BUDGETS),
@@ -65,6 +66,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-reference", action="store_true", help="ours only (scikit-optimize not needed)")
     ap.add_argument("--acquisition", choices=ACQUISITIONS, default=None,
                     help="our BO's batch acquisition (default: each profile's)")
+    ap.add_argument("--refinement", choices=REFINEMENTS, default=None,
+                    help="our refinement's method (default: each profile's)")
     a = ap.parse_args(argv)
     import torch
 
@@ -79,9 +82,11 @@ def main(argv=None) -> int:
         b = SearchBudget.of(p)
         if a.acquisition:
             b = dataclasses.replace(b, acquisition=a.acquisition)
+        if a.refinement:
+            b = dataclasses.replace(b, refinement=a.refinement)
         total = b.init + (b.iterations + b.refine) * b.batch
         print(f"\n{name} budget: {b.init} + {b.iterations} x {b.batch} BO ({b.acquisition}) + {b.refine} x "
-              f"{b.batch} compass = {total} evaluations")
+              f"{b.batch} {b.refinement} = {total} evaluations")
         print("| seed | ours | ours s | reference | reference s | ours >= reference |")
         print("|---|---|---|---|---|---|")
         for seed in a.seeds:

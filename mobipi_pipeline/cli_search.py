@@ -37,6 +37,8 @@ def add_search_parsers(sub, parser_class) -> None:
     s.add_argument("--method", default="bo", help="bo (Bayesian optimisation), random or cma")
     s.add_argument("--acquisition", default=None,
                    help="BO's batch acquisition: qucb or greedy_ucb (default: the profile's)")
+    s.add_argument("--refinement", default=None,
+                   help="the refinement's method: compass or trust_region (default: the profile's)")
     s.add_argument("--size", type=int, default=224, help="render size of the scored views")
     s.add_argument("--kobj", choices=("placement", "visible"), default="placement",
                    help="K_obj: placement (default: the target where the demos' first frames show it; needs a bank "
@@ -82,7 +84,7 @@ def cmd_search(args) -> int:
     from mobipi_pipeline.profiles import get_profile
     from mobipi_pipeline.scans.occupancy import OccupancyGrid
     from mobipi_pipeline.score.kscore import ScoreConfig
-    from mobipi_pipeline.search.acquisitions import ACQUISITIONS
+    from mobipi_pipeline.search.acquisitions import ACQUISITIONS, REFINEMENTS
     from mobipi_pipeline.search.pipeline import METHODS, make_scorer, run_search
     from mobipi_pipeline.sim.start_poses import sample_start_pose
     from mobipi_pipeline.sim.tasks import TASKS
@@ -93,6 +95,8 @@ def cmd_search(args) -> int:
         raise unknown_choice("search method", args.method, METHODS)
     if args.acquisition is not None and args.acquisition not in ACQUISITIONS:
         raise unknown_choice("--acquisition", args.acquisition, ACQUISITIONS)
+    if args.refinement is not None and args.refinement not in REFINEMENTS:
+        raise unknown_choice("--refinement", args.refinement, REFINEMENTS)
     prof = get_profile()
     n_init, iters, batch = (args.init or prof.search_init, args.iters if args.iters is not None else prof.search_iterations,
                             args.batch or prof.search_batch)
@@ -120,7 +124,8 @@ def cmd_search(args) -> int:
                          config=ScoreConfig(kobj=args.kobj))
     run = run_search(scorer, spec, args.task, args.seed, args.method, n_init, iters, batch, refine=refine,
                      feasible_init=prof.search_feasible_init,
-                     acquisition=args.acquisition or prof.search_acquisition)
+                     acquisition=args.acquisition or prof.search_acquisition,
+                     refinement=args.refinement or prof.search_refinement)
     atomic_write_bytes(map_path.resolve(), run.plots["topdown"])
     s = run.summary()
     x, y, yaw = s["chosen_pose"][:3]

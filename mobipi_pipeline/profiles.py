@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from mobipi_pipeline.errors import InputError, unknown_choice
 from mobipi_pipeline.features.view_offsets import view_offsets
-from mobipi_pipeline.search.acquisitions import ACQUISITIONS
+from mobipi_pipeline.search.acquisitions import ACQUISITIONS, REFINEMENTS
 
 ALL_TASKS = ("close_door", "turn_on_faucet", "turn_on_microwave", "close_drawer", "turn_on_stove")
 
@@ -50,6 +50,8 @@ class Profile:
                                      # (UCB ranked over sampled candidates, the official code's way; search/greedy_ucb.py).
                                      # small and paper: greedy_ucb (docs/design/search.md); smoke keeps qucb, with which
                                      # its report was measured
+    search_refinement: str = "compass"  # the refinement's method: compass (compass search) or trust_region (a local
+                                     # GP's trust region, search/trust_region.py); small and paper: trust_region
     score_render_size: int = 224     # splat render side for K(p) (the reference's 224; smoke: 112, for CPU time)
     dino_input_size: int = 224       # DINO's input side for the bank and K_id (the reference's 224: 16 x 16 patches;
                                      # smoke: 112, 8 x 8 patches, four times cheaper on a CPU)
@@ -76,6 +78,8 @@ class Profile:
         view_offsets(*self.bank_view_offsets)
         if self.search_acquisition not in ACQUISITIONS:
             raise unknown_choice(f"search acquisition in profile {self.name!r}", self.search_acquisition, ACQUISITIONS)
+        if self.search_refinement not in REFINEMENTS:
+            raise unknown_choice(f"search refinement in profile {self.name!r}", self.search_refinement, REFINEMENTS)
         if not 0.0 < self.eval_horizon_scale <= 1.0:
             raise ValueError(f"profile {self.name!r}: eval_horizon_scale must be in (0, 1], got {self.eval_horizon_scale}")
 
@@ -106,6 +110,7 @@ PROFILES: dict[str, Profile] = {
         demos_per_task=100, nav_demos_per_task=500, policy_train_steps=5_000, policy_size="small", scan_positions=100, scan_image_size=256, splat_steps=7_000,
         splat_init_points=None,
         search_init=1_000, search_iterations=35, search_batch=5, search_refine=15, search_acquisition="greedy_ucb",
+        search_refinement="trust_region",
         eval_episodes=4, eval_seeds=2,
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=10,
     ),
@@ -116,7 +121,7 @@ PROFILES: dict[str, Profile] = {
         scan_positions=250, scan_image_size=512, splat_steps=30_000,
         splat_init_points=None,
         search_init=2_500, search_iterations=80, search_batch=5, search_refine=20, search_feasible_init=False,
-        search_acquisition="greedy_ucb",
+        search_acquisition="greedy_ucb", search_refinement="trust_region",
         eval_episodes=10, eval_seeds=3,
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=50,
     ),

@@ -114,6 +114,9 @@ def test_cli_bank_build_and_search(ctx, tmp_path, capsys):
     assert main([*args, "--acquisition", "ei"]) == 2
     assert "unknown --acquisition 'ei'; valid choices: qucb, greedy_ucb" in capsys.readouterr().err
     assert main([*args, "--acquisition", "greedy_ucb"]) == 0 and "12 evaluations" in capsys.readouterr().out
+    assert main([*args, "--refinement", "nm"]) == 2
+    assert "unknown --refinement 'nm'; valid choices: compass, trust_region" in capsys.readouterr().err
+    assert main([*args, "--refinement", "trust_region"]) == 0 and "12 evaluations" in capsys.readouterr().out
     # a bank without target masks (built before they existed): K_obj by placement says so; the paper's K_obj runs
     from mobipi_pipeline.features.bank import FeatureBank
 

@@ -74,3 +74,17 @@ def test_a_profile_names_a_known_search_acquisition():
         assert SearchBudget.of(p).acquisition == p.search_acquisition
     with pytest.raises(InputError, match="unknown search acquisition 'ei'"):
         SearchBudget(10, 1, 5, acquisition="ei")
+
+
+def test_a_profile_names_a_known_search_refinement():
+    from mobipi_pipeline.search.pipeline import SearchBudget
+
+    with pytest.raises(InputError, match="unknown search refinement in profile 'x' 'nm'; valid choices: compass, "
+                                         "trust_region"):
+        dataclasses.replace(get_profile("smoke"), name="x", search_refinement="nm")
+    for name in ("smoke", "small", "paper"):
+        p = get_profile(name)
+        assert SearchBudget.of(p).refinement == p.search_refinement
+    assert SearchBudget.coerce((10, 1, 5, 2, True, "greedy_ucb", "trust_region")).refinement == "trust_region"
+    with pytest.raises(InputError, match="unknown search refinement 'nm'"):
+        SearchBudget(10, 1, 5, refinement="nm")

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from mobipi_pipeline.search.acquisitions import ACQUISITIONS
+from mobipi_pipeline.search.acquisitions import ACQUISITIONS, REFINEMENTS
 
 
 @dataclass
@@ -74,7 +74,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
                      refine: int = 0, feasible=None, fit_points: int = 512,
                      condition_points: int | None = 256, refit_growth: float = 0.1,
                      acq_maxiter: int | None = None, refine_starts: int = REFINE_STARTS,
-                     acquisition: str = "qucb") -> SearchResult:
+                     acquisition: str = "qucb", refine_method: str = "compass") -> SearchResult:
     """``score_fn(poses (n, d)) -> ScoreResult``; ``exclusions``: earlier picks (x, y) to stay away from.
 
     ``n_init`` initial poses (uniform in the box, or from the poses ``feasible(poses) -> bool mask`` accepts),
@@ -88,7 +88,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     the GP and the acquisition run (default CUDA when present). ``refine_starts``: the refinement's compasses
     start from this many distinct modes. ``acquisition``: ``"qucb"`` (BoTorch's MC batch UCB optimised by
     L-BFGS-B) or ``"greedy_ucb"`` (UCB ranked over sampled candidates, the batch built greedily with the kriging
-    believer: ``search/greedy_ucb.py``; ``acq_maxiter`` does not apply). Why each of these:
+    believer: ``search/greedy_ucb.py``; ``acq_maxiter`` does not apply). ``refine_method``: ``"compass"``
+    (``_Compass``) or ``"trust_region"`` (``search/trust_region.py``). Why each of these:
     ``docs/design/search.md``.
     """
     from botorch.fit import fit_gpytorch_mll
@@ -102,6 +103,8 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
 
     if acquisition not in ACQUISITIONS:
         raise ValueError(f"acquisition must be one of {', '.join(ACQUISITIONS)}, got {acquisition!r}")
+    if refine_method not in REFINEMENTS:
+        raise ValueError(f"refine_method must be one of {', '.join(REFINEMENTS)}, got {refine_method!r}")
     if refit_every < 1:
         raise ValueError(f"refit_every must be >= 1, got {refit_every}")
     if acq_maxiter is not None and acq_maxiter < 1:
@@ -173,14 +176,15 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     if refine:
         t = time.perf_counter()
         _refine(score_fn, lo, hi, hist, refine, batch, rng, iterations, exclusions, exclusion_radius,
-                starts=refine_starts)
+                starts=refine_starts, method=refine_method, kappa=kappa, device=dev)
         spent["score"] += time.perf_counter() - t
     X_all, S, C, I = (np.concatenate(h) for h in hist)
     P_all = lo + X_all * (hi - lo)
     best = best_index(S, C)
     return SearchResult(best_pose=P_all[best], best_score=float(S[best]), poses=P_all, scores=S, codes=C,
                         iteration=I, seconds=time.perf_counter() - t0,
-                        method=f"bo_{acquisition}" + ("+refine" if refine else ""),
+                        method=f"bo_{acquisition}" + ({"compass": "+refine", "trust_region": "+trust_region"}[
+                            refine_method] if refine else ""),
                         extra={f"seconds_{k}": round(v, 3) for k, v in spent.items()})
 
 
@@ -315,26 +319,40 @@ def refine_starts(X: np.ndarray, S: np.ndarray, step: np.ndarray, n: int, separa
 
 
 def _refine(score_fn, lo, hi, hist, rounds, batch, rng, last_it, exclusions, radius, starts: int = 1,
-            probe: int = 2) -> None:
+            probe: int = 2, method: str = "compass", kappa: float = 1.96, device=None) -> None:
     """Local refinement after BO (see ``bayes_opt_search``): ``rounds`` x ``batch`` poses of compass search
     (``_Compass``); appends to the history. With ``starts`` > 1, a compass starts at each of the best distinct
     modes observed (``refine_starts``), each gets ``probe`` rounds in turn, then the one that climbed highest
     gets the remaining rounds (K is multimodal near the training-relative pose; BO's best observed mode is not
-    always the highest one)."""
+    always the highest one). ``method="trust_region"``: each start is a ``TrustRegion`` instead of a compass
+    (the same schedule), its GP and greedy UCB with ``kappa`` on ``device``."""
     span = hi - lo
     step = np.array([REFINE_STEP[i] if i < 3 else 0.03 * span[i] for i in range(len(lo))]) / np.maximum(span, 1e-12)
     X, S = np.concatenate(hist[0]), np.concatenate(hist[1])
     idx = refine_starts(X, S, step, starts) if starts > 1 and rounds >= starts * probe + 1 else [int(np.argmax(S))]
-    compasses = [_Compass(X[i], S[i], step, rng) for i in idx]
+    if method == "trust_region":
+        from mobipi_pipeline.search.trust_region import TrustRegion
+
+        compasses = [TrustRegion(X[i], S[i], step, rng, kappa=kappa, device=device) for i in idx]
+    else:
+        compasses = [_Compass(X[i], S[i], step, rng) for i in idx]
+
+    def one_round(c, r):
+        if method == "trust_region":
+            poses = c.propose(np.concatenate(hist[0]), np.concatenate(hist[1]), batch)
+        else:
+            poses = c.propose(batch)
+        c.tell(_score_batch(score_fn, lo, hi, poses, last_it + r, hist, exclusions, radius))
+
     schedule = [c for _ in range(probe) for c in compasses] if len(compasses) > 1 else []
     r = 0
     for c in schedule:
         r += 1
-        c.tell(_score_batch(score_fn, lo, hi, c.propose(batch), last_it + r, hist, exclusions, radius))
+        one_round(c, r)
     best = max(compasses, key=lambda c: c.best_s)
     while r < rounds:
         r += 1
-        best.tell(_score_batch(score_fn, lo, hi, best.propose(batch), last_it + r, hist, exclusions, radius))
+        one_round(best, r)
 
 
 def random_search(score_fn, bounds: np.ndarray, evaluations: int, seed: int, batch: int = 256) -> SearchResult:

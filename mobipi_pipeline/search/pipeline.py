@@ -11,7 +11,7 @@ import numpy as np
 
 from mobipi_pipeline.errors import InputError, unknown_choice
 from mobipi_pipeline.score.kscore import PoseScorer, ScoreConfig
-from mobipi_pipeline.search.acquisitions import ACQUISITIONS
+from mobipi_pipeline.search.acquisitions import ACQUISITIONS, REFINEMENTS
 from mobipi_pipeline.search.bayes_opt import (SearchResult, bayes_opt_search, cma_search, pose_bounds,
                                               random_search)
 from mobipi_pipeline.search.plots import best_so_far_plot, pose_distance, render_strip, topdown_map
@@ -22,27 +22,31 @@ METHODS = ("bo", "random", "cma")
 @dataclass(frozen=True)
 class SearchBudget:
     """A BO search's budget and extensions: ``init`` initial poses, ``iterations`` x ``batch`` BO poses,
-    ``refine`` rounds x ``batch`` local refinement poses, initial design inside the cheap checks or not, and
-    BO's batch acquisition (``search/acquisitions.py``)."""
+    ``refine`` rounds x ``batch`` local refinement poses, initial design inside the cheap checks or not, BO's
+    batch acquisition and the refinement's method (``search/acquisitions.py``)."""
     init: int
     iterations: int
     batch: int
     refine: int = 0
     feasible_init: bool = False
     acquisition: str = "qucb"
+    refinement: str = "compass"
 
     def __post_init__(self):
         if self.acquisition not in ACQUISITIONS:
             raise unknown_choice("search acquisition", self.acquisition, ACQUISITIONS)
+        if self.refinement not in REFINEMENTS:
+            raise unknown_choice("search refinement", self.refinement, REFINEMENTS)
 
     @classmethod
     def of(cls, profile) -> "SearchBudget":
         return cls(profile.search_init, profile.search_iterations, profile.search_batch, profile.search_refine,
-                   profile.search_feasible_init, profile.search_acquisition)
+                   profile.search_feasible_init, profile.search_acquisition, profile.search_refinement)
 
     @classmethod
     def coerce(cls, b) -> "SearchBudget":
-        """A SearchBudget from itself or a tuple (init, iterations, batch[, refine[, feasible_init[, acquisition]]])."""
+        """A SearchBudget from itself or a tuple (init, iterations, batch[, refine[, feasible_init[, acquisition[,
+        refinement]]]])."""
         return b if isinstance(b, cls) else cls(*b)
 
 
@@ -52,7 +56,7 @@ def run_budget(scorer: PoseScorer, spec, task: str, seed: int, budget: SearchBud
     b = SearchBudget.coerce(budget)
     return run_search(scorer, spec, task, seed, "bo", b.init, b.iterations, b.batch, plots=plots, progress=progress,
                       refine=b.refine, feasible_init=b.feasible_init, score_training_pose=score_training_pose,
-                      acquisition=b.acquisition)
+                      acquisition=b.acquisition, refinement=b.refinement)
 
 
 REACH_TOLERANCE = 0.01  # K below the training-relative pose's that still counts as reaching it
@@ -137,11 +141,11 @@ def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=No
 def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo", n_init: int = 64,
                iterations: int = 4, batch: int = 5, start_pose=None, plots: bool = True, progress=None,
                refine: int = 0, feasible_init: bool = False, score_training_pose: bool = True,
-               gp_device: str | None = None, acquisition: str = "qucb") -> SearchRun:
+               gp_device: str | None = None, acquisition: str = "qucb", refinement: str = "compass") -> SearchRun:
     """One search and its record. ``score_training_pose``: also score the training-relative pose for the summary's
     diagnostic (one more render; callers that use only the chosen pose, or time the search, turn it off).
     ``gp_device``: where BO's GP and acquisition run (``bayes_opt_search``'s default: CUDA when present).
-    ``acquisition``: BO's batch acquisition (``search/acquisitions.py``)."""
+    ``acquisition``, ``refinement``: BO's batch acquisition and its refinement's method (``search/acquisitions.py``)."""
     from mobipi_pipeline.sim.tasks import training_base_pose
 
     if method not in METHODS:
@@ -152,7 +156,8 @@ def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo
     if method == "bo":
         feasible = (lambda P: scorer.cheap_codes(P) == 0) if feasible_init else None
         res = bayes_opt_search(scorer, bounds, n_init, iterations, batch, seed, progress=progress, refine=refine,
-                               feasible=feasible, gp_device=gp_device, acquisition=acquisition)
+                               feasible=feasible, gp_device=gp_device, acquisition=acquisition,
+                               refine_method=refinement)
     elif method == "random":
         res = random_search(scorer, bounds, budget, seed)
     else:
