@@ -72,7 +72,8 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
                     mlf.log_params({"profile": profile.name, "task": task, "scene": scene, "seed": seed,
                                     "episode": episode, "init": budget.init, "iterations": budget.iterations,
                                     "batch": budget.batch, "refine": budget.refine,
-                                    "feasible_init": budget.feasible_init, "method": run.result.method})
+                                    "feasible_init": budget.feasible_init, "acquisition": budget.acquisition,
+                                    "refinement": budget.refinement, "method": run.result.method})
                     mlf.log_metrics({k: s[k] for k in ("best_score", "distance_cm", "yaw_error_deg", "evaluations",
                                                        "seconds", "training_pose_score") if s.get(k) is not None})
                     if not plots:  # the first search's plots: on the asset's page and in its MLflow run
