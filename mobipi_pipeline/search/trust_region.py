@@ -68,7 +68,9 @@ class TrustRegion:
             pick = self.rng.choice(len(C), batch, replace=False)
             self._round = C[pick]
             return self._round
-        to_unit = lambda A: (A - lo) / width  # noqa: E731  (the GP's inputs: the region's box as [0, 1]^d)
+        def to_unit(A):  # the GP's inputs: the region's box as [0, 1]^d
+            return (A - lo) / width
+
         Xt = torch.tensor(to_unit(X[near]), dtype=torch.float64, device=self.device)
         Yt = torch.tensor(S[near], dtype=torch.float64, device=self.device)[:, None]
         with warnings.catch_warnings():
