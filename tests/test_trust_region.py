@@ -25,8 +25,8 @@ def spike_score(poses):
     return SimpleNamespace(scores=s, codes=np.zeros(len(P), int))
 
 
-def _region(step=(0.1, 0.1, 0.1)):
-    return TrustRegion(np.full(3, 0.5), 0.5, np.asarray(step), np.random.default_rng(0))
+def _region(step=(0.1, 0.1, 0.1), observations=None):
+    return TrustRegion(np.full(3, 0.5), 0.5, np.asarray(step), np.random.default_rng(0), observations)
 
 
 def test_the_region_grows_after_gains_and_shrinks_after_misses():
@@ -56,18 +56,18 @@ def test_proposals_stay_inside_the_region():
     rng = np.random.default_rng(1)
     X = rng.uniform(0.3, 0.7, size=(200, 3))
     S = spike_score(X).scores
-    r = _region(step=(0.05, 0.05, 0.05))
+    r = _region(step=(0.05, 0.05, 0.05), observations=lambda: (X, S))
     r.best_x, r.best_s = X[np.argmax(S)], float(S.max())
     for length in (1.0, 0.25):
         r.length = length
-        P = r.propose(X, S, 5)
+        P = r.propose(5)
         lo, hi = r._box()
         assert P.shape == (5, 3) and np.all(P >= lo - 1e-12) and np.all(P <= hi + 1e-12)
         assert np.all(hi - lo <= 2 * length * 0.05 + 1e-12)
         assert len({p.tobytes() for p in P}) == 5
     # too few observations near the incumbent for a GP: uniform picks in the region, still inside it
     r.best_x = np.array([0.95, 0.95, 0.95])
-    P = r.propose(X, S, 5)
+    P = r.propose(5)
     lo, hi = r._box()
     assert np.all(P >= lo) and np.all(P <= hi)
 

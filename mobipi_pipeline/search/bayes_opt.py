@@ -333,26 +333,21 @@ def _refine(score_fn, lo, hi, hist, rounds, batch, rng, last_it, exclusions, rad
     if method == "trust_region":
         from mobipi_pipeline.search.trust_region import TrustRegion
 
-        compasses = [TrustRegion(X[i], S[i], step, rng, kappa=kappa, device=device) for i in idx]
+        def observations():
+            return np.concatenate(hist[0]), np.concatenate(hist[1])
+
+        compasses = [TrustRegion(X[i], S[i], step, rng, observations, kappa=kappa, device=device) for i in idx]
     else:
         compasses = [_Compass(X[i], S[i], step, rng) for i in idx]
-
-    def one_round(c, r):
-        if method == "trust_region":
-            poses = c.propose(np.concatenate(hist[0]), np.concatenate(hist[1]), batch)
-        else:
-            poses = c.propose(batch)
-        c.tell(_score_batch(score_fn, lo, hi, poses, last_it + r, hist, exclusions, radius))
-
     schedule = [c for _ in range(probe) for c in compasses] if len(compasses) > 1 else []
     r = 0
     for c in schedule:
         r += 1
-        one_round(c, r)
+        c.tell(_score_batch(score_fn, lo, hi, c.propose(batch), last_it + r, hist, exclusions, radius))
     best = max(compasses, key=lambda c: c.best_s)
     while r < rounds:
         r += 1
-        one_round(best, r)
+        best.tell(_score_batch(score_fn, lo, hi, best.propose(batch), last_it + r, hist, exclusions, radius))
 
 
 def random_search(score_fn, bounds: np.ndarray, evaluations: int, seed: int, batch: int = 256) -> SearchResult:

@@ -27,11 +27,13 @@ MIN_GAIN = 1e-4          # an improvement smaller than this counts as none
 
 
 class TrustRegion:
-    """One trust region from ``x`` (normalised, score ``s``); ``propose(X, S, batch)`` gives a round's poses from
-    every observation so far, ``tell(scores)`` takes their scores."""
+    """One trust region from ``x`` (normalised, score ``s``); ``observations() -> (X, S)`` gives every observation
+    so far (normalised poses, scores). ``propose(batch)`` gives a round's poses, ``tell(scores)`` takes their
+    scores: the interface of ``bayes_opt._Compass``."""
 
-    def __init__(self, x: np.ndarray, s: float, step: np.ndarray, rng, kappa: float = 1.96,
+    def __init__(self, x: np.ndarray, s: float, step: np.ndarray, rng, observations, kappa: float = 1.96,
                  device: torch.device | None = None):
+        self.observations = observations
         self.best_x, self.best_s = np.asarray(x, float).copy(), float(s)
         self.step, self.rng, self.kappa = np.asarray(step, float), rng, float(kappa)
         self.length = LENGTH_INIT
@@ -43,7 +45,7 @@ class TrustRegion:
         half = self.length * self.step
         return np.clip(self.best_x - half, 0.0, 1.0), np.clip(self.best_x + half, 0.0, 1.0)
 
-    def propose(self, X: np.ndarray, S: np.ndarray, batch: int) -> np.ndarray:
+    def propose(self, batch: int) -> np.ndarray:
         from botorch.exceptions.errors import ModelFittingError
         from botorch.exceptions.warnings import InputDataWarning
         from botorch.fit import fit_gpytorch_mll
@@ -53,11 +55,11 @@ class TrustRegion:
 
         from mobipi_pipeline.search.greedy_ucb import GPHyper, GreedyUCB
 
+        X, S = self.observations()
         lo, hi = self._box()
         width = np.maximum(hi - lo, 1e-12)
         # the local data: the nearest observations in the region's units (twice its half-width counts as near)
-        z = (X - self.best_x) / (self.length * self.step)
-        dist = np.abs(z).max(1)
+        dist = np.abs((X - self.best_x) / (self.length * self.step)).max(1)
         near = np.flatnonzero(dist <= 2.0)
         near = near[np.argsort(dist[near], kind="stable")[:LOCAL_POINTS]]
         m = len(near)
@@ -68,6 +70,7 @@ class TrustRegion:
             pick = self.rng.choice(len(C), batch, replace=False)
             self._round = C[pick]
             return self._round
+
         def to_unit(A):  # the GP's inputs: the region's box as [0, 1]^d
             return (A - lo) / width
 
