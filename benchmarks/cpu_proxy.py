@@ -7,9 +7,12 @@ them. A proxy for the GPU table (splat renders): the score sees the real scene, 
     .venv/bin/python benchmarks/cpu_proxy.py [--tasks close_door turn_on_stove close_drawer] \
         [--scenes test-0 ... test-4] [--seeds 2] [--episodes 2] [--methods mobipi policy_default ...] \
         [--demos 100] [--policy-steps 3000] [--budget 1000 35 5 15] [--acquisition A] [--refinement R] [--workers 2] [--work DIR] [--out DIR]
+        [--inputs-only]
 
 Demos, policy and bank are built once per task under ``--work`` (reused while their settings match) from the
-library's own steps (``generate_demos``, ``train_and_save``, ``bank_from_demos``). Writes
+library's own steps (``generate_demos``, ``train_and_save``, ``bank_from_demos``); once the policy and bank are
+there the demos are not read again, so ``--inputs-only`` on one machine and the episodes on another, carrying
+the folder without its demos.hdf5, use the same policy and bank. Writes
 ``DIR/records.parquet`` and ``DIR/summary.md``: per task and method successes / episodes with a Wilson 95 %
 interval, Mobi-pi's ratio to policy_default (the limit this benchmark measures against: the target is >= 0.9
 of it, and above nav_to_object), how far each method's chosen poses lie from the training-relative pose, and
@@ -60,7 +63,8 @@ def task_inputs(task: str, work: Path, demos: int, steps: int, workers: int, log
     off = tuple(float(v) for v in bank_offsets)
     bank_name = "bank.pt" if off == (0.0, 0.0) else f"bank_offsets_{off[0]:g}cm_{off[1]:g}deg.pt"
     demos_path, ckpt, bank_path = folder / "demos.hdf5", folder / "policy", folder / bank_name
-    if not demos_path.is_file():
+    built = (ckpt / "policy.json").is_file() and bank_path.is_file()  # the demos are only the inputs of these two
+    if not built and not demos_path.is_file():
         t = time.perf_counter()
         rep = generate_demos(task, [load_scene(k) for k in TRAIN_SCENES], demos, seed=partition_seed("proxy", task),
                              workers=workers, progress=True)
@@ -235,6 +239,9 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path, default=Path("data_lake/cpu_proxy/work"),
                     help="cache of each task's demos, policy and bank")
     ap.add_argument("--out", type=Path, default=Path("data_lake/cpu_proxy/results"))
+    ap.add_argument("--inputs-only", action="store_true",
+                    help="build each task's demos, policy and bank under --work, run no episode (a folder of "
+                         "policy/ and bank.pt then evaluates elsewhere without its demos)")
     ap.add_argument("--summarize", type=Path, nargs="+", default=None, metavar="DIR",
                     help="only rebuild the summary from these result folders' records.parquet (into --out)")
     a = ap.parse_args(argv)
@@ -277,7 +284,8 @@ def main(argv=None) -> int:
     from mobipi_pipeline.io.data_lake import atomic_write_bytes
 
     records = []
-    a.out.mkdir(parents=True, exist_ok=True)
+    if not a.inputs_only:
+        a.out.mkdir(parents=True, exist_ok=True)
 
     def keep(recs):  # records.parquet after every scene: a run cut short keeps what it did (--summarize reads it)
         records.extend(recs)
@@ -285,8 +293,13 @@ def main(argv=None) -> int:
 
     for task in a.tasks:
         ckpt, bank = task_inputs(task, a.work, a.demos, a.policy_steps, a.workers, log, a.bank_offsets)
+        log(f"{task}: inputs in {ckpt.parent}")
+        if a.inputs_only:
+            continue
         evaluate_task(task, ckpt, bank, a.scenes, a.methods, a.seeds, a.episodes, budget, a.workers, a.horizon, log,
                       on_scene=keep)
+    if a.inputs_only:
+        return 0
     md = (f"CPU proxy (simulator renders): {len(a.scenes)} test scenes x {a.seeds} seeds x {a.episodes} episodes "
           f"per method, step limit {a.horizon}, search budget {a.budget}, {a.demos} demos and a {a.policy_steps}-step "
           f"tiny BeT per task, bank view offsets {a.bank_offsets[0]:g} cm / {a.bank_offsets[1]:g} deg; {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "

@@ -4,7 +4,13 @@
 #   scripts/gpu.sh start [mobipi run args] # there (carrying .gpu/wheels .gpu/site.tgz .gpu/gl): install, start
 #                                          # `mobipi run` in the background, then wait as below
 #   scripts/gpu.sh wait [seconds]          # there (carrying .gpu/dino): progress; results in $OUT
+#   scripts/gpu.sh stage DIR...            # here: DIRs into .gpu/inputs/ (without their .hdf5 demo files)
+#   scripts/gpu.sh bench ['COMMAND']       # there: as start, but COMMAND (a benchmark, run by bash in a copy of the
+#                                          # repo) instead of mobipi run; without COMMAND, install only. It writes
+#                                          # under $RESULTS (copied back to $OUT/results) and reads $INPUTS
 # .gpu/dino (the DINO weights, 43 MB) travels with the second call: one call carries at most 64 MiB.
+# .gpu/inputs/ (git-ignored, made here) is merged into $INPUTS by every call that carries it: a call's sync
+# removes what the calls before it carried, so inputs over 64 MiB travel in parts, one call each.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 B=$PWD/.gpu
@@ -57,20 +63,22 @@ load_dinov2().to(torch.bfloat16).save_pretrained(sys.argv[1])" "$B.tmp/dino"
 
 setup() {  # once per machine: the loaders, the wheels into $W/site, robosuite beside them
   mkdir -p "$W" "$OUT"
-  for f in "$B"/gl/*.deb; do dpkg -x "$f" /; done; ldconfig
+  for f in "$B"/gl/*.deb; do [ ! -f "$f" ] || dpkg -x "$f" /; done; ldconfig   # the first call carries them
   if [ ! -f "$W/site.done" ]; then
     python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target "$W/site" "$B"/wheels/*.whl
     tar xzf "$B/site.tgz" -C "$W/site" && touch "$W/site.done"
   fi
   # the run reads its code from a copy: each call resyncs the tree under it
-  [ -f "$W/run.started" ] || { rm -rf "$W/repo" && mkdir -p "$W/repo" && cp -r mobipi_pipeline pyproject.toml "$W/repo/"; }
+  [ -f "$W/run.started" ] || { rm -rf "$W/repo" && mkdir -p "$W/repo" && cp -r mobipi_pipeline benchmarks pyproject.toml "$W/repo/"; }
 }
 
 environment() {
   export PYTHONPATH=$W/site:$W/repo PYTHONUNBUFFERED=1 MUJOCO_GL=egl PYOPENGL_PLATFORM=egl CUDA_HOME=/usr/local/cuda \
     TORCH_EXTENSIONS_DIR=$W/torch_extensions MAX_JOBS=16 TORCH_CUDA_ARCH_LIST=9.0 DAGSTER_HOME=$W/dagster_home \
-    MOBIPI_DATA_LAKE=$W/lake MOBIPI_CACHE=$W/cache MOBIPI_DINO_WEIGHTS=$W/dino
+    MOBIPI_DATA_LAKE=$W/lake MOBIPI_CACHE=$W/cache MOBIPI_DINO_WEIGHTS=$W/dino INPUTS=$W/inputs RESULTS=$W/results
   if [ -d "$B/dino" ] && [ ! -d "$W/dino" ]; then cp -r "$B/dino" "$W/dino.tmp" && mv "$W/dino.tmp" "$W/dino"; fi
+  mkdir -p "$INPUTS" "$RESULTS"
+  if [ -d "$B/inputs" ]; then cp -r "$B/inputs/." "$INPUTS/"; fi
 }
 
 results() {  # what comes back: the log, the report, the ledger's step timings and the lake's small records
@@ -80,6 +88,9 @@ results() {  # what comes back: the log, the report, the ledger's step timings a
   (cd "$W/lake" 2>/dev/null && find . -path '*/.tmp' -prune -o \( -name '*.json' -o -name '*.md' -o -name '*.parquet' \
      -o -name '*.csv' -o -path '*/benchmark_report/*.png' \) -size -2M -print | tar czf "$OUT/.lake.tgz" -T - \
      && mv "$OUT/.lake.tgz" "$OUT/lake.tgz") || true
+  if [ -n "$(ls -A "$W/results" 2>/dev/null)" ]; then
+    (cd "$W/results" && find . -size -2M -type f | tar czf "$OUT/.results.tgz" -T - && mv "$OUT/.results.tgz" "$OUT/results.tgz") || true
+  fi
   { nvidia-smi --query-gpu=name,utilization.gpu,memory.used,memory.total --format=csv,noheader; nproc; uptime; } \
     > "$OUT/machine.txt" 2>&1 || true
 }
@@ -90,12 +101,22 @@ wait_run() {
     sleep 10; n=$((n + 1)); [ $((n % 6)) -ne 0 ] || results   # every minute: a call cut off still brings them
   done
   grep -v "Warning\|warn(" "$W/run.log" | tail -25 || true
+  local f; for f in "$W"/results/*.log; do [ ! -f "$f" ] || { echo "== $f"; tr '\r' '\n' < "$f" | tail -n 3; }; done
   [ ! -f "$W/run.rc" ] || echo "mobipi run ended: exit $(cat "$W/run.rc")"
   results
 }
 
+stage() {
+  [ $# -gt 0 ] || { echo "scripts/gpu.sh stage: name the folders to carry" >&2; exit 2; }
+  local d; for d in "$@"; do [ -d "$d" ] || { echo "scripts/gpu.sh stage: $d: not a folder" >&2; exit 2; }; done
+  mkdir -p "$B/inputs"
+  for d in "$@"; do tar cf - --exclude='*.hdf5' -C "$(dirname "$d")" "$(basename "$d")" | tar xf - -C "$B/inputs"; done
+  du -sh "$B/inputs"/*
+}
+
 case "$cmd" in
   bundle) bundle ;;
+  stage) stage "$@" ;;
   start)
     setup; environment
     python3 -c "import dagster, mlflow, robosuite, mujoco, gsplat, torch; print('dagster', dagster.__version__, \
@@ -109,5 +130,13 @@ case "$cmd" in
     fi
     wait_run "${WAIT:-240}" ;;
   wait) environment; wait_run "${1:-540}" ;;
-  *) echo "usage: scripts/gpu.sh bundle | start [mobipi run args] | wait [seconds]" >&2; exit 2 ;;
+  bench)
+    setup; environment
+    du -sh "$INPUTS"/* 2>/dev/null || true
+    if [ -n "${1:-}" ] && [ ! -f "$W/run.started" ]; then
+      touch "$W/run.started"
+      (cd "$W/repo" && setsid nohup bash -c "$1"'; echo $? > '"$W/run.rc" > "$W/run.log" 2>&1 < /dev/null &)
+      wait_run "${WAIT:-240}"
+    fi ;;
+  *) echo "usage: scripts/gpu.sh bundle | start [mobipi run args] | wait [seconds] | stage DIR... | bench ['COMMAND']" >&2; exit 2 ;;
 esac
