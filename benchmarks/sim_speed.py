@@ -1,7 +1,8 @@
 """Simulation speed on one core: env build, reset, and steps/s with no camera, one 128^2 RGB camera, and both
 base cameras as RGB-D + segmentation (fixture labels). Each row's limit is printed beside it: the raw physics
 (``mujoco.mj_step`` for an env step's substeps, no controller, no robosuite) for the no-camera row, and the
-no-camera row for the rows that render.
+no-camera row for the rows that render. The no-camera step is also timed against robosuite's own
+(uncached) ``action_dim``, interleaved on one env.
 
     .venv/bin/python benchmarks/sim_speed.py [--scene train-0] [--task turn_on_stove] [--steps 200]
 
@@ -62,10 +63,39 @@ def main() -> None:
         rows.append((label, build, float(np.median(resets)), sps))
         env.close()
     raw = raw_physics_steps_per_second(spec, args.task, args.steps)
+    action_dim_cache_gain(spec, args.task, args.steps)
     print(f"{'config':34s} {'build s':>8s} {'reset ms':>9s} {'steps/s':>8s}  limit: what it is measured against")
     for i, (label, build, reset, sps) in enumerate(rows):
         limit, what = (raw, "raw mj_step alone") if i == 0 else (rows[0][3], "the no-camera row")
         print(f"{label:34s} {build:8.2f} {reset * 1000:9.1f} {sps:8.1f}  {sps / limit:5.2f} of {limit:.1f} ({what})")
+
+
+def action_dim_cache_gain(spec, task: str, steps: int, block: int = 20) -> None:
+    """The no-camera step with the robot's cached ``action_dim`` (``kitchen_env.cache_action_dim``) against
+    robosuite's own property on the same env, in alternating blocks of ``block`` steps (so a drift in the
+    machine's speed falls on both alike)."""
+    import numpy as np
+
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+
+    env = KitchenTaskEnv(spec, task, camera_names=[])
+    env.reset_episode(0)
+    robot = env.robots[0]
+    cached, original = type(robot), type(robot).__mro__[1]
+    a = np.zeros(7)
+    spent = {cached: 0.0, original: 0.0}
+    for _ in range(max(1, steps // block)):
+        for cls in (cached, original):
+            robot.__class__ = cls
+            t = time.perf_counter()
+            for _ in range(block):
+                env.step_arm(a)
+            spent[cls] += time.perf_counter() - t
+    robot.__class__ = cached
+    n = max(1, steps // block) * block
+    print(f"no camera, interleaved: cached action_dim {n / spent[cached]:.1f} steps/s, robosuite's property "
+          f"{n / spent[original]:.1f} steps/s (x{spent[original] / spent[cached]:.2f})")
+    env.close()
 
 
 def raw_physics_steps_per_second(spec, task: str, steps: int) -> float:

@@ -131,3 +131,35 @@ def test_camera_rig_matches_mujoco(scenes):
         np.testing.assert_allclose(M[:3, 3], env.sim.data.cam_xpos[cid], atol=1e-6)
         np.testing.assert_allclose(M[:3, :3], env.sim.data.cam_xmat[cid].reshape(3, 3), atol=1e-6)
     env.close()
+
+
+def test_cached_action_dim_steps_exactly_as_robosuite(scenes):
+    """The robot's cached action_dim (kitchen_env.cache_action_dim) follows each reset's new controller and
+    leaves the physics bit for bit as robosuite's own property does."""
+    env = KitchenTaskEnv(scenes("train-0"), "close_door", camera_names=[])
+    robot = env.robots[0]
+    cached_class, original_class = type(robot), type(robot).__mro__[1]
+    assert cached_class is not original_class and cached_class.__name__ == original_class.__name__
+    actions = np.random.default_rng(3).uniform(-0.5, 0.5, (12, 7))
+
+    def trajectory():
+        env.reset_episode(seed=2)
+        assert robot.action_dim == original_class.action_dim.fget(robot) == env.action_dim
+        out = []
+        for a in actions:
+            env.step_arm(a)
+            out.append(env.sim.data.qpos.copy())
+        return np.stack(out)
+
+    with_cache = trajectory()
+    robot.__class__ = original_class
+    try:
+        without = trajectory()
+    finally:
+        robot.__class__ = cached_class
+    np.testing.assert_array_equal(with_cache, without)
+    controller = robot.composite_controller
+    env.reset_episode(seed=3)  # a new controller: the cache recomputes for it
+    assert robot.composite_controller is not controller
+    assert robot.action_dim == original_class.action_dim.fget(robot)
+    env.close()

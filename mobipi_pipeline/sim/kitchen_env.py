@@ -81,6 +81,33 @@ class RenderedView:
     labels: np.ndarray | None       # (H, W) int32 fixture label ids (see ``label_names``)
 
 
+_CACHED_ROBOT_CLASSES: dict[type, type] = {}
+
+
+def cache_action_dim(robot) -> None:
+    """Keep ``robot.action_dim`` per composite controller. robosuite's property rebuilds the controller's
+    action limits (a dozen numpy concatenations) on every call, and the robot asserts the action's length with
+    it three times per physics substep, 75 times an env step: ~12 % of a step without cameras (cProfile). The
+    dimension only changes with the controller (a new one at every reset), so the value is recomputed when the
+    controller is a new object; the physics and every observation stay bit for bit the same."""
+    base = type(robot)
+    if base in _CACHED_ROBOT_CLASSES.values():
+        return
+    if base not in _CACHED_ROBOT_CLASSES:
+        original = base.action_dim.fget
+
+        def action_dim(self):
+            controller = self.composite_controller
+            cached = self.__dict__.get("_mobipi_action_dim")
+            if cached is None or cached[0] is not controller:
+                cached = self.__dict__["_mobipi_action_dim"] = (controller, original(self))
+            return cached[1]
+
+        _CACHED_ROBOT_CLASSES[base] = type(base.__name__, (base,), {"action_dim": property(action_dim),
+                                                                     "__module__": base.__module__})
+    robot.__class__ = _CACHED_ROBOT_CLASSES[base]
+
+
 class KitchenTaskEnv(ManipulationEnv):
     """One task in one kitchen. See the module docstring.
 
@@ -120,6 +147,8 @@ class KitchenTaskEnv(ManipulationEnv):
             camera_names=camera_names or ["agentview_left"], camera_heights=camera_size, camera_widths=camera_size,
             camera_depths=camera_depths, camera_segmentations=None, seed=seed, lite_physics=True,
         )
+        for robot in self.robots:
+            cache_action_dim(robot)
 
     # --- model -------------------------------------------------------------------------------------------
     def _load_model(self):
