@@ -84,7 +84,8 @@ def action_dim_cache_gain(spec, task: str, steps: int, block: int = 20) -> None:
     cached, original = type(robot), type(robot).__mro__[1]
     a = np.zeros(7)
     spent = {cached: 0.0, original: 0.0}
-    for _ in range(max(1, steps // block)):
+    blocks = max(1, steps // block)
+    for _ in range(blocks):
         for cls in (cached, original):
             robot.__class__ = cls
             t = time.perf_counter()
@@ -92,7 +93,7 @@ def action_dim_cache_gain(spec, task: str, steps: int, block: int = 20) -> None:
                 env.step_arm(a)
             spent[cls] += time.perf_counter() - t
     robot.__class__ = cached
-    n = max(1, steps // block) * block
+    n = blocks * block
     print(f"no camera, interleaved: cached action_dim {n / spent[cached]:.1f} steps/s, robosuite's property "
           f"{n / spent[original]:.1f} steps/s (x{spent[original] / spent[cached]:.2f})")
     env.close()

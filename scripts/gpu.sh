@@ -114,6 +114,12 @@ stage() {
   du -sh "$B/inputs"/*
 }
 
+launch() {  # $1, a bash command line, in the repo copy in the background, once per machine; its exit status to run.rc
+  touch "$W/run.started"
+  (cd "$W/repo" && setsid nohup bash -c 'bash -c "$1"; echo $? > "$2"' launch "$1" "$W/run.rc" \
+     > "$W/run.log" 2>&1 < /dev/null &)
+}
+
 case "$cmd" in
   bundle) bundle ;;
   stage) stage "$@" ;;
@@ -122,11 +128,9 @@ case "$cmd" in
     python3 -c "import dagster, mlflow, robosuite, mujoco, gsplat, torch; print('dagster', dagster.__version__, \
 'mlflow', mlflow.__version__, 'torch', torch.__version__, 'cuda', torch.cuda.is_available())"
     if [ ! -f "$W/run.started" ]; then
-      touch "$W/run.started"
       # gsplat's CUDA extension builds once (minutes) while the first steps run; the splat steps wait on its lock
       (cd /tmp && setsid nohup python3 -c "from gsplat.cuda._backend import _C" > "$W/gsplat_build.log" 2>&1 < /dev/null &)
-      (cd "$W/repo" && setsid nohup bash -c 'python3 -m mobipi_pipeline.cli run "$@"; echo $? > "$0/run.rc"' "$W" "$@" \
-         > "$W/run.log" 2>&1 < /dev/null &)
+      launch "python3 -m mobipi_pipeline.cli run${*:+ $(printf '%q ' "$@")}"
     fi
     wait_run "${WAIT:-240}" ;;
   wait) environment; wait_run "${1:-540}" ;;
@@ -134,8 +138,7 @@ case "$cmd" in
     setup; environment
     du -sh "$INPUTS"/* 2>/dev/null || true
     if [ -n "${1:-}" ] && [ ! -f "$W/run.started" ]; then
-      touch "$W/run.started"
-      (cd "$W/repo" && setsid nohup bash -c "$1"'; echo $? > '"$W/run.rc" > "$W/run.log" 2>&1 < /dev/null &)
+      launch "$1"
       wait_run "${WAIT:-240}"
     fi ;;
   *) echo "usage: scripts/gpu.sh bundle | start [mobipi run args] | wait [seconds] | stage DIR... | bench ['COMMAND']" >&2; exit 2 ;;
