@@ -2,7 +2,8 @@
 base cameras as RGB-D + segmentation (fixture labels). Each row's limit is printed beside it: the raw physics
 (``mujoco.mj_step`` for an env step's substeps, no controller, no robosuite) for the no-camera row, and the
 no-camera row for the rows that render. The no-camera step is also timed against robosuite's own
-(uncached) ``action_dim``, interleaved on one env.
+(uncached) ``action_dim``, and the two-camera observation step with frustum culling against the plain render,
+each interleaved on one env.
 
     .venv/bin/python benchmarks/sim_speed.py [--scene train-0] [--task turn_on_stove] [--steps 200]
 
@@ -64,6 +65,7 @@ def main() -> None:
         env.close()
     raw = raw_physics_steps_per_second(spec, args.task, args.steps)
     action_dim_cache_gain(spec, args.task, args.steps)
+    frustum_cull_gain(spec, args.task, args.steps)
     print(f"{'config':34s} {'build s':>8s} {'reset ms':>9s} {'steps/s':>8s}  limit: what it is measured against")
     for i, (label, build, reset, sps) in enumerate(rows):
         limit, what = (raw, "raw mj_step alone") if i == 0 else (rows[0][3], "the no-camera row")
@@ -96,6 +98,47 @@ def action_dim_cache_gain(spec, task: str, steps: int, block: int = 20) -> None:
     n = blocks * block
     print(f"no camera, interleaved: cached action_dim {n / spent[cached]:.1f} steps/s, robosuite's property "
           f"{n / spent[original]:.1f} steps/s (x{spent[original] / spent[cached]:.2f})")
+    env.close()
+
+
+def frustum_cull_gain(spec, task: str, steps: int, block: int = 20) -> None:
+    """The policy's observation step (both base cameras, 128^2 RGB, as the rollouts render them) with frustum
+    culling (``sim/frustum_cull.py``) against robosuite's plain render on the same env, in alternating blocks;
+    and one camera's render alone, each way."""
+    import functools
+
+    import numpy as np
+
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+
+    env = KitchenTaskEnv(spec, task, camera_names=["agentview_left", "agentview_right"])
+    env.reset_episode(0)
+    ctx = env.sim._render_context_offscreen
+    renders = {"culled": ctx.render, "plain": functools.partial(type(ctx).render, ctx)}
+    a = np.zeros(7)
+    spent = dict.fromkeys(renders, 0.0)
+    blocks = max(1, steps // block)
+    for _ in range(blocks):
+        for name, render in renders.items():
+            ctx.render = render
+            t = time.perf_counter()
+            for _ in range(block):
+                env.step_arm(a)
+            spent[name] += time.perf_counter() - t
+    n = blocks * block
+    one = dict.fromkeys(renders, 0.0)
+    cam = env.sim.model.camera_name2id("agentview_left")
+    for _ in range(blocks):
+        for name, render in renders.items():
+            t = time.perf_counter()
+            for _ in range(block):
+                render(128, 128, camera_id=cam)
+            one[name] += (time.perf_counter() - t) / n
+    ctx.render = renders["culled"]
+    print(f"2x 128^2 RGB observation step, interleaved: frustum-culled {n / spent['culled']:.1f} steps/s, plain "
+          f"{n / spent['plain']:.1f} steps/s (x{spent['plain'] / spent['culled']:.2f}); one render "
+          f"{one['culled'] * 1000:.2f} ms culled, {one['plain'] * 1000:.2f} ms plain (x{one['plain'] / one['culled']:.2f}; "
+          f"the same images to the bit: tests/test_frustum_cull.py)")
     env.close()
 
 

@@ -31,7 +31,7 @@ from robosuite.models.tasks import ManipulationTask  # noqa: E402
 from robosuite.utils.log_utils import ROBOSUITE_DEFAULT_LOGGER  # noqa: E402
 
 from mobipi_pipeline.errors import InputError, unknown_choice  # noqa: E402
-from mobipi_pipeline.sim import gl_contexts  # noqa: E402
+from mobipi_pipeline.sim import frustum_cull, gl_contexts  # noqa: E402
 from mobipi_pipeline.sim.geometry import camera_look_quat, fmt, rot2  # noqa: E402
 from mobipi_pipeline.sim.mjcf import scene_to_mjcf  # noqa: E402
 from mobipi_pipeline.sim.scene_spec import SceneSpec  # noqa: E402
@@ -119,12 +119,15 @@ class KitchenTaskEnv(ManipulationEnv):
         camera_depths / camera_segmentations: robosuite observation options (``None`` = off).
         seed: seeds robosuite's generator; episodes are seeded by ``reset_episode(seed)``.
         low_detail_robot: render the robot with decimated visual meshes (``mesh_lod``; physics unchanged).
+        frustum_cull: leave the geoms outside a fixed camera's frustum out of its renders (``frustum_cull``;
+            the same images to the bit, a fifth cheaper on llvmpipe).
     """
 
     def __init__(self, scene: SceneSpec, task: str, camera_names=("agentview_left", "agentview_right"),
                  camera_size: int = 128, camera_depths: bool = False, use_camera_obs: bool = True,
                  has_offscreen_renderer: bool = True, horizon: int | None = None, seed: int = 0,
-                 arm_controller_overrides: dict | None = None, low_detail_robot: bool = True):
+                 arm_controller_overrides: dict | None = None, low_detail_robot: bool = True,
+                 frustum_cull: bool = True):
         self.scene = scene
         self.task = get_task(task)
         camera_names = list(camera_names)
@@ -133,6 +136,7 @@ class KitchenTaskEnv(ManipulationEnv):
                 raise unknown_choice("camera", c, CAMERAS)
         self._mjcf_text = scene_to_mjcf(scene)
         self._low_detail_robot = low_detail_robot
+        self._frustum_cull = frustum_cull
         self._requested_pose: np.ndarray | None = None
         self._episode_seed = 0
         self.episode_info: dict = {}
@@ -215,6 +219,8 @@ class KitchenTaskEnv(ManipulationEnv):
         if ctx is not None:
             for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX):
                 ctx.scn.flags[flag] = 0
+            if self._frustum_cull:  # with those three off, a geom outside the frustum adds no pixel
+                frustum_cull.install(ctx)
         rng = np.random.default_rng([int(self._episode_seed), sum(map(ord, self.task.name))])
         state, info = sample_initial_state(self.scene, self.task.name, rng)
         self.episode_info = {**info, "seed": int(self._episode_seed)}
