@@ -61,10 +61,13 @@ class Profile:
     eval_episodes: int = 1           # per test scene and seed
     eval_seeds: int = 1
     eval_horizon_scale: float = 1.0  # evaluation episodes run this share of the reference horizons (500 steps,
-                                     # BC w/ Nav 800); smoke: 0.6, as its failed episodes dominate the CPU time
+                                     # BC w/ Nav 800); smoke: 0.8, as its failed episodes dominate the CPU time
+                                     # (close_door's demos take 259-277 steps, its successes 200-300)
     methods: tuple[str, ...] | None = None  # placement methods the benchmark runs (None: every registered one)
     feasibility_sigmas: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3)
     feasibility_episodes: int = 2
+    feasibility_test_episodes: int | None = None  # the sweep's episodes at each test scene's training-relative pose
+                                     # (None: eval_episodes x eval_seeds; smoke: 1, as policy_default measures it)
 
     def __post_init__(self):
         from mobipi_pipeline.policies.config import ALGOS
@@ -80,12 +83,22 @@ class Profile:
             raise unknown_choice(f"search acquisition in profile {self.name!r}", self.search_acquisition, ACQUISITIONS)
         if self.search_refinement not in REFINEMENTS:
             raise unknown_choice(f"search refinement in profile {self.name!r}", self.search_refinement, REFINEMENTS)
+        if self.feasibility_test_episodes is not None and self.feasibility_test_episodes < 0:
+            raise ValueError(f"profile {self.name!r}: feasibility_test_episodes must be >= 0, got "
+                             f"{self.feasibility_test_episodes}")
         if not 0.0 < self.eval_horizon_scale <= 1.0:
             raise ValueError(f"profile {self.name!r}: eval_horizon_scale must be in (0, 1], got {self.eval_horizon_scale}")
 
     def eval_horizon(self, reference: int) -> int:
         """The step limit of an evaluation episode whose reference horizon is ``reference``."""
         return max(1, int(round(reference * self.eval_horizon_scale)))
+
+    @property
+    def feasibility_test_count(self) -> int:
+        """Episodes of the feasibility sweep at each test scene's training-relative pose."""
+        if self.feasibility_test_episodes is not None:
+            return self.feasibility_test_episodes
+        return self.eval_episodes * self.eval_seeds
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -101,8 +114,8 @@ PROFILES: dict[str, Profile] = {
         tasks=("close_door",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2], demos_per_task=16,
         policy_train_steps=2_500, splat_densify=False, nav_demos_per_task=4, search_refine=6,
         score_render_size=112, dino_input_size=112, eval_episodes=2, eval_seeds=2,
-        eval_horizon_scale=0.6, methods=("mobipi", "policy_default", "nav_to_object", "random_valid"),
-        policy_algos=("bet",),
+        eval_horizon_scale=0.8, methods=("mobipi", "policy_default", "nav_to_object", "random_valid"),
+        policy_algos=("bet",), feasibility_sigmas=(0.0, 0.1), feasibility_test_episodes=1,
     ),
     "small": Profile(
         name="small", description="one GPU in under an hour: two tasks, all scenes, reduced sizes",

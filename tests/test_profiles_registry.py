@@ -21,8 +21,8 @@ def test_profiles(monkeypatch):
 
 
 def test_evaluation_horizons_per_profile():
-    # smoke cuts its episodes to 60 % of the reference horizons (CPU time); small and paper keep 500 / 800
-    assert (get_profile("smoke").eval_horizon(500), get_profile("smoke").eval_horizon(800)) == (300, 480)
+    # smoke cuts its episodes to 80 % of the reference horizons (CPU time); small and paper keep 500 / 800
+    assert (get_profile("smoke").eval_horizon(500), get_profile("smoke").eval_horizon(800)) == (400, 640)
     for name in ("small", "paper"):
         assert (get_profile(name).eval_horizon(500), get_profile(name).eval_horizon(800)) == (500, 800)
     for bad in (0.0, -0.5, 1.5):
@@ -88,3 +88,13 @@ def test_a_profile_names_a_known_search_refinement():
     assert SearchBudget.coerce((10, 1, 5, 2, True, "greedy_ucb", "trust_region")).refinement == "trust_region"
     with pytest.raises(InputError, match="unknown search refinement 'nm'"):
         SearchBudget(10, 1, 5, refinement="nm")
+
+
+def test_feasibility_sweep_test_episodes_default_to_the_evaluation_count():
+    small = get_profile("small")
+    assert small.feasibility_test_episodes is None
+    assert small.feasibility_test_count == small.eval_episodes * small.eval_seeds
+    assert dataclasses.replace(small, name="x", feasibility_test_episodes=1).feasibility_test_count == 1
+    assert dataclasses.replace(small, name="x", feasibility_test_episodes=0).feasibility_test_count == 0
+    with pytest.raises(ValueError, match="profile 'x': feasibility_test_episodes must be >= 0"):
+        dataclasses.replace(small, name="x", feasibility_test_episodes=-1)

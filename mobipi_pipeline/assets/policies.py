@@ -121,7 +121,7 @@ def manipulation_performance(context: dg.AssetExecutionContext, data_lake: DataL
                           tags={"profile": profile.name, "task": task, "algo": algo}) as run:
         records, summary, png = measure_performance(
             ckpt, task, train_specs, test_specs, profile.feasibility_sigmas, profile.feasibility_episodes,
-            profile.eval_episodes * profile.eval_seeds, seed=partition_seed("manipulation_performance", task),
+            profile.feasibility_test_count, seed=partition_seed("manipulation_performance", task),
             workers=_workers(), max_steps=step_limits(profile, task)["policy"])
         with lake.writing("manipulation_performance", task) as tmp:
             write_records(records, tmp / "records.parquet")
