@@ -1,11 +1,15 @@
 """The score K(p) on a fine grid around a scene's training-relative pose, with simulator renders in place of the
-splats: how far from the pose the policy was trained at the score peaks, at the scale a policy's tolerance is
+splats (or, with ``--splats``, the splats' own renders): how far from the pose the policy was trained at the score peaks, at the scale a policy's tolerance is
 measured in (centimetres, degrees). Offsets are in the training pose's own frame (forward = towards the target,
 left, yaw); the cone and collision checks are off (``cone_half_angle_deg`` 180, ``use_kcol`` False), so every
 grid pose is rendered and scored, with K_obj as configured.
 
     python benchmarks/score_landscape.py --bank FILE.pt --task close_door --scenes test-0 test-1 \
-        [--step-cm 2] [--step-deg 2] [--half 4] [--render-size 112] [--out FILE.md] [--save FILE.npz]
+        [--step-cm 2] [--step-deg 2] [--half 4] [--render-size 112] [--splats DIR] [--out FILE.md] [--save FILE.npz]
+
+``--splats DIR``: score renders of each scene's splat, ``DIR/<scene>/`` (a lake's ``scene_splats``), instead of
+the simulator's; the same grid and bank then show what the reconstruction moves (splat render against
+simulator render).
 
 For each scene it prints K at the training pose, the grid's maximum and where it lies, and the maximum of K
 averaged over each pose's 3 x 3 x 3 neighbourhood (a smoothed peak: where a search that favours broad peaks
@@ -62,7 +66,8 @@ def main(argv=None):
     from mobipi_pipeline.io.data_lake import atomic_write_bytes
     from mobipi_pipeline.scans.quick_occupancy import quick_occupancy
     from mobipi_pipeline.score.kscore import PoseScorer, ScoreConfig
-    from mobipi_pipeline.score.renderers import SimRenderer
+    from mobipi_pipeline.score.renderers import SimRenderer, SplatRenderer
+    from mobipi_pipeline.splats.model import load_splat
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
     from mobipi_pipeline.sim.tasks import training_base_pose
 
@@ -75,6 +80,8 @@ def main(argv=None):
     ap.add_argument("--half", type=int, default=4, help="grid cells each side of the training pose, per axis")
     ap.add_argument("--render-size", type=int, default=112)
     ap.add_argument("--kobj", choices=["visible", "placement"], default=None, help="override ScoreConfig.kobj")
+    ap.add_argument("--splats", type=Path, default=None,
+                    help="score each scene's splat, DIR/<scene>/ (scene_splats), instead of simulator renders")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--save", type=Path, default=None, help="also write every scene's grid of K (npz)")
     a = ap.parse_args(argv)
@@ -84,6 +91,10 @@ def main(argv=None):
             fail(f"{flag}: expected a number > 0, got {v}")
     bank = bank_or_exit(a.bank, a.task)
     specs = scenes_or_exit(a.scenes)
+    if a.splats is not None:
+        for key in a.scenes:
+            if not (a.splats / key / "splat.json").is_file():
+                fail(f"--splats: {a.splats / key} is not a splat folder (no splat.json)")
     cfg = dataclasses.replace(ScoreConfig(), cone_half_angle_deg=180.0, use_kcol=False)
     if a.kobj is not None:
         cfg = dataclasses.replace(cfg, kobj=a.kobj)
@@ -100,8 +111,12 @@ def main(argv=None):
         g = np.asarray(training_base_pose(spec, a.task), float)
         poses = poses_from_offsets(g, offsets)
         start = poses_from_offsets(g, np.array([[-1.0, 0.0, 0.0]]))[0]  # behind it, facing it (cone off anyway)
-        scorer = PoseScorer(bank, SimRenderer(env, size=a.render_size), dino, occ, start, spec.targets[a.task],
-                            config=cfg, floor_rect=occ.floor)
+        if a.splats is not None:
+            params, meta = load_splat(a.splats / key)
+            renderer = SplatRenderer(params, meta["labels"], size=a.render_size)
+        else:
+            renderer = SimRenderer(env, size=a.render_size)
+        scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], config=cfg, floor_rect=occ.floor)
         k = np.concatenate([scorer(poses[i:i + 64]).scores for i in range(0, len(poses), 64)])
         env.close()
         grids[key] = k.reshape(n, n, n)
@@ -117,7 +132,7 @@ def main(argv=None):
     med = np.median([100 * np.hypot(r[3][0], r[3][1]) for r in rows])
     med_sm = np.median([100 * np.hypot(r[4][0], r[4][1]) for r in rows])
     md = [f"{a.task}: K on a {n}^3 grid around the training-relative pose (steps {a.step_cm:g} cm, {a.step_deg:g} "
-          f"deg; forward / left / yaw), renders {a.render_size} px, K_obj {cfg.kobj}, cone and K_col off\n",
+          f"deg; forward / left / yaw), {'splat' if a.splats else 'simulator'} renders {a.render_size} px, K_obj {cfg.kobj}, cone and K_col off\n",
           "| scene | K at the pose | max K | max at (fwd / left, yaw) | smoothed max at | poses within 0.01 |",
           "|---|---|---|---|---|---|"]
     md += [f"| {r[0]} | {r[1]:.3f} | {r[2]:.3f} | {describe(r[3])} | {describe(r[4])} | {r[5]} |" for r in rows]
