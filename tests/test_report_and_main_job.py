@@ -47,7 +47,8 @@ def test_report_builds_from_stored_records(tmp_path, scenes):
     assert "| close_drawer |" in md and "0.29 / 0.92" in md and "| mobipi_no_kid |" in md
     assert "0.150" in md and "0.206" in md and "0.120" in md  # phi ours / paper, S_v
     # a summary without recorded limits (written before they were recorded): the smoke profile's limits
-    assert "Episodes stop after 300 steps (BC w/ Nav 480)" in md
+    assert f"Episodes stop after {prof.eval_horizon(500)} steps (BC w/ Nav {prof.eval_horizon(800)})" in md
+    assert prof.eval_horizon(500) == 400
     root = lake.path("benchmark_report")
     for name in ("report.md", "report.html", "success_table.csv", "bar_chart.png", "reached_close_drawer_test-0.png",
                  "records.parquet"):
