@@ -41,6 +41,16 @@ def test_culled_renders_equal_plain_ones_over_a_rollout(scenes):
             ctx.render = culled_render
             np.testing.assert_array_equal(obs[f"{cam}_image"], plain_obs[::-1])
     assert min(dropped) > 0  # every frame left geoms out, so the comparison above tested something
+    # a free pose (scans, the simulator renderer of K): the scan camera moved, then rendered both ways
+    c2w = np.eye(4)
+    c2w[:3, 3] = (*env.base_pose()[:2], 1.2)
+    views = []
+    for render in (culled_render, plain_render):
+        ctx.render = render
+        views.append(env.render_from_pose(c2w, size=64))
+    ctx.render = culled_render
+    for a, b in zip(views[0].__dict__.values(), views[1].__dict__.values()):
+        np.testing.assert_array_equal(a, b)
     env.close()
 
 
