@@ -5,11 +5,13 @@ left, yaw); the cone and collision checks are off (``cone_half_angle_deg`` 180, 
 grid pose is rendered and scored, with K_obj as configured.
 
     python benchmarks/score_landscape.py --bank FILE.pt --task close_door --scenes test-0 test-1 \
-        [--step-cm 2] [--step-deg 2] [--half 4] [--render-size 112] [--splats DIR] [--out FILE.md] [--save FILE.npz]
+        [--step-cm 2] [--step-deg 2] [--half 4] [--render-size 112] [--splats DIR [--robot]] [--out FILE.md]
+        [--save FILE.npz]
 
 ``--splats DIR``: score renders of each scene's splat, ``DIR/<scene>/`` (a lake's ``scene_splats``), instead of
 the simulator's; the same grid and bank then show what the reconstruction moves (splat render against
-simulator render).
+simulator render). ``--robot`` composites the robot's arm onto those renders (``score/robot_layer.py``), as
+the simulator's renders and the demos' frames show it.
 
 For each scene it prints K at the training pose, the grid's maximum and where it lies, and the maximum of K
 averaged over each pose's 3 x 3 x 3 neighbourhood (a smoothed peak: where a search that favours broad peaks
@@ -67,6 +69,7 @@ def main(argv=None):
     from mobipi_pipeline.scans.quick_occupancy import quick_occupancy
     from mobipi_pipeline.score.kscore import PoseScorer, ScoreConfig
     from mobipi_pipeline.score.renderers import SimRenderer, SplatRenderer
+    from mobipi_pipeline.score.robot_layer import robot_layer
     from mobipi_pipeline.splats.model import load_splat
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
     from mobipi_pipeline.sim.tasks import training_base_pose
@@ -82,6 +85,8 @@ def main(argv=None):
     ap.add_argument("--kobj", choices=["visible", "placement"], default=None, help="override ScoreConfig.kobj")
     ap.add_argument("--splats", type=Path, default=None,
                     help="score each scene's splat, DIR/<scene>/ (scene_splats), instead of simulator renders")
+    ap.add_argument("--robot", action="store_true",
+                    help="with --splats: the robot's arm composited onto the splat's renders (score/robot_layer.py)")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--save", type=Path, default=None, help="also write every scene's grid of K (npz)")
     a = ap.parse_args(argv)
@@ -91,6 +96,8 @@ def main(argv=None):
             fail(f"{flag}: expected a number > 0, got {v}")
     bank = bank_or_exit(a.bank, a.task)
     specs = scenes_or_exit(a.scenes)
+    if a.robot and a.splats is None:
+        fail("--robot composites the arm onto splat renders: it needs --splats (simulator renders show the robot)")
     if a.splats is not None:
         for key in a.scenes:
             if not (a.splats / key / "splat.json").is_file():
@@ -113,7 +120,8 @@ def main(argv=None):
         start = poses_from_offsets(g, np.array([[-1.0, 0.0, 0.0]]))[0]  # behind it, facing it (cone off anyway)
         if a.splats is not None:
             params, meta = load_splat(a.splats / key)
-            renderer = SplatRenderer(params, meta["labels"], size=a.render_size)
+            layer = robot_layer(a.task, a.render_size) if a.robot else None
+            renderer = SplatRenderer(params, meta["labels"], size=a.render_size, robot_layer=layer)
         else:
             renderer = SimRenderer(env, size=a.render_size)
         scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], config=cfg, floor_rect=occ.floor)
@@ -132,7 +140,7 @@ def main(argv=None):
     med = np.median([100 * np.hypot(r[3][0], r[3][1]) for r in rows])
     med_sm = np.median([100 * np.hypot(r[4][0], r[4][1]) for r in rows])
     md = [f"{a.task}: K on a {n}^3 grid around the training-relative pose (steps {a.step_cm:g} cm, {a.step_deg:g} "
-          f"deg; forward / left / yaw), {'splat' if a.splats else 'simulator'} renders {a.render_size} px, K_obj {cfg.kobj}, cone and K_col off\n",
+          f"deg; forward / left / yaw), {('splat + robot layer' if a.robot else 'splat') if a.splats else 'simulator'} renders {a.render_size} px, K_obj {cfg.kobj}, cone and K_col off\n",
           "| scene | K at the pose | max K | max at (fwd / left, yaw) | smoothed max at | poses within 0.01 |",
           "|---|---|---|---|---|---|"]
     md += [f"| {r[0]} | {r[1]:.3f} | {r[2]:.3f} | {describe(r[3])} | {describe(r[4])} | {r[5]} |" for r in rows]

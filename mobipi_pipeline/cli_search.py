@@ -43,6 +43,9 @@ def add_search_parsers(sub, parser_class) -> None:
     s.add_argument("--kobj", choices=("placement", "visible"), default="placement",
                    help="K_obj: placement (default: the target where the demos' first frames show it; needs a bank "
                         "built with target masks) or visible (the paper's: the target anywhere in view)")
+    s.add_argument("--robot", action="store_true",
+                   help="composite the robot's arm onto the splat's renders, as the base cameras see it at the reset "
+                        "(score/robot_layer.py)")
     s.add_argument("--map", default=None, help="top-down map PNG (default: search_<task>_<scene>_seed<K>.png)")
 
 
@@ -121,7 +124,7 @@ def cmd_search(args) -> int:
     occ = OccupancyGrid.from_npz(Path(args.occupancy) / "occupancy.npz")
     start = sample_start_pose(spec, args.task, seed=args.seed, episode=0)
     scorer = make_scorer(spec, args.task, args.splat, occ, bank, start, render_size=args.size,
-                         config=ScoreConfig(kobj=args.kobj))
+                         config=ScoreConfig(kobj=args.kobj), robot=args.robot)
     run = run_search(scorer, spec, args.task, args.seed, args.method, n_init, iters, batch, refine=refine,
                      feasible_init=prof.search_feasible_init,
                      acquisition=args.acquisition or prof.search_acquisition,

@@ -20,10 +20,12 @@ CAMS = tuple(BASE_CAMERA_RIG)
 
 class SplatRenderer:
     def __init__(self, params: dict, label_names: list[str], size: int = 224, backend: str = "auto",
-                 chunk: int | None = None, chunk_bytes: float = 2**31):
+                 chunk: int | None = None, chunk_bytes: float = 2**31, robot_layer=None):
         """``chunk``: poses per rasteriser call; by default as many as keep the per-call colour tensor
         (views x Gaussians x channels, which gsplat materialises) under ``chunk_bytes`` (2 GiB): 128 poses of a
-        400k-Gaussian splat with ~25 label channels asked for 12.6 GiB and ran out of memory beside other jobs."""
+        400k-Gaussian splat with ~25 label channels asked for 12.6 GiB and ran out of memory beside other jobs.
+        ``robot_layer`` (``score.robot_layer.RobotLayer`` at ``size``): the arm pasted over every render, its
+        pixels labelled robot and never the target's."""
         from mobipi_pipeline.splats.model import get_rasterizer
 
         self.rasterize, used = get_rasterizer(backend)
@@ -34,6 +36,13 @@ class SplatRenderer:
         self._chunk, self._chunk_bytes = chunk, chunk_bytes
         f = size / (2 * np.tan(np.radians(FOVY_DEG) / 2))
         self.K = torch.tensor([[f, 0, size / 2], [0, f, size / 2], [0, 0, 1]], dtype=torch.float32, device=self.device)
+        self._robot = None
+        if robot_layer is not None:
+            if robot_layer.size != size or robot_layer.rgb.shape[0] != len(CAMS):
+                raise ValueError(f"robot layer is {robot_layer.rgb.shape[0]} cameras x {robot_layer.size} px; the "
+                                 f"renderer draws {len(CAMS)} x {size} px")
+            self._robot = (torch.as_tensor(robot_layer.rgb, device=self.device)[None],
+                           torch.as_tensor(robot_layer.mask, device=self.device)[None])
 
     def chunk_for(self, channels: int, cap: int = 512) -> int:
         """Poses per rasteriser call for ``channels`` rendered channels (see ``__init__``)."""
@@ -53,6 +62,8 @@ class SplatRenderer:
             Ks = self.K.expand(len(vm), 3, 3).contiguous()
             rgb, _, lp, alpha, _ = render(self.params, vm, Ks, self.size, self.size, self.rasterize, **render_kw)
             rgb = (rgb.clamp(0, 1) * 255).round().to(torch.uint8).reshape(len(p), len(CAMS), self.size, self.size, 3)
+            if self._robot is not None:
+                rgb = torch.where(self._robot[1][..., None], self._robot[0], rgb)
             yield len(p), rgb, lp, alpha
 
     def target_xy(self, name: str) -> np.ndarray:
@@ -73,7 +84,11 @@ class SplatRenderer:
         for n, rgb, lp, _ in self._chunks(poses, chunk, with_labels=labels):
             rgbs.append(rgb.cpu())
             if labels:
-                labs.append(lp.argmax(-1).reshape(n, len(CAMS), self.size, self.size).cpu())
+                lab = lp.argmax(-1).reshape(n, len(CAMS), self.size, self.size)
+                if self._robot is not None:
+                    robot = self.label_names.index("robot") if "robot" in self.label_names else -1
+                    lab = torch.where(self._robot[1], torch.full_like(lab, robot), lab)
+                labs.append(lab.cpu())
         return torch.cat(rgbs).numpy(), (torch.cat(labs).numpy() if labels else None)
 
     @torch.no_grad()
@@ -88,6 +103,8 @@ class SplatRenderer:
         for n, rgb, lp, alpha in self._chunks(poses, self.chunk_for(4), label_subset=[target]):
             rgbs.append(rgb)
             mine = (lp[..., 0] > 0.5 * alpha).float().reshape(n, len(CAMS), self.size, self.size)
+            if self._robot is not None:
+                mine = mine * (~self._robot[1]).float()
             fracs.append(mine.mean((-1, -2)).amax(1))
             if grid:
                 covers.append(coverage_grid(mine, grid))

@@ -121,7 +121,9 @@ class SearchRun:
 
 
 def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=None, render_size: int = 224,
-                backend: str = "auto", config: ScoreConfig | None = None) -> PoseScorer:
+                backend: str = "auto", config: ScoreConfig | None = None, robot: bool = False) -> PoseScorer:
+    """The score of ``task`` in ``spec`` on the splat in ``splat_dir``; ``robot``: the arm composited onto
+    its renders (``score.robot_layer``)."""
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
     from mobipi_pipeline.score.renderers import SplatRenderer
@@ -130,7 +132,12 @@ def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=No
     if bank.task != task:
         raise InputError(f"feature bank is for task {bank.task!r}, not {task!r}")
     params, meta = load_splat(Path(splat_dir))
-    renderer = SplatRenderer(params, meta["labels"], size=render_size, backend=backend)
+    layer = None
+    if robot:
+        from mobipi_pipeline.score.robot_layer import robot_layer
+
+        layer = robot_layer(task, render_size)
+    renderer = SplatRenderer(params, meta["labels"], size=render_size, backend=backend, robot_layer=layer)
     target = spec.targets[task]
     if target not in renderer.label_names:
         raise InputError(f"splat {splat_dir} has no label {target!r} (the target of {task} in {spec.key})")
