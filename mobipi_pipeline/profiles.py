@@ -53,6 +53,8 @@ class Profile:
     search_refinement: str = "compass"  # the refinement's method: compass (compass search) or trust_region (a local
                                      # GP's trust region, search/trust_region.py); small and paper: trust_region
     score_render_size: int = 224     # splat render side for K(p) (the reference's 224; smoke: 112, for CPU time)
+    score_robot_layer: bool = False  # the robot's arm pasted over the splat's renders (score/robot_layer.py); off
+                                     # in every profile until a benchmark shows a gain (docs/design/score.md)
     dino_input_size: int = 224       # DINO's input side for the bank and K_id (the reference's 224: 16 x 16 patches;
                                      # smoke: 112, 8 x 8 patches, four times cheaper on a CPU)
     bank_view_offsets: tuple[float, float] = (0.0, 0.0)  # (cm, deg): each demo's first view also rendered this far

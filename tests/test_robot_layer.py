@@ -55,3 +55,18 @@ def test_composited_renders_show_the_arm_and_hide_the_target_behind_it():
     assert float(cover1[:, :, 2:].max()) == 0.0 and torch.equal(cover1[:, :, :2], cover0[:, :, :2])
     with pytest.raises(ValueError, match="robot layer is 2 cameras x 48 px; the renderer draws 2 x 64 px"):
         SplatRenderer(params, names, size=64, backend="torch", robot_layer=layer)
+
+
+def test_a_profile_turns_the_layer_on_for_the_benchmark_methods(tmp_path):
+    from mobipi_pipeline.benchmark.methods import MethodContext, _renderer
+    from mobipi_pipeline.profiles import get_profile
+    from mobipi_pipeline.splats.model import save_splat
+
+    assert not any(get_profile(n).score_robot_layer for n in ("smoke", "small", "paper"))  # off until measured
+    params, names = _splat()
+    save_splat(params, tmp_path, names, {"note": "test"})
+    kw = dict(task="close_door", spec=None, start_pose=np.zeros(3), seed=0, occupancy=None, splat_dir=tmp_path,
+              render_size=48)
+    assert _renderer(MethodContext(**kw))._robot is None
+    with_arm = _renderer(MethodContext(**kw, robot_layer=True))
+    assert with_arm._robot is not None and bool(with_arm._robot[1].any())

@@ -73,7 +73,8 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
                                     "episode": episode, "init": budget.init, "iterations": budget.iterations,
                                     "batch": budget.batch, "refine": budget.refine,
                                     "feasible_init": budget.feasible_init, "acquisition": budget.acquisition,
-                                    "refinement": budget.refinement, "method": run.result.method})
+                                    "refinement": budget.refinement, "method": run.result.method,
+                                    "robot_layer": profile.score_robot_layer})
                     mlf.log_metrics({k: s[k] for k in ("best_score", "distance_cm", "yaw_error_deg", "evaluations",
                                                        "seconds", "training_pose_score") if s.get(k) is not None})
                     if not plots:  # the first search's plots: on the asset's page and in its MLflow run
@@ -85,7 +86,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
             placements = search_placements(task, spec, occ, splat_dir, bank, DenseDino(load_dinov2()), methods,
                                            seeds, profile.eval_episodes, budget,
                                            render_size=profile.score_render_size, log=context.log.info,
-                                           on_search=on_search)
+                                           on_search=on_search, robot_layer=profile.score_robot_layer)
             (tmp / "placements.json").write_text(json.dumps(placements, indent=2) + "\n")
             (tmp / "searches.json").write_text(json.dumps(searches, indent=2) + "\n")
         url = mlflow.run_link(parent)

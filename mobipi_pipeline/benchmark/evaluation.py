@@ -40,7 +40,8 @@ def placement_key(seed: int, episode: int) -> str:
 
 
 def search_placements(task: str, spec, occupancy, splat_dir, bank, dino, methods, seeds, episodes: int,
-                      search_budget, render_size: int = 224, renderer=None, log=print, on_search=None) -> dict:
+                      search_budget, render_size: int = 224, renderer=None, log=print, on_search=None,
+                      robot_layer: bool = False) -> dict:
     """The chosen poses of the policy-free search ``methods`` for every evaluation start pose, as
     ``{method: {placement_key: {"pose": [x, y, yaw], "score", "evaluations", "search_seconds"}}}``: what
     ``run_mobile_evaluation(placements=...)`` takes. ``on_search(method, seed, episode, SearchRun, scorer)``
@@ -56,7 +57,8 @@ def search_placements(task: str, spec, occupancy, splat_dir, bank, dino, methods
             for m in methods:
                 ctx = MethodContext(task=task, spec=spec, start_pose=start, seed=int(seed) * 1000 + e,
                                     occupancy=occupancy, splat_dir=splat_dir, bank=bank, dino=dino,
-                                    search_budget=search_budget, render_size=render_size, cache=cache)
+                                    search_budget=search_budget, render_size=render_size,
+                                    robot_layer=robot_layer, cache=cache)
                 p = choose(m, ctx)
                 out[m][placement_key(seed, e)] = {"pose": [float(v) for v in p.pose[:3]],
                                                   **{k: float(v) for k, v in p.info.items()}}
@@ -71,7 +73,7 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
                           dino, methods, seeds, episodes: int, search_budget, workers: int = 1, render_size: int = 224,
                           max_steps: int | None = None, progress: bool = True, log=print,
                           mobile_checkpoint=None, mobile_max_steps: int | None = None,
-                          renderer=None, placements: dict | None = None) -> list[dict]:
+                          renderer=None, placements: dict | None = None, robot_layer: bool = False) -> list[dict]:
     """Every (seed, episode, method) episode in one rollout pool. The search methods' poses are chosen
     (``Deferred``) while the pool already rolls out the other methods' episodes. Episodes stop at
     ``max_steps`` (default: the task's horizon), mobile methods' at ``mobile_max_steps`` (default: ``max_steps``,
@@ -87,7 +89,7 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
         ctx = MethodContext(task=task, spec=spec, start_pose=start, seed=int(seed) * 1000 + e, occupancy=occupancy,
                             splat_dir=splat_dir, bank=bank, bank_frames=bank_frames, dino=dino,
                             policy_checkpoint=checkpoint, search_budget=search_budget, render_size=render_size,
-                            cache=cache)
+                            robot_layer=robot_layer, cache=cache)
         t = time.perf_counter()
         p = choose(m, ctx)
         dt = time.perf_counter() - t
@@ -166,7 +168,8 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
                                     dino, list(methods), seeds, profile.eval_episodes, SearchBudget.of(profile),
                                     workers=workers, render_size=profile.score_render_size, log=log,
                                     mobile_checkpoint=mobile_ckpt, max_steps=horizons["policy"],
-                                    mobile_max_steps=horizons["mobile"], placements=placements)
+                                    mobile_max_steps=horizons["mobile"], placements=placements,
+                                    robot_layer=profile.score_robot_layer)
     s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, scene))
     by_method: dict = {}
     for r in records:

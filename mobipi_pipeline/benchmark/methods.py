@@ -37,6 +37,7 @@ class MethodContext:
     policy_checkpoint: Path | None = None
     search_budget: object = (64, 4, 5)  # a search.pipeline.SearchBudget, or (init, iterations, batch[, refine[, feasible_init]])
     render_size: int = 224
+    robot_layer: bool = False           # the arm pasted over the splat's renders (score/robot_layer.py)
     cache: dict = field(default_factory=dict)   # a "renderer" here replaces the splat's (e.g. a SimRenderer)
 
 
@@ -75,7 +76,12 @@ def _renderer(ctx: MethodContext):
         from mobipi_pipeline.splats.model import load_splat
 
         params, meta = load_splat(Path(ctx.splat_dir))
-        ctx.cache["renderer"] = SplatRenderer(params, meta["labels"], size=ctx.render_size)
+        layer = None
+        if ctx.robot_layer:
+            from mobipi_pipeline.score.robot_layer import robot_layer
+
+            layer = robot_layer(ctx.task, ctx.render_size)
+        ctx.cache["renderer"] = SplatRenderer(params, meta["labels"], size=ctx.render_size, robot_layer=layer)
     return ctx.cache["renderer"]
 
 
