@@ -53,8 +53,9 @@ class Profile:
     search_refinement: str = "compass"  # the refinement's method: compass (compass search) or trust_region (a local
                                      # GP's trust region, search/trust_region.py); small and paper: trust_region
     score_render_size: int = 224     # splat render side for K(p) (the reference's 224; smoke: 112, for CPU time)
-    score_robot_layer: bool = False  # the robot's arm pasted over the splat's renders (score/robot_layer.py); off
-                                     # in every profile until a benchmark shows a gain (docs/design/score.md)
+    score_robot_layer: bool = False  # the robot's arm pasted over the splat's renders (score/robot_layer.py); on in
+                                     # smoke (its searches reached K at the training pose 5 of 8 times, against 2),
+                                     # off in small and paper until the GPU table is measured with it
     dino_input_size: int = 224       # DINO's input side for the bank and K_id (the reference's 224: 16 x 16 patches;
                                      # smoke: 112, 8 x 8 patches, four times cheaper on a CPU)
     bank_view_offsets: tuple[float, float] = (0.0, 0.0)  # (cm, deg): each demo's first view also rendered this far
@@ -117,7 +118,7 @@ PROFILES: dict[str, Profile] = {
         policy_train_steps=2_500, splat_densify=False, nav_demos_per_task=4, search_refine=6,
         score_render_size=112, dino_input_size=112, eval_episodes=2, eval_seeds=2,
         eval_horizon_scale=0.8, methods=("mobipi", "policy_default", "nav_to_object", "random_valid"),
-        policy_algos=("bet",), feasibility_sigmas=(0.0, 0.1), feasibility_test_episodes=1,
+        policy_algos=("bet",), feasibility_sigmas=(0.0, 0.1), feasibility_test_episodes=1, score_robot_layer=True,
     ),
     "small": Profile(
         name="small", description="one GPU in under an hour: two tasks, all scenes, reduced sizes",

@@ -62,7 +62,8 @@ def test_a_profile_turns_the_layer_on_for_the_benchmark_methods(tmp_path):
     from mobipi_pipeline.profiles import get_profile
     from mobipi_pipeline.splats.model import save_splat
 
-    assert not any(get_profile(n).score_robot_layer for n in ("smoke", "small", "paper"))  # off until measured
+    assert get_profile("smoke").score_robot_layer  # small and paper: off until the GPU table is measured with it
+    assert not get_profile("small").score_robot_layer and not get_profile("paper").score_robot_layer
     params, names = _splat()
     save_splat(params, tmp_path, names, {"note": "test"})
     kw = dict(task="close_door", spec=None, start_pose=np.zeros(3), seed=0, occupancy=None, splat_dir=tmp_path,
