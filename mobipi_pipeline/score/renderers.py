@@ -43,6 +43,7 @@ class SplatRenderer:
                                  f"renderer draws {len(CAMS)} x {size} px")
             self._robot = (torch.as_tensor(robot_layer.rgb, device=self.device)[None],
                            torch.as_tensor(robot_layer.mask, device=self.device)[None])
+            self._robot_label = self.label_names.index("robot") if "robot" in self.label_names else -1
 
     def chunk_for(self, channels: int, cap: int = 512) -> int:
         """Poses per rasteriser call for ``channels`` rendered channels (see ``__init__``)."""
@@ -86,8 +87,7 @@ class SplatRenderer:
             if labels:
                 lab = lp.argmax(-1).reshape(n, len(CAMS), self.size, self.size)
                 if self._robot is not None:
-                    robot = self.label_names.index("robot") if "robot" in self.label_names else -1
-                    lab = torch.where(self._robot[1], torch.full_like(lab, robot), lab)
+                    lab = torch.where(self._robot[1], torch.full_like(lab, self._robot_label), lab)
                 labs.append(lab.cpu())
         return torch.cat(rgbs).numpy(), (torch.cat(labs).numpy() if labels else None)
 

@@ -37,20 +37,14 @@ def robot_layer(task: str, size: int, scene: str = REFERENCE_SCENE) -> RobotLaye
     """The robot at its reset in ``task``'s base cameras (``score.renderers.CAMS`` order), ``size`` px."""
     from mobipi_pipeline.scene_registry import load_scene
     from mobipi_pipeline.score.renderers import CAMS
+    from mobipi_pipeline.sim.frustum_cull import geoms_hidden
     from mobipi_pipeline.sim.kitchen_env import LABEL_ROBOT, KitchenTaskEnv
 
     env = KitchenTaskEnv(load_scene(scene), task, camera_names=[])
     try:
         env.reset_episode(0)
-        model = env.sim.model._model
-        hidden = [g for g in range(len(env.sim._render_context_offscreen.vopt.geomgroup))
-                  if not env.sim._render_context_offscreen.vopt.geomgroup[g]][-1]
-        groups = model.geom_group.copy()
-        model.geom_group[~env._robot_geom] = hidden
-        try:
+        with geoms_hidden(env.sim.model._model, ~env._robot_geom, env.sim._render_context_offscreen.vopt):
             views = env.render_views(list(CAMS), size, depth=False, segmentation=True)
-        finally:
-            model.geom_group[:] = groups
     finally:
         env.close()
     return RobotLayer(rgb=np.stack([views[c].rgb for c in CAMS]),

@@ -2,7 +2,7 @@
 camera's frustum are left out of the scene before ``mjv_updateScene``.
 
 Software rendering (Mesa's llvmpipe) pays for every vertex it is handed, seen or not: at 128 px a kitchen
-camera's render costs the same at 32 px, so its time is geometry, not pixels. With shadows, reflections and
+camera's render costs almost as much at 32 px (8.2 against 10.1 ms), so its time is geometry, not pixels. With shadows, reflections and
 the skybox off (``kitchen_env``), a geom outside the frustum adds no pixel, so the image (RGB, depth and
 segmentation) is the same to the bit; ``tests/test_frustum_cull.py`` compares frames with and without culling
 over a rollout, and ``benchmarks/sim_speed.py`` times both.
@@ -11,6 +11,8 @@ The culled geoms are moved for the one render into a geom group the render optio
 """
 
 from __future__ import annotations
+
+import contextlib
 
 import mujoco
 import numpy as np
@@ -36,6 +38,22 @@ def visible_geoms(model, data, cam_id: int, aspect: float, margin: float = MARGI
     return inside | (model.geom_rbound <= 0.0)
 
 
+@contextlib.contextmanager
+def geoms_hidden(model, hide: np.ndarray, vopt):
+    """Within the block, the geoms where ``hide`` (ngeom,) is true sit in a geom group that ``vopt`` (the render
+    options) does not draw; their groups are put back after. Without such a group nothing is hidden."""
+    off = [g for g in range(len(vopt.geomgroup)) if not vopt.geomgroup[g]]
+    if not off:
+        yield
+        return
+    groups = model.geom_group.copy()
+    model.geom_group[:] = np.where(hide, off[-1], groups)
+    try:
+        yield
+    finally:
+        model.geom_group[:] = groups
+
+
 def install(context) -> None:
     """Wrap ``context.render`` (a robosuite ``MjRenderContext``) so that each render from a fixed camera leaves
     out the geoms outside that camera's frustum. Idempotent; free-camera renders are untouched."""
@@ -47,15 +65,10 @@ def install(context) -> None:
         model, data = context.model._model, context.data._data
         cam = camera_id if camera_id is not None else (
             context.cam.fixedcamid if context.cam.type == mujoco.mjtCamera.mjCAMERA_FIXED else -1)
-        hidden = [g for g in range(len(context.vopt.geomgroup)) if not context.vopt.geomgroup[g]]
-        if cam is None or cam < 0 or not hidden:
+        if cam is None or cam < 0:
             return plain(width, height, camera_id=camera_id, segmentation=segmentation)
-        groups = model.geom_group.copy()
-        model.geom_group[:] = np.where(visible_geoms(model, data, int(cam), width / height), groups, hidden[-1])
-        try:
+        with geoms_hidden(model, ~visible_geoms(model, data, int(cam), width / height), context.vopt):
             return plain(width, height, camera_id=camera_id, segmentation=segmentation)
-        finally:
-            model.geom_group[:] = groups
 
     context.render = render
     context._frustum_culled = True

@@ -120,7 +120,7 @@ class KitchenTaskEnv(ManipulationEnv):
         seed: seeds robosuite's generator; episodes are seeded by ``reset_episode(seed)``.
         low_detail_robot: render the robot with decimated visual meshes (``mesh_lod``; physics unchanged).
         frustum_cull: leave the geoms outside a fixed camera's frustum out of its renders (``frustum_cull``;
-            the same images to the bit, a fifth cheaper on llvmpipe).
+            the same images to the bit; x1.14 on a render on llvmpipe).
     """
 
     def __init__(self, scene: SceneSpec, task: str, camera_names=("agentview_left", "agentview_right"),
