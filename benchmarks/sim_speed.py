@@ -1,9 +1,9 @@
 """Simulation speed on one core: env build, reset, and steps/s with no camera, one 128^2 RGB camera, and both
 base cameras as RGB-D + segmentation (fixture labels). Each row's limit is printed beside it: the raw physics
 (``mujoco.mj_step`` for an env step's substeps, no controller, no robosuite) for the no-camera row, and the
-no-camera row for the rows that render. The no-camera step is also timed against robosuite's own
-(uncached) ``action_dim``, and the two-camera observation step with frustum culling against the plain render,
-each interleaved on one env.
+no-camera row for the rows that render. Each interleaved on one env: the no-camera step against robosuite's
+own (uncached) ``action_dim``; the step with the fused substep controllers against robosuite's controllers;
+the two-camera observation step with frustum culling against the plain render.
 
     .venv/bin/python benchmarks/sim_speed.py [--scene train-0] [--task turn_on_stove] [--steps 200]
 
@@ -65,6 +65,7 @@ def main() -> None:
         env.close()
     raw = raw_physics_steps_per_second(spec, args.task, args.steps)
     action_dim_cache_gain(spec, args.task, args.steps)
+    fused_control_gain(spec, args.task, args.steps)
     frustum_cull_gain(spec, args.task, args.steps)
     print(f"{'config':34s} {'build s':>8s} {'reset ms':>9s} {'steps/s':>8s}  limit: what it is measured against")
     for i, (label, build, reset, sps) in enumerate(rows):
@@ -99,6 +100,34 @@ def action_dim_cache_gain(spec, task: str, steps: int, block: int = 20) -> None:
     print(f"no camera, interleaved: cached action_dim {n / spent[cached]:.1f} steps/s, robosuite's property "
           f"{n / spent[original]:.1f} steps/s (x{spent[original] / spent[cached]:.2f})")
     env.close()
+
+
+def fused_control_gain(spec, task: str, steps: int, block: int = 20) -> None:
+    """The step with the fused substep controllers (``sim/fused_control.py``) against robosuite's own on the same
+    env, in alternating blocks: without cameras (against raw MuJoCo's substeps, the limit of the controller
+    work) and with the policy's two 128^2 RGB observations."""
+    import numpy as np
+
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+
+    actions = np.random.default_rng(0).uniform(-0.5, 0.5, (block, 7))
+    for label, cams in (("no camera", []), ("2x 128^2 RGB observation step", ["agentview_left", "agentview_right"])):
+        env = KitchenTaskEnv(spec, task, camera_names=cams)
+        env.reset_episode(0)
+        spent = {True: 0.0, False: 0.0}
+        blocks = max(1, steps // block)
+        for _ in range(blocks):
+            for fused in (True, False):
+                env._fused_control = fused
+                t = time.perf_counter()
+                for a in actions:
+                    env.step_arm(a)
+                spent[fused] += time.perf_counter() - t
+        n = blocks * block
+        print(f"{label}, interleaved: fused controllers {n / spent[True]:.1f} steps/s, robosuite's "
+              f"{n / spent[False]:.1f} steps/s (x{spent[False] / spent[True]:.2f}; the same physics to the bit: "
+              f"tests/test_fused_control.py)")
+        env.close()
 
 
 def frustum_cull_gain(spec, task: str, steps: int, block: int = 20) -> None:

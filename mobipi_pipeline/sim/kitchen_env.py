@@ -32,6 +32,7 @@ from robosuite.utils.log_utils import ROBOSUITE_DEFAULT_LOGGER  # noqa: E402
 
 from mobipi_pipeline.errors import InputError, unknown_choice  # noqa: E402
 from mobipi_pipeline.sim import frustum_cull, gl_contexts  # noqa: E402
+from mobipi_pipeline.sim.fused_control import FusedControl  # noqa: E402
 from mobipi_pipeline.sim.geometry import camera_look_quat, fmt, rot2  # noqa: E402
 from mobipi_pipeline.sim.mjcf import scene_to_mjcf  # noqa: E402
 from mobipi_pipeline.sim.scene_spec import SceneSpec  # noqa: E402
@@ -121,13 +122,15 @@ class KitchenTaskEnv(ManipulationEnv):
         low_detail_robot: render the robot with decimated visual meshes (``mesh_lod``; physics unchanged).
         frustum_cull: leave the geoms outside a fixed camera's frustum out of its renders (``frustum_cull``;
             the same images to the bit; x1.14 on a render on llvmpipe).
+        fused_control: run the controllers of the substeps between goals through ``fused_control`` (the same
+            physics to the bit, without robosuite's lookups).
     """
 
     def __init__(self, scene: SceneSpec, task: str, camera_names=("agentview_left", "agentview_right"),
                  camera_size: int = 128, camera_depths: bool = False, use_camera_obs: bool = True,
                  has_offscreen_renderer: bool = True, horizon: int | None = None, seed: int = 0,
                  arm_controller_overrides: dict | None = None, low_detail_robot: bool = True,
-                 frustum_cull: bool = True):
+                 frustum_cull: bool = True, fused_control: bool = True):
         self.scene = scene
         self.task = get_task(task)
         camera_names = list(camera_names)
@@ -137,6 +140,8 @@ class KitchenTaskEnv(ManipulationEnv):
         self._mjcf_text = scene_to_mjcf(scene)
         self._low_detail_robot = low_detail_robot
         self._frustum_cull = frustum_cull
+        self._fused_control = fused_control
+        self._fused: tuple[object, FusedControl | None] = (None, None)  # (composite controller, its fused substep)
         self._requested_pose: np.ndarray | None = None
         self._episode_seed = 0
         self.episode_info: dict = {}
@@ -325,6 +330,18 @@ class KitchenTaskEnv(ManipulationEnv):
         f, _, _, body = [mw for mw in self._microwaves if mw[0].name == self._target.name][0] if self.task.name == "turn_on_microwave" else self._microwaves[0]
         eef = self.sim.data.site_xpos[self.robots[0].eef_site_id["right"]]
         return float(np.linalg.norm(eef - self.sim.data.body_xpos[body]))
+
+    def _pre_action(self, action, policy_step=False):
+        robot = self.robots[0]
+        if not policy_step and self._fused_control and len(self.robots) == 1:
+            owner, fused = self._fused
+            if owner is not robot.composite_controller:  # robosuite builds new controllers at every reset
+                fused = FusedControl.for_robot(robot, self.sim)
+                self._fused = (robot.composite_controller, fused)
+            if fused is not None and fused.ready():
+                fused.substep()
+                return
+        super()._pre_action(action, policy_step)
 
     def _post_action(self, action):
         # latch microwaves: a press past the threshold sets the "on" flag joint, which stays set
