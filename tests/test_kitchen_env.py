@@ -163,3 +163,26 @@ def test_cached_action_dim_steps_exactly_as_robosuite(scenes):
     assert robot.composite_controller is not controller
     assert robot.action_dim == original_class.action_dim.fget(robot)
     env.close()
+
+
+def test_set_task_resets_as_an_env_built_for_that_task(scenes):
+    spec = scenes("train-1")
+    env = KitchenTaskEnv(spec, "close_door", camera_names=[])
+    env.reset_episode(seed=2)
+    env.step_arm(np.full(7, 0.3))  # leave the first task's state behind
+    env.set_task("turn_on_stove")
+    fresh = KitchenTaskEnv(spec, "turn_on_stove", camera_names=[])
+    for e in (env, fresh):
+        e.reset_episode(seed=5)
+    assert env.horizon == fresh.horizon and env.target_label() == fresh.target_label()
+    np.testing.assert_array_equal(env.sim.get_state().flatten(), fresh.sim.get_state().flatten())
+    np.testing.assert_array_equal(env.base_pose(), fresh.base_pose())
+    a, b = (e.render_views(["agentview_right"], size=64)["agentview_right"] for e in (env, fresh))
+    np.testing.assert_array_equal(a.rgb, b.rgb)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    assert env._check_success() == fresh._check_success()
+    assert env.target_label() != KitchenTaskEnv(spec, "close_door", camera_names=[]).target_label()
+    with pytest.raises(InputError):
+        env.set_task("make_coffee")
+    env.close()
+    fresh.close()

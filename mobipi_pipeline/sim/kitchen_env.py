@@ -143,6 +143,7 @@ class KitchenTaskEnv(ManipulationEnv):
         self._fused_control = fused_control
         self._fused: tuple[object, FusedControl | None] = (None, None)  # (composite controller, its fused substep)
         self._requested_pose: np.ndarray | None = None
+        self._task_horizon = horizon is None  # the horizon follows the task (``set_task``)
         self._episode_seed = 0
         self.episode_info: dict = {}
         cfg = load_composite_controller_config(robot=ROBOT)
@@ -246,6 +247,15 @@ class KitchenTaskEnv(ManipulationEnv):
         for arm in robot.arms:
             ctrl = robot.composite_controller.part_controllers[arm]
             ctrl.goal_pos = ctrl.goal_ori = None
+
+    def set_task(self, task: str) -> None:
+        """Switch to another task in the same kitchen: the model does not depend on the task, so one env serves
+        every task's episodes. The new target, initial state and training pose hold from the next reset on (an
+        env built for ``task`` resets the same); so does its horizon, unless the env was built with one."""
+        self.task = get_task(task)
+        self._target = self.scene.fixture(self.scene.targets[self.task.name])
+        if self._task_horizon:
+            self.horizon = self.task.horizon
 
     def reset_episode(self, seed: int = 0, base_pose=None):
         """Reset with an episode seed (initial fixture state, stove knob) and an optional base pose."""

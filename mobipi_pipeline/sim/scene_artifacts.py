@@ -72,18 +72,20 @@ def write_scene(spec: SceneSpec, out_dir: str | Path, view_size: int = 128, topd
     manifest = {"scene": spec.key, "layout_seed": spec.layout_seed, "style_seed": spec.style_seed, "shape": spec.shape,
                 "floor": [spec.width, spec.depth], "fixtures": len(spec.fixtures),
                 "mjcf_sha256": hashlib.sha256(xml.encode()).hexdigest(), "checks": {}}
-    for i, task in enumerate(TASKS):
-        env = KitchenTaskEnv(spec, task, camera_names=[])
-        try:
+    env = KitchenTaskEnv(spec, next(iter(TASKS)), camera_names=[])  # one env for every task: the model is the same
+    try:
+        for i, task in enumerate(TASKS):
+            env.set_task(task)
             check = check_task(spec, task, env)
             view = env.render_views([CHECK_CAMERA], size=view_size, depth=False, segmentation=False)[CHECK_CAMERA]
             (out / "views" / f"{task}.png").write_bytes(png_bytes(view.rgb))
             if i == 0:
                 top = env.render_views(["topdown"], size=topdown_size, depth=False, segmentation=False)["topdown"]
                 (out / "topdown.png").write_bytes(png_bytes(top.rgb))
-        finally:
-            env.close()
-        manifest["checks"][task] = {"ok": check.ok, "collision_free": check.collision_free, "contacts": check.contacts,
-                                    "target_pixels": check.target_pixels, "training_pose": check.training_pose}
+            manifest["checks"][task] = {"ok": check.ok, "collision_free": check.collision_free,
+                                        "contacts": check.contacts, "target_pixels": check.target_pixels,
+                                        "training_pose": check.training_pose}
+    finally:
+        env.close()
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return manifest
