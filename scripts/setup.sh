@@ -26,7 +26,9 @@ command -v "$PY" >/dev/null 2>&1 || PY=python3
 pip_cfg() { .venv/bin/python -m pip config get "global.$1" 2>/dev/null || true; }
 UV=()
 if .venv/bin/python -m pip install -q --no-compile uv==0.13.15 >/dev/null 2>&1; then
-  UV=(.venv/bin/uv pip install -q --python .venv/bin/python)
+  # every index on an equal footing, as pip treats them (uv's default takes a package from the first index
+  # that has it, and this machine's local index has older releases of some)
+  UV=(.venv/bin/uv pip install -q --python .venv/bin/python --index-strategy unsafe-best-match)
   for d in ${PIP_FIND_LINKS:-$(pip_cfg find-links)}; do [ ! -e "$d" ] || UV+=(--find-links "$d"); done
   c="${PIP_CONSTRAINT:-$(pip_cfg constraint)}"
   [ -z "$c" ] || [ ! -f "$c" ] || UV+=(--constraint "$c")
