@@ -81,7 +81,7 @@ def action_dim_cache_gain(spec, task: str, steps: int, block: int = 20) -> None:
 
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
 
-    env = KitchenTaskEnv(spec, task, camera_names=[])
+    env = KitchenTaskEnv(spec, task, camera_names=[], fused_control=False)  # the fused substeps never ask for it
     env.reset_episode(0)
     robot = env.robots[0]
     cached, original = type(robot), type(robot).__mro__[1]

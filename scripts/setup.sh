@@ -20,7 +20,7 @@ fi
 PY="${PYTHON:-python3.11}"
 command -v "$PY" >/dev/null 2>&1 || PY=python3
 "$PY" -m venv .venv
-# uv installs the same pinned set as pip (pip freeze equal) in a fifth of the time (28 s against 140 s, 2 cores);
+# uv installs the same pins as pip in a fraction of the time (a fresh clone's setup: 48 s against 85 s, 2 cores);
 # it reads this machine's pip configuration (find-links: torch's CPU wheel on disk; the constraints file; local
 # indexes that exist). pip does the install where uv cannot be had or fails.
 pip_cfg() { .venv/bin/python -m pip config get "global.$1" 2>/dev/null || true; }
