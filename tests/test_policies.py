@@ -321,3 +321,39 @@ def test_bad_augmentations_are_refused_before_training(demo_file, tmp_path, caps
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and what in err, err
         assert not out.exists()
+
+
+@pytest.mark.parametrize("algo", ["bet", "diffusion"])
+def test_runner_acts_the_same_without_the_frames_no_plan_reads(trained, scenes, algo):
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+    from mobipi_pipeline.sim.observations import robot_observation
+
+    res, _, _ = trained[algo]
+    policy = res.policy
+    env = KitchenTaskEnv(scenes("train-0"), "close_drawer", camera_names=(), use_camera_obs=False)
+    runs = []
+    for skip in (False, True):
+        env.reset_episode(7)
+        runner = PolicyRunner(policy)
+        runner.reset(7, env.episode_info)
+        actions, read = [], 0
+        for _ in range(14):
+            obs = None
+            if not skip or runner.needs_observation():
+                obs = robot_observation(env, policy.cameras, SIZE)
+                read += 1
+            actions.append(runner.act(obs))
+            env.step_policy_action(actions[-1])
+        runs.append((np.array(actions), read, env.sim.get_state().flatten()))
+    (a, n_all, state_a), (b, n_read, state_b) = runs
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(state_a, state_b)
+    assert n_all == 14
+    if algo == "bet":  # a plan every step
+        assert n_read == 14
+    else:  # tiny: 4 actions a plan from 2 frames
+        assert policy.n_action_steps == 4 and policy.obs_horizon == 2
+        assert n_read == 7  # a plan's step and the step before the next plan: 2 of every 4
+        with pytest.raises(ValueError):
+            PolicyRunner(policy).act(None)  # a fresh runner plans at once: it needs the frame
+    env.close()

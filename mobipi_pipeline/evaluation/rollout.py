@@ -91,7 +91,9 @@ def run_episode(checkpoint: str, task: str, ep: Episode, max_steps: int | None, 
     frames = []
     success, steps = False, 0
     for steps in range(1, horizon + 1):
-        obs = robot_observation(env, policy.cameras, size)
+        obs = None  # a frame no plan will read is not rendered (``PolicyRunner.needs_observation``)
+        if video_dir or runner.needs_observation():
+            obs = robot_observation(env, policy.cameras, size)
         if video_dir:
             frames.append(np.concatenate([obs[f"{c}_image"] for c in policy.cameras], axis=1))
         env.step_policy_action(runner.act(obs))

@@ -35,8 +35,21 @@ class PolicyRunner:
         low = torch.as_tensor(low)[None].to(self.device)
         return self.policy.encode(images, low)[0]
 
+    def needs_observation(self) -> bool:
+        """Whether the next ``act`` reads its observation. A policy that plans action chunks re-plans from the
+        last ``obs_horizon`` frames only, so the frame of a step with ``obs_horizon`` or more planned actions still
+        ahead is never read: a Diffusion policy executing 8 actions a plan from 2 frames reads 2 steps in 8. A
+        rollout skips rendering those steps (``act(None)``) and acts the same to the bit."""
+        return len(self.queue) < self.policy.obs_horizon
+
     @torch.no_grad()
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+    def act(self, obs: dict[str, np.ndarray] | None) -> np.ndarray:
+        """The next action; ``obs`` may be ``None`` where ``needs_observation()`` is false."""
+        if obs is None:
+            if self.needs_observation():
+                raise ValueError("this step's observation is read by the next plan: pass it")
+            self.feats.append(None)  # leaves the history before the next plan reads it
+            return np.asarray(self.queue.popleft(), np.float64)
         f = self._encode(obs)
         if not self.feats:
             for _ in range(self.policy.obs_horizon - 1):
