@@ -118,7 +118,7 @@ def main() -> None:
         steps = sum(r["steps"] for r in recs)
         sps = steps / (time.perf_counter() - t)
         print(f"  {label:15s}: {sps:8.1f} env steps/s (2 cameras at 128^2 for each frame a plan reads: every step "
-              f"for BeT, 2 in n_action_steps for Diffusion), {sps / limit:.2f} of the limit")
+              f"for BeT, obs_horizon of every n_action_steps for Diffusion), {sps / limit:.2f} of the limit")
 
 
 if __name__ == "__main__":
