@@ -13,6 +13,7 @@ Pins itself to one CPU core and asks Mesa's llvmpipe for one render thread (LP_N
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import platform
 import time
@@ -73,30 +74,38 @@ def main() -> None:
         print(f"{label:34s} {build:8.2f} {reset * 1000:9.1f} {sps:8.1f}  {sps / limit:5.2f} of {limit:.1f} ({what})")
 
 
+def interleaved(env, variants: dict, steps: int, block: int, actions=None) -> tuple[dict, int]:
+    """Seconds of ``env.step_arm`` per variant, in alternating blocks of ``block`` steps (so a drift in the
+    machine's speed falls on every variant alike). ``variants``: name -> a callable that switches the env to it.
+    Returns the seconds per name and the steps each variant ran."""
+    import numpy as np
+
+    actions = np.zeros((block, 7)) if actions is None else actions
+    spent = dict.fromkeys(variants, 0.0)
+    blocks = max(1, steps // len(actions))
+    for _ in range(blocks):
+        for name, switch in variants.items():
+            switch()
+            t = time.perf_counter()
+            for a in actions:
+                env.step_arm(a)
+            spent[name] += time.perf_counter() - t
+    return spent, blocks * len(actions)
+
+
 def action_dim_cache_gain(spec, task: str, steps: int, block: int = 20) -> None:
     """The no-camera step with the robot's cached ``action_dim`` (``kitchen_env.cache_action_dim``) against
     robosuite's own property on the same env, in alternating blocks of ``block`` steps (so a drift in the
     machine's speed falls on both alike)."""
-    import numpy as np
-
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
 
     env = KitchenTaskEnv(spec, task, camera_names=[], fused_control=False)  # the fused substeps never ask for it
     env.reset_episode(0)
     robot = env.robots[0]
     cached, original = type(robot), type(robot).__mro__[1]
-    a = np.zeros(7)
-    spent = {cached: 0.0, original: 0.0}
-    blocks = max(1, steps // block)
-    for _ in range(blocks):
-        for cls in (cached, original):
-            robot.__class__ = cls
-            t = time.perf_counter()
-            for _ in range(block):
-                env.step_arm(a)
-            spent[cls] += time.perf_counter() - t
+    spent, n = interleaved(env, {cls: functools.partial(setattr, robot, "__class__", cls) for cls in (cached, original)},
+                           steps, block)
     robot.__class__ = cached
-    n = blocks * block
     print(f"no camera, interleaved: cached action_dim {n / spent[cached]:.1f} steps/s, robosuite's property "
           f"{n / spent[original]:.1f} steps/s (x{spent[original] / spent[cached]:.2f})")
     env.close()
@@ -114,16 +123,8 @@ def fused_control_gain(spec, task: str, steps: int, block: int = 20) -> None:
     for label, cams in (("no camera", []), ("2x 128^2 RGB observation step", ["agentview_left", "agentview_right"])):
         env = KitchenTaskEnv(spec, task, camera_names=cams)
         env.reset_episode(0)
-        spent = {True: 0.0, False: 0.0}
-        blocks = max(1, steps // block)
-        for _ in range(blocks):
-            for fused in (True, False):
-                env._fused_control = fused
-                t = time.perf_counter()
-                for a in actions:
-                    env.step_arm(a)
-                spent[fused] += time.perf_counter() - t
-        n = blocks * block
+        spent, n = interleaved(env, {f: functools.partial(setattr, env, "_fused_control", f) for f in (True, False)},
+                               steps, block, actions)
         print(f"{label}, interleaved: fused controllers {n / spent[True]:.1f} steps/s, robosuite's "
               f"{n / spent[False]:.1f} steps/s (x{spent[False] / spent[True]:.2f}; the same physics to the bit: "
               f"tests/test_fused_control.py)")
@@ -134,27 +135,15 @@ def frustum_cull_gain(spec, task: str, steps: int, block: int = 20) -> None:
     """The policy's observation step (both base cameras, 128^2 RGB, as the rollouts render them) with frustum
     culling (``sim/frustum_cull.py``) against robosuite's plain render on the same env, in alternating blocks;
     and one camera's render alone, each way."""
-    import functools
-
-    import numpy as np
-
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
 
     env = KitchenTaskEnv(spec, task, camera_names=["agentview_left", "agentview_right"])
     env.reset_episode(0)
     ctx = env.sim._render_context_offscreen
     renders = {"culled": ctx.render, "plain": functools.partial(type(ctx).render, ctx)}
-    a = np.zeros(7)
-    spent = dict.fromkeys(renders, 0.0)
-    blocks = max(1, steps // block)
-    for _ in range(blocks):
-        for name, render in renders.items():
-            ctx.render = render
-            t = time.perf_counter()
-            for _ in range(block):
-                env.step_arm(a)
-            spent[name] += time.perf_counter() - t
-    n = blocks * block
+    spent, n = interleaved(env, {k: functools.partial(setattr, ctx, "render", r) for k, r in renders.items()},
+                           steps, block)
+    blocks = n // block
     one = dict.fromkeys(renders, 0.0)
     cam = env.sim.model.camera_name2id("agentview_left")
     for _ in range(blocks):
