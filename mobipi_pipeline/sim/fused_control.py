@@ -31,11 +31,9 @@ class FusedControl:
 
     def __init__(self, robot, sim):
         cc = robot.composite_controller
-        self.composite = cc
         self.model, self.data = sim.model._model, sim.data._data
         self.qvel = self.data.qvel
         self.ctrl = self.data.ctrl
-        self.parts = [(name, c) for name, c in cc.part_controllers.items()]
         self.arm, self.torso = cc.part_controllers[ARM], cc.part_controllers[TORSO]
         self.base, self.gripper = cc.part_controllers[BASE], cc.part_controllers[GRIPPER]
         arm = self.arm
@@ -49,15 +47,11 @@ class FusedControl:
         self.arm_qp = arm.qpos_index
         self.torso_qv, self.torso_qp = self.torso.qvel_index, self.torso.qpos_index
         ranges = sim.model.actuator_ctrlrange
-        self.actuators = []
-        for name, _ in self.parts:
+        self.actuators = []  # per part, in the composite controller's order: (indexes, low, high)
+        for name in cc.part_controllers:
             idx = robot._ref_actuators_indexes_dict[name]
             self.actuators.append((idx, ranges[idx, 0], ranges[idx, 1]))
-        self.scaled = {}
-        for part in (self.base, self.gripper):
-            ctrl_range = np.stack([part.actuator_min, part.actuator_max], axis=-1)
-            self.scaled[id(part)] = (0.5 * (ctrl_range[:, 1] + ctrl_range[:, 0]),
-                                     0.5 * (ctrl_range[:, 1] - ctrl_range[:, 0]))
+        self.base_scale, self.gripper_scale = (self._action_scale(p) for p in (self.base, self.gripper))
         self.substeps = 0  # how many substeps ran here
 
     @classmethod
@@ -95,7 +89,7 @@ class FusedControl:
         # the parts' update(): references, Jacobians (one mj_jacSite for both halves), joints, mass matrix
         mujoco.mj_jacSite(m, d, self.jacp, self.jacr, self.ref_site)
         mujoco.mj_fullM(m, self.full_mass, d.qM)
-        mass = np.reshape(self.full_mass, (len(qvel), len(qvel)))
+        mass = self.full_mass
         arm.ref_pos[:] = d.site_xpos[self.ref_site]
         arm.ref_ori_mat[:, :] = d.site_xmat[self.ref_site].reshape([3, 3])
         arm.ref_pos_vel[:] = np.dot(self.jacp, qvel)
@@ -108,7 +102,8 @@ class FusedControl:
         arm.joint_vel = qvel[self.arm_qv]
         arm.mass_matrix = mass[self.arm_qv, :][:, self.arm_qv]
         outputs = [self._arm_torques(arm, origin_pos, origin_ori), self._torso_torques(torso, mass),
-                   self._scaled_velocities(self.base), self._scaled_velocities(self.gripper)]
+                   self._scaled_velocities(self.base, self.base_scale),
+                   self._scaled_velocities(self.gripper, self.gripper_scale)]
         for (idx, low, high), out in zip(self.actuators, outputs):
             self.ctrl[idx] = np.clip(out, low, high)
         self.substeps += 1
@@ -150,13 +145,19 @@ class FusedControl:
             c.torques = desired_torque
         return c.torques
 
-    def _scaled_velocities(self, c) -> np.ndarray:
+    @staticmethod
+    def _action_scale(c) -> tuple[np.ndarray, np.ndarray]:
+        """(bias, weight) that map a [-1, 1] goal velocity into the part's actuator range, as its controller does."""
+        ctrl_range = np.stack([c.actuator_min, c.actuator_max], axis=-1)
+        return 0.5 * (ctrl_range[:, 1] + ctrl_range[:, 0]), 0.5 * (ctrl_range[:, 1] - ctrl_range[:, 0])
+
+    def _scaled_velocities(self, c, scale) -> np.ndarray:
         """The base's and the gripper's run_controller after their update(): goal velocities into actuator range."""
         c.joint_pos = self.data.qpos[c.qpos_index]
         c.joint_vel = self.qvel[c.qvel_index]
         desired = np.array(c.goal_qvel)
         if getattr(c, "use_action_scaling", True):
-            bias, weight = self.scaled[id(c)]
+            bias, weight = scale
             c.vels = bias + weight * desired
         else:
             c.vels = desired
