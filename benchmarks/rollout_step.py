@@ -14,6 +14,7 @@ import argparse
 import os
 import platform
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -66,6 +67,8 @@ def main() -> None:
     if rev.returncode != 0:
         print(f"rollout_step.py: --against {args.against}: not a commit of this repository", file=sys.stderr)
         sys.exit(2)
+    # SIGTERM unwinds like Ctrl-C: the running loop process is killed, the worktree and the temp folder removed
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     tmp = Path(tempfile.mkdtemp(prefix="mobipi_rollout_step_"))
     base = tmp / "base"
     try:
