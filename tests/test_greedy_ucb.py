@@ -51,16 +51,17 @@ def test_posterior_matches_botorch():
 
 
 def test_extended_factor_equals_a_fresh_one():
-    X, Y = _data(n=90)
+    X, Y = _data(n=220)
     hyper = GPHyper(_gp(X[:60], Y[:60]))
     grown = GreedyUCB(1.96)
-    for n in (60, 65, 70, 90):  # rows appended at the end, as the BO observations are
-        grown.condition(X[:n], Y[:n], hyper)
+    for n in (60, 65, 70, 90, 220):  # rows appended at the end, as the BO observations are (the last past the
+        grown.condition(X[:n], Y[:n], hyper)  # room the factor's buffers were made with, 60 + 64 rows)
     fresh = GreedyUCB(1.96)
     fresh.condition(X, Y, hyper)
     torch.testing.assert_close(grown._L, fresh._L, rtol=1e-9, atol=1e-10)
     torch.testing.assert_close(grown._Linv_t, fresh._Linv_t, rtol=1e-7, atol=1e-8)
     torch.testing.assert_close(grown._alpha, fresh._alpha, rtol=1e-7, atol=1e-7)
+    torch.testing.assert_close(grown._Linv_t32, fresh._Linv_t.to(torch.float32))
     # a new fit (another hyperparameter object), or rows that are not an extension, refactorise
     other = GPHyper(_gp(X[:60], Y[:60]))
     grown.condition(X.flip(0), Y.flip(0), other)

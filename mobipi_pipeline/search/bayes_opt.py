@@ -92,7 +92,6 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
     (``_Compass``) or ``"trust_region"`` (``search/trust_region.py``). Why each of these:
     ``docs/design/search.md``.
     """
-    from botorch.fit import fit_gpytorch_mll
     from botorch.models import SingleTaskGP
     from botorch.models.transforms import Standardize
     from botorch.optim import optimize_acqf
@@ -100,6 +99,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
 
     from mobipi_pipeline.search.cached_qucb import CachedQUCB
     from mobipi_pipeline.search.greedy_ucb import GPHyper, GreedyUCB, candidates
+    from mobipi_pipeline.search.rbf_mll import fit_mll
 
     if acquisition not in ACQUISITIONS:
         raise ValueError(f"acquisition must be one of {', '.join(ACQUISITIONS)}, got {acquisition!r}")
@@ -146,7 +146,7 @@ def bayes_opt_search(score_fn, bounds: np.ndarray, n_init: int, iterations: int,
             fit_gp = SingleTaskGP(Xt[sub], Yt[sub], outcome_transform=Standardize(m=1))
             if hyper is not None:
                 fit_gp.load_state_dict(hyper, strict=False)
-            fit_gpytorch_mll(ExactMarginalLogLikelihood(fit_gp.likelihood, fit_gp))
+            fit_mll(ExactMarginalLogLikelihood(fit_gp.likelihood, fit_gp))
             hyper = {k: v.detach().clone() for k, v in fit_gp.state_dict().items()
                      if not k.startswith("outcome_transform")}
             if greedy is not None:

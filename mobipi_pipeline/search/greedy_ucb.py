@@ -35,6 +35,9 @@ SHORTLIST = 64                     # candidates the greedy picks are made among 
 TOP_SCAN = 512                     # the local starts are looked for among this many best observations
 
 
+_LOG_TINY = math.log(1e-300)  # ``GreedyUCB._k``: exponents at or below it give exactly 0, as ``flush_tiny``
+
+
 def flush_tiny(K: torch.Tensor) -> torch.Tensor:
     """``K`` with entries below 1e-300 set to 0, in place: a guard. Kernel values of points some 37 lengthscales
     apart underflow into subnormal floats, on which x86 arithmetic is far slower. A term below 1e-300 cannot
@@ -55,8 +58,10 @@ class GreedyUCB:
         self.kappa = float(kappa)
         self._hyper = None
         self._X = None          # conditioning inputs in lengthscale units (n, d)
-        self._L = None          # chol(K + noise I)
+        self._L = None          # chol(K + noise I)      (views of ``_buf``: ``_set``)
         self._Linv_t = None     # L^-T
+        self._Linv_t32 = None   # L^-T in float32
+        self._buf = None
 
     def condition(self, X: torch.Tensor, Y: torch.Tensor, hyper: "GPHyper") -> None:
         Xs = X / hyper.lengthscale
@@ -66,17 +71,40 @@ class GreedyUCB:
         with torch.no_grad():
             if n0 == 0:
                 eye = torch.eye(len(Xs), dtype=Xs.dtype, device=Xs.device)
-                self._L = _safe_cholesky(self._k(Xs, Xs) + hyper.noise * eye)
-                self._Linv_t = torch.linalg.solve_triangular(self._L, eye, upper=False).T.contiguous()
+                L = _safe_cholesky(self._k(Xs, Xs) + hyper.noise * eye)
+                self._allocate(len(Xs), Xs)
+                self._set(0, L, torch.linalg.solve_triangular(L, eye, upper=False).T)
             elif n0 < len(Xs):
                 self._extend(Xs, n0, hyper.noise)
         self._X, self._hyper = Xs, hyper
-        self._Linv_t32 = self._Linv_t.to(torch.float32)
         # BoTorch's Standardize: mean and unbiased sd of the outcomes (sd 1 where they are all equal)
         sd = Y.std() if len(Y) > 1 else torch.ones((), dtype=Y.dtype, device=Y.device)
         sd = torch.where(sd >= 1e-8, sd, torch.ones_like(sd))
         r = (Y - Y.mean()) / sd - hyper.mean
         self._alpha = self._Linv_t @ (self._Linv_t.T @ r)
+
+    def _allocate(self, n: int, like: torch.Tensor) -> None:
+        """Zeroed buffers for L, L^-T (float64) and L^-T in float32 with room for ``n`` rows and a margin, so that
+        a BO iteration's rows are written into them rather than into new n x n matrices (``_set``)."""
+        cap = n + max(64, n // 2)
+        self._buf = [torch.zeros((cap, cap), dtype=dt, device=like.device)
+                     for dt in (like.dtype, like.dtype, torch.float32)]
+
+    def _set(self, n0: int, L_new: torch.Tensor, Lit_new: torch.Tensor) -> None:
+        """Write rows n0.. of L (``L_new``: (m, n)) and columns n0.. of L^-T (``Lit_new``: (n, m)); the rows and
+        columns before n0 stay. ``self._L`` / ``self._Linv_t`` / ``self._Linv_t32`` are views of the n x n
+        corner."""
+        n = L_new.shape[1]
+        if n > self._buf[0].shape[0]:  # no room left: copy the corner into larger buffers
+            old = [b[:n0, :n0] for b in self._buf]
+            self._allocate(n, L_new)
+            for b, o in zip(self._buf, old):
+                b[:n0, :n0] = o
+        Lb, Litb, Lit32b = self._buf
+        Lb[n0:n, :n] = L_new
+        Litb[:n, n0:n] = Lit_new
+        Lit32b[:n, n0:n] = Lit_new
+        self._L, self._Linv_t, self._Linv_t32 = Lb[:n, :n], Litb[:n, :n], Lit32b[:n, :n]
 
     def _extend(self, Xs: torch.Tensor, n0: int, noise: torch.Tensor) -> None:
         """Append rows n0.. of ``Xs`` to the factor: L = [[L0, 0], [B, Lc]] with B = K10 L0^-T and
@@ -86,20 +114,15 @@ class GreedyUCB:
         eye = torch.eye(len(new), dtype=Xs.dtype, device=Xs.device)
         Lc = _safe_cholesky(self._k(new, new) + noise * eye - B @ B.T)
         Lc_inv = torch.linalg.solve_triangular(Lc, eye, upper=False)
-        n = len(Xs)
-        L = torch.zeros((n, n), dtype=Xs.dtype, device=Xs.device)
-        L[:n0, :n0], L[n0:, :n0], L[n0:, n0:] = self._L, B, Lc
-        Lit = torch.zeros((n, n), dtype=Xs.dtype, device=Xs.device)  # L^-T
-        Lit[:n0, :n0] = self._Linv_t
-        Lit[:n0, n0:] = -(Lc_inv @ B @ self._Linv_t.T).T
-        Lit[n0:, n0:] = Lc_inv.T
-        self._L, self._Linv_t = L, Lit
+        self._set(n0, torch.cat([B, Lc], 1), torch.cat([-(Lc_inv @ B @ self._Linv_t.T).T, Lc_inv.T], 0))
 
     @staticmethod
     def _k(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
-        """exp(-|a - b|^2 / 2) for inputs already in lengthscale units, 0 below 1e-300 (``flush_tiny``)."""
-        d2 = (A * A).sum(-1)[:, None] + (B * B).sum(-1)[None, :] - 2.0 * A @ B.T
-        return flush_tiny(torch.exp(-0.5 * d2.clamp_min(0.0)))
+        """exp(-|a - b|^2 / 2) for inputs already in lengthscale units, 0 below 1e-300 (``flush_tiny``), in four
+        passes over the (a, b) matrix: the exponent a.b - |a|^2/2 - |b|^2/2 by one ``addmm``, then in place its
+        clamp at 0 (a distance is not negative), -inf where it is below log(1e-300), and exp."""
+        E = ((A * A).sum(-1).mul_(-0.5)[:, None] + (B * B).sum(-1).mul_(-0.5)[None, :]).addmm_(A, B.T)
+        return torch.nn.functional.threshold_(E.clamp_(max=0.0), _LOG_TINY, -math.inf).exp_()
 
     @torch.no_grad()
     def propose(self, C: torch.Tensor, q: int) -> list[int]:
@@ -177,12 +200,13 @@ def candidates(rng: np.random.Generator, X: np.ndarray, S: np.ndarray, lengthsca
     ls = np.asarray(lengthscale, float).reshape(-1)
     order = np.argsort(-S, kind="stable")[:TOP_SCAN]
     Z = X[order] / ls
+    # in score order, each observation a lengthscale away from every one chosen before it
+    free = np.ones(len(order), bool)  # not within a lengthscale of a chosen one
     chosen: list[int] = []
-    for r in range(len(order)):
-        if len(chosen) >= starts:
-            break
-        if not chosen or (((Z[chosen] - Z[r]) ** 2).sum(-1) >= 1.0).all():
-            chosen.append(r)
+    while len(chosen) < starts and free.any():
+        r = int(np.argmax(free))
+        chosen.append(r)
+        free &= ((Z - Z[r]) ** 2).sum(-1) >= 1.0
     for r in chosen:
         for s in scales:
             parts.append(np.clip(X[order[r]] + rng.normal(0.0, 1.0, size=(per_scale, d)) * (s * ls), 0.0, 1.0))

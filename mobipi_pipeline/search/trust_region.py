@@ -48,12 +48,12 @@ class TrustRegion:
     def propose(self, batch: int) -> np.ndarray:
         from botorch.exceptions.errors import ModelFittingError
         from botorch.exceptions.warnings import InputDataWarning
-        from botorch.fit import fit_gpytorch_mll
         from botorch.models import SingleTaskGP
         from botorch.models.transforms import Standardize
         from gpytorch.mlls import ExactMarginalLogLikelihood
 
         from mobipi_pipeline.search.greedy_ucb import GPHyper, GreedyUCB
+        from mobipi_pipeline.search.rbf_mll import fit_mll
 
         X, S = self.observations()
         lo, hi = self._box()
@@ -82,7 +82,7 @@ class TrustRegion:
             warnings.filterwarnings("ignore", category=InputDataWarning)
             gp = SingleTaskGP(Xt, Yt, outcome_transform=Standardize(m=1))
             try:
-                fit_gpytorch_mll(ExactMarginalLogLikelihood(gp.likelihood, gp))
+                fit_mll(ExactMarginalLogLikelihood(gp.likelihood, gp))
             except ModelFittingError:  # (a degenerate local set: the priors' values stay)
                 pass
         greedy = GreedyUCB(self.kappa)
