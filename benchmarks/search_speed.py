@@ -43,6 +43,9 @@ def main() -> None:
     ap.add_argument("--profile", default="smoke", help="profile whose search budget is timed")
     ap.add_argument("--paper", action="store_true", help="also time one paper-budget search (2,500 + 100 x 5)")
     ap.add_argument("--no-compile", action="store_true", help="on CUDA, skip timing the torch.compile'd DINO")
+    ap.add_argument("--pipeline", type=int, nargs="*", default=None,
+                    help="chunk sizes of the pipelined scorer to time at the largest batch (PoseScorer(pipeline=)); "
+                         "default 64 128 256 on CUDA, none on the CPU")
     ap.add_argument("--gp-devices", nargs="+", choices=["cuda", "cpu"], default=None,
                     help="where the whole searches run the GP, each in turn (default: cuda when present, else cpu)")
     ap.add_argument("--bo-only", action="store_true", help="time the BO loop alone with a closed-form score")
@@ -110,26 +113,24 @@ def main() -> None:
         near = near[scorer.cheap_codes(near) == 0]
         rates = {}
         for b in a.batches:
-            poses = near[np.arange(b) % len(near)]
-            scorer(poses[: min(b, 4)])
-            sync()
-            reps = max(1, min(20, 2048 // b)) if gpu else max(1, min(3, 64 // b))
-            t = time.perf_counter()
-            seen = 0
-            for _ in range(reps):
-                r = scorer(poses)
-                seen += int((r.codes >= 0).sum())
-            sync()
-            dt = time.perf_counter() - t
-            rates[b] = reps * b / dt
-            print(f"  batch {b:4d}: {rates[b]:10.1f} evaluations/s ({seen / (reps * b):.0%} visible, DINO-scored)")
+            rates[b], seen = evaluation_rate(scorer, near[np.arange(b) % len(near)], sync, gpu)
+            print(f"  batch {b:4d}: {rates[b]:10.1f} evaluations/s ({seen:.0%} visible, DINO-scored)")
         split = max(a.batches) if gpu else min(max(a.batches), 64)  # the CPU rasteriser takes ~0.4 s a pose
         stages = stage_split(scorer, near[np.arange(split) % len(near)], sync, gpu)
+        serial, overlapped = split / sum(stages.values()), split / max(stages.values())
         if split in rates:
-            serial, overlapped = split / sum(stages.values()), split / max(stages.values())
             print(f"  limits at batch {split}: the stages one after another {serial:.1f} evaluations/s (measured "
                   f"{rates[split] / serial:.2f} of it); overlapped, the slowest stage alone {overlapped:.1f}/s "
                   f"({rates[split] / overlapped:.2f} of it)")
+        chunks = a.pipeline if a.pipeline is not None else ([64, 128, 256] if gpu else [])
+        if chunks and split in rates:
+            print(f"  pipelined (the next chunk rendered while this one is in DINO), batch {split}:")
+            for c in chunks:
+                piped = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], floor_rect=occ.floor,
+                                   pipeline=c)
+                r, _ = evaluation_rate(piped, near[np.arange(split) % len(near)], sync, gpu)
+                print(f"    chunk {c:4d}: {r:10.1f} evaluations/s ({r / rates[split]:.2f} x the plain scorer; "
+                      f"{r / overlapped:.2f} of the overlapped limit)")
     scorer = first
     prof = get_profile(a.profile)
     budgets = [(f"{prof.name} profile", prof.search_init, prof.search_iterations, prof.search_batch)]
@@ -149,7 +150,30 @@ def main() -> None:
                       f"{len(run.result.scores)} evaluations in {time.perf_counter() - t:.1f} s "
                       f"({_parts(run.result)})")
     if gpu and not a.no_compile:  # last: the compile takes the better part of a minute
-        dino_compiled(scorer, near[np.arange(max(a.batches)) % len(near)], sync)
+        poses = near[np.arange(max(a.batches)) % len(near)]
+        comp = dino_compiled(scorer, poses, sync)
+        if comp is not None:
+            print(f"  K(p) with the compiled DINO, batch {len(poses)}:")
+            for c in [None] + list(a.pipeline if a.pipeline is not None else [128, 256]):
+                sc = PoseScorer(scorer.bank, scorer.renderer, comp, occ, start, spec.targets[a.task],
+                                floor_rect=occ.floor, pipeline=c)
+                r, _ = evaluation_rate(sc, poses, sync, gpu)
+                print(f"    {'plain' if c is None else f'pipelined, chunk {c}':20s} {r:10.1f} evaluations/s")
+
+
+def evaluation_rate(scorer, poses, sync, gpu: bool) -> tuple[float, float]:
+    """K(p) evaluations/s of ``scorer`` on ``poses`` (after a warm-up call) and the share of them DINO-scored."""
+    b = len(poses)
+    scorer(poses[: min(b, 4)])
+    sync()
+    reps = max(1, min(20, 2048 // b)) if gpu else max(1, min(3, 64 // b))
+    t = time.perf_counter()
+    seen = 0
+    for _ in range(reps):
+        r = scorer(poses)
+        seen += int((r.codes >= 0).sum())
+    sync()
+    return reps * b / (time.perf_counter() - t), seen / (reps * b)
 
 
 def _parts(result) -> str:
@@ -157,9 +181,10 @@ def _parts(result) -> str:
     return ", ".join(f"{k.removeprefix('seconds_')} {v:.1f} s" for k, v in result.extra.items() if k.startswith("seconds_"))
 
 
-def dino_compiled(scorer, poses, sync) -> None:
+def dino_compiled(scorer, poses, sync):
     """DINO through ``torch.compile`` (``DenseDino(torch_compile=True)``) against the eager model on the same
-    views: the compile's own seconds, the time per batch after it, and the largest token difference."""
+    views: the compile's own seconds, the time per batch after it, and the largest token difference. Returns the
+    compiled ``DenseDino`` (None where the compile failed)."""
     from mobipi_pipeline.features.dense import DenseDino
 
     rgb, _, _ = scorer.renderer.render_target(poses, scorer.target)
@@ -174,7 +199,7 @@ def dino_compiled(scorer, poses, sync) -> None:
         comp.tokens(views[:6])  # a second batch size: must not recompile from scratch
     except Exception as e:  # noqa: BLE001 - a benchmark row, not a result: say why and go on
         print(f"    torch.compile failed: {type(e).__name__}: {str(e).splitlines()[0][:200]}")
-        return
+        return None
     sync()
     print(f"    compile (first two calls)            {time.perf_counter() - t:9.1f} s")
     out_e = eager.tokens(views)
@@ -188,6 +213,32 @@ def dino_compiled(scorer, poses, sync) -> None:
         print(f"    {name:36s} {dt * 1e3:9.1f} ms  ({len(views) / dt:9.1f} views/s)")
     diff = (out_c - out_e).abs().max().item() / max(out_e.abs().max().item(), 1e-12)
     print(f"    largest token difference, relative to the largest token: {diff:.2e}")
+    _against_fp32(scorer, rgb, {"bf16 eager": eager, "bf16 compiled": comp})
+    return comp
+
+
+def _against_fp32(scorer, rgb, models) -> None:
+    """Tokens and K_id of each DenseDino in ``models`` against a float32 model on the same views (the first 64
+    poses): the largest token difference relative to the largest token, and the largest K_id difference."""
+    import torch
+
+    from mobipi_pipeline.features.bank import k_id
+    from mobipi_pipeline.features.dense import DenseDino
+    from mobipi_pipeline.features.dino_weights import load_dinov2
+
+    rgb = rgb[:64]
+    views = rgb.reshape(-1, *rgb.shape[2:])
+    size = scorer.bank.dino_input_size
+    ref = DenseDino(load_dinov2(), device=scorer.dino.device, dtype=torch.float32)
+    t_ref = ref.tokens(views, input_size=size)
+    k_ref = k_id(scorer.bank, t_ref.reshape(len(rgb), rgb.shape[1], -1, t_ref.shape[-1])[:, :, 1:], scorer.cfg.top_k)
+    print(f"  against float32 DINO on {len(views)} views:")
+    for name, m in models.items():
+        t = m.tokens(views, input_size=size)
+        kk = k_id(scorer.bank, t.reshape(len(rgb), rgb.shape[1], -1, t.shape[-1])[:, :, 1:], scorer.cfg.top_k)
+        rel = (t - t_ref).abs().max().item() / max(t_ref.abs().max().item(), 1e-12)
+        print(f"    {name:20s} tokens {rel:.2e} of the largest; K_id largest difference "
+              f"{(kk - k_ref).abs().max().item():.2e} (K_id up to {k_ref.max().item():.3f})")
 
 
 def stage_split(scorer, poses, sync, gpu: bool) -> dict[str, float]:

@@ -231,3 +231,38 @@ def test_sim_renderer_renders_the_same_from_another_thread(setup):
     assert out["rgb"].shape == here.shape and np.array_equal(out["rgb"], here)
     assert np.array_equal(renderer.render(poses, labels=False)[0], here)
     assert out["labels"].shape == here.shape[:-1] and (out["labels"] == scorer.target).any()
+
+
+def test_the_pipelined_scorer_gives_the_scores_of_one_render_then_one_dino_pass(setup, tmp_path):
+    """``PoseScorer(pipeline=n)`` (render chunk i + 1 while chunk i is in DINO; a CUDA stream of its own on a
+    GPU) scores as the plain path does, on a splat renderer (torch rasteriser here), including chunks where no
+    pose sees the target and a last chunk shorter than the others."""
+    import torch
+
+    from mobipi_pipeline.score.renderers import SplatRenderer
+    from mobipi_pipeline.splats.model import init_params
+
+    spec, plain, start, floor = setup
+    capture_scan(spec, tmp_path / "scan", positions=12, size=48, seed=1)
+    scan = read_scan(tmp_path / "scan")
+    pts = dict(np.load(tmp_path / "scan" / "points.npz"))
+    params = {k: v.detach() for k, v in
+              init_params(pts["xyz"], pts["rgb"], pts["label"], len(scan.label_names)).items()}
+    renderer = SplatRenderer(params, scan.label_names, size=56, backend="torch")
+    one = PoseScorer(plain.bank, renderer, plain.dino, plain.occ, start, spec.targets[TASK], floor_rect=floor)
+    piped = PoseScorer(plain.bank, renderer, plain.dino, plain.occ, start, spec.targets[TASK], floor_rect=floor,
+                       pipeline=3)
+    goal = training_base_pose(spec, TASK)
+    rng = np.random.default_rng(0)
+    near = goal + rng.uniform(-1, 1, (200, 3)) * [0.8, 0.8, np.pi]  # near the stove, some of them turned away
+    poses = near[plain.cheap_codes(near) == 0][:10]                # those that pass the cone and K_col
+    poses = poses[np.argsort(one(poses).codes >= 0, kind="stable")]  # those that do not see it first
+    a, b = one(poses), piped(poses)
+    assert (a.codes[:3] == CODE_NOT_VISIBLE).all() and (a.codes[-3:] >= 0).all(), a.codes  # a chunk of each
+    np.testing.assert_array_equal(a.codes < 0, b.codes < 0)
+    np.testing.assert_allclose(b.codes, a.codes, atol=1e-5)
+    np.testing.assert_allclose(b.visible, a.visible, atol=0)
+    np.testing.assert_allclose(b.placement, a.placement, atol=1e-6, equal_nan=True)
+    assert torch.is_tensor(renderer.render_target(poses[:2], one.target, host=False)[1])
+    with pytest.raises(ValueError, match="pipeline must be a positive number"):
+        PoseScorer(plain.bank, renderer, plain.dino, plain.occ, start, spec.targets[TASK], pipeline=0)

@@ -30,7 +30,7 @@ class DenseDino:
     ``cls(images)`` -> (B, 384)."""
 
     def __init__(self, model, device: str | None = None, batch_size: int | None = None,
-                 torch_compile: bool = False, input_size: int = INPUT_SIZE):
+                 torch_compile: bool = False, input_size: int = INPUT_SIZE, dtype: torch.dtype | None = None):
         """``input_size``: the side images are resized to before the model (a multiple of 14; default 224).
 
         ``batch_size``: images per forward pass (default 256 on CUDA, 64 on the CPU).
@@ -39,9 +39,11 @@ class DenseDino:
         number of views that pass the cheap checks does not recompile). The first call then compiles (tens of
         seconds); ``benchmarks/search_speed.py`` times it beside the eager model and prints their difference.
         Off by default: not measured on the GPU yet.
+
+        ``dtype``: the model's precision (default bfloat16 on CUDA, float32 on the CPU).
         """
         self.device = device or ("cuda" if torch.cuda.is_available() else "cpu")
-        self.dtype = torch.bfloat16 if self.device == "cuda" else torch.float32
+        self.dtype = dtype or (torch.bfloat16 if self.device == "cuda" else torch.float32)
         self.model = model.to(self.device, self.dtype).eval()
         self._forward = torch.compile(self.model, dynamic=True) if torch_compile else self.model
         self.batch_size = batch_size or (256 if self.device == "cuda" else 64)

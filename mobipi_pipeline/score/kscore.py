@@ -57,8 +57,15 @@ class ScoreResult:
 
 class PoseScorer:
     def __init__(self, bank: FeatureBank, renderer, dino, occupancy, start_pose, target_label: str,
-                 config: ScoreConfig | None = None, floor_rect=None):
+                 config: ScoreConfig | None = None, floor_rect=None, pipeline: int | None = None):
+        """``pipeline``: with a renderer that leaves its output on the device (``SplatRenderer``), score the poses
+        that pass the cheap checks this many at a time, rendering the next chunk while the current one is in
+        DINO: on CUDA the render runs on a stream of its own (``_terms_pipelined``). None: one render of them
+        all, then one DINO pass."""
         self.renderer, self.dino, self.occ = renderer, dino, occupancy
+        if pipeline is not None and (isinstance(pipeline, bool) or int(pipeline) < 1):
+            raise ValueError(f"pipeline must be a positive number of poses or None, got {pipeline!r}")
+        self.pipeline = None if pipeline is None else int(pipeline)
         self.bank = bank.to(dino.device)  # projections and similarities where the descriptors are
         self.start = np.asarray(start_pose, dtype=float)
         self.cfg = config or ScoreConfig()
@@ -113,31 +120,104 @@ class PoseScorer:
         place = np.full(n, np.nan) if self.placing else None
         todo = np.nonzero(codes == 0)[0]
         if len(todo):
-            if self.cfg.use_kobj:
-                grid = self.place_ref.shape[-1] if self.placing else None
-                rgb, frac, cover = self.renderer.render_target(poses[todo], self.target, grid)
-                vis[todo] = frac
-                seen = frac >= self.cfg.visible_fraction
-                codes[todo[~seen]] = CODE_NOT_VISIBLE
-                keep = torch.as_tensor(seen, device=rgb.device) if torch.is_tensor(rgb) else seen
-                if self.placing:
-                    place[todo[seen]] = k_place(self.place_ref, self.place_cams,
-                                                cover[torch.as_tensor(seen, device=cover.device)],
-                                                self.cfg.top_k, views_per_demo=self.bank.views_per_demo
-                                                ).cpu().numpy()
-                todo, rgb = todo[seen], rgb[keep]
+            if self.cfg.use_kobj and self.cfg.use_kid and self.pipeline and hasattr(self.renderer, "device"):
+                vis[todo], p, k = self._terms_pipelined(poses[todo], self.pipeline)
+            elif self.cfg.use_kobj:
+                vis[todo], p, k = self._terms(poses[todo])
             else:
                 rgb, _ = self.renderer.render(poses[todo], labels=False)
-            if len(todo):
-                if self.cfg.use_kid:
-                    tok = self.descriptors(rgb)
-                    if self.cfg.descriptor == "cls":
-                        s = k_id_cls(self.bank, tok[:, :, 0], self.cfg.top_k)
-                    else:
-                        s = k_id(self.bank, tok[:, :, 1:], self.cfg.top_k, self.cfg.cameras)
-                    kid[todo] = s.cpu().numpy()
-                else:
-                    kid[todo] = 1.0
-                codes[todo] = kid[todo] * place[todo] if self.placing else kid[todo]
+                p, k = None, self._kid(rgb) if self.cfg.use_kid else np.ones(len(todo))
+            seen = ~np.isnan(k)
+            codes[todo[~seen]] = CODE_NOT_VISIBLE
+            kid[todo] = k
+            if self.placing:
+                place[todo] = p
+            s = todo[seen]
+            codes[s] = kid[s] * place[s] if self.placing else kid[s]
         scores = np.where(codes >= 0, codes, 0.0)
         return ScoreResult(scores=scores, codes=codes, k_id=kid, visible=vis, placement=place)
+
+    def _kid(self, rgb) -> np.ndarray:
+        """K_id of rendered views (n, cams, H, W, 3) -> (n,) numpy."""
+        return self._kid_tensor(rgb).cpu().numpy()
+
+    def _kid_tensor(self, rgb) -> torch.Tensor:
+        tok = self.descriptors(rgb)
+        if self.cfg.descriptor == "cls":
+            return k_id_cls(self.bank, tok[:, :, 0], self.cfg.top_k)
+        return k_id(self.bank, tok[:, :, 1:], self.cfg.top_k, self.cfg.cameras)
+
+    def _place(self, cover) -> torch.Tensor:
+        return k_place(self.place_ref, self.place_cams, cover, self.cfg.top_k, views_per_demo=self.bank.views_per_demo)
+
+    def _terms(self, P: np.ndarray):
+        """(visible fraction, K_place or None, K_id) for poses ``P`` that passed the cheap checks, each (n,)
+        numpy; K_place and K_id are nan where the target is not in view (and K_id 1 without ``use_kid``)."""
+        grid = self.place_ref.shape[-1] if self.placing else None
+        rgb, frac, cover = self.renderer.render_target(P, self.target, grid)
+        seen = frac >= self.cfg.visible_fraction
+        keep = torch.as_tensor(seen, device=rgb.device) if torch.is_tensor(rgb) else seen
+        kid = np.full(len(P), np.nan)
+        place = np.full(len(P), np.nan) if self.placing else None
+        if self.placing:
+            place[seen] = self._place(cover[torch.as_tensor(seen, device=cover.device)]).cpu().numpy()
+        if seen.any():
+            kid[seen] = self._kid(rgb[keep]) if self.cfg.use_kid else 1.0
+        return frac, place, kid
+
+    def _terms_pipelined(self, P: np.ndarray, chunk: int):
+        """As ``_terms``, ``chunk`` poses at a time: chunk i + 1's render is queued (on CUDA on a side stream)
+        before chunk i's visibility is read back and its K_place and DINO pass queued on the main stream, so the
+        GPU renders while DINO runs and the host never waits for more than the one render it reads. The chunks'
+        K terms stay on the device until the end (one copy back)."""
+        from contextlib import nullcontext
+
+        dev = torch.device(self.renderer.device)
+        cuda = dev.type == "cuda"
+        side = torch.cuda.Stream(device=dev) if cuda else None
+        main = torch.cuda.current_stream(dev) if cuda else None
+        grid = self.place_ref.shape[-1] if self.placing else None
+        frac_all = np.empty(len(P))
+        seen_all = np.zeros(len(P), bool)
+        places, kids = [], []
+
+        def queue_render(i):
+            with torch.cuda.stream(side) if cuda else nullcontext():
+                rgb, frac, cover = self.renderer.render_target(P[i:i + chunk], self.target, grid, host=False)
+                host = torch.empty(frac.shape, dtype=frac.dtype, pin_memory=cuda)
+                host.copy_(frac, non_blocking=cuda)
+                done = torch.cuda.Event() if cuda else None
+                if cuda:
+                    done.record(side)
+            return i, rgb, host, cover, done
+
+        def finish(i, rgb, host, cover, done):
+            if cuda:
+                done.synchronize()        # this chunk's render only (the next one may still run)
+                main.wait_event(done)
+                for t in (rgb, cover):
+                    if t is not None:
+                        t.record_stream(main)  # freed after main's use, not after the side stream's
+            frac = host.numpy()
+            seen = frac >= self.cfg.visible_fraction
+            frac_all[i:i + len(frac)], seen_all[i:i + len(frac)] = frac, seen
+            idx = torch.as_tensor(np.flatnonzero(seen), device=dev)
+            if len(idx):
+                if self.placing:
+                    places.append(self._place(cover[idx]))
+                kids.append(self._kid_tensor(rgb[idx]))
+
+        pending = None
+        for i in range(0, len(P), chunk):
+            nxt = queue_render(i)
+            if pending is not None:
+                finish(*pending)
+            pending = nxt
+        finish(*pending)
+        kid = np.full(len(P), np.nan)
+        place = np.full(len(P), np.nan) if self.placing else None
+        if kids:
+            kid[seen_all] = torch.cat(kids).cpu().numpy()
+            if self.placing:
+                place[seen_all] = torch.cat(places).cpu().numpy()
+        return frac_all, place, kid

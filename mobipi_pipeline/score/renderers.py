@@ -92,9 +92,10 @@ class SplatRenderer:
         return torch.cat(rgbs).numpy(), (torch.cat(labs).numpy() if labels else None)
 
     @torch.no_grad()
-    def render_target(self, poses: np.ndarray, target: int, grid: int | None = None):
+    def render_target(self, poses: np.ndarray, target: int, grid: int | None = None, host: bool = True):
         """What the score needs, left on the render device: RGB (n, cams, H, W, 3) uint8 (a tensor), per pose
-        the largest fraction over the cameras of pixels that the ``target`` label holds (n,) numpy, and with
+        the largest fraction over the cameras of pixels that the ``target`` label holds (n,) numpy (with
+        ``host=False`` a tensor on the render device, so that the call does not wait for the GPU), and with
         ``grid`` the target's coverage of each of grid x grid cells per camera (n, cams, grid, grid) (else None).
         Only the target's label channel is rendered: a pixel counts as the target's where that channel holds more
         than half of the pixel's composited label mass (its alpha). ``render``'s argmax agrees wherever at most
@@ -108,7 +109,8 @@ class SplatRenderer:
             fracs.append(mine.mean((-1, -2)).amax(1))
             if grid:
                 covers.append(coverage_grid(mine, grid))
-        return torch.cat(rgbs), torch.cat(fracs).cpu().numpy(), (torch.cat(covers) if grid else None)
+        frac = torch.cat(fracs)
+        return torch.cat(rgbs), (frac.cpu().numpy() if host else frac), (torch.cat(covers) if grid else None)
 
 
 class SimRenderer:
