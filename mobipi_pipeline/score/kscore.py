@@ -201,7 +201,8 @@ class PoseScorer:
             frac = host.numpy()
             seen = frac >= self.cfg.visible_fraction
             frac_all[i:i + len(frac)], seen_all[i:i + len(frac)] = frac, seen
-            idx = torch.as_tensor(np.flatnonzero(seen), device=dev)
+            idx = torch.from_numpy(np.flatnonzero(seen))
+            idx = idx.pin_memory().to(dev, non_blocking=True) if cuda else idx  # no wait for the main stream
             if len(idx):
                 if self.placing:
                     places.append(self._place(cover[idx]))
