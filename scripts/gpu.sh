@@ -83,7 +83,7 @@ environment() {
 
 results() {  # what comes back: the log, the report, the ledger's step timings and the lake's small records
   cp "$W/run.log" "$OUT/" 2>/dev/null || true
-  local r; r=$(ls -d "$W"/lake/*/benchmark_report 2>/dev/null | head -1)
+  local r; r=$(ls -d "$W"/lake/*/benchmark_report 2>/dev/null | head -1) || true   # (no lake: a bench run)
   [ -z "$r" ] || cp "$r/report.md" "$r/report.html" "$OUT/" 2>/dev/null || true
   (cd "$W/lake" 2>/dev/null && find . -path '*/.tmp' -prune -o \( -name '*.json' -o -name '*.md' -o -name '*.parquet' \
      -o -name '*.csv' -o -path '*/benchmark_report/*.png' \) -size -2M -print | tar czf "$OUT/.lake.tgz" -T - \
