@@ -19,6 +19,7 @@ from mobipi_pipeline.scans.nerfstudio_format import Scan
 from mobipi_pipeline.splats.metrics import psnr, ssim
 from mobipi_pipeline.splats.model import get_rasterizer, gl_c2w_to_viewmat, init_params, render
 
+FUSED_ADAM = True  # (off: the foreach Adam, the update the splats were trained with before 2026-12-21)
 LR = {"means": 1.6e-4, "scales": 5e-3, "quats": 1e-3, "opacities": 5e-2, "colors": 2.5e-3 * 4, "labels": 1e-2}
 
 
@@ -85,7 +86,9 @@ def train_splat(scan: Scan, points: dict, steps: int, seed: int = 0, backend: st
     train_idx = [i for i in range(len(scan)) if i not in held]
     init_metrics = evaluate(params, scan, held, rasterize, device, views)
     scene_scale = float(np.linalg.norm(points["xyz"].max(0) - points["xyz"].min(0)) / 2)
-    optim = {k: torch.optim.Adam([v], lr=LR[k] * (scene_scale if k == "means" else 1.0), eps=1e-15)
+    # fused Adam on CUDA: one kernel a parameter group instead of a handful (the same update to rounding)
+    optim = {k: torch.optim.Adam([v], lr=LR[k] * (scene_scale if k == "means" else 1.0), eps=1e-15,
+                                 fused=FUSED_ADAM and device == "cuda")
              for k, v in params.items()}
     strategy = DefaultStrategy(refine_start_iter=max(steps // 6, 20), refine_stop_iter=int(steps * 0.6),
                                refine_every=max(steps // 30, 10), reset_every=10**9, verbose=False)
@@ -93,21 +96,26 @@ def train_splat(scan: Scan, points: dict, steps: int, seed: int = 0, backend: st
     state = strategy.initialize_state(scene_scale=scene_scale)
     history = []
     t0 = time.perf_counter()
+    # every step's training views, drawn up front and copied once: a step then reads its row on the device
+    all_ids = torch.as_tensor(np.stack([rng.choice(train_idx, size=min(batch, len(train_idx)), replace=False)
+                                        for _ in range(steps)]), device=device)
     bar = tqdm(range(steps), desc="splat", disable=not progress)
     for step in bar:
-        ids = rng.choice(train_idx, size=min(batch, len(train_idx)), replace=False)
-        ids_t = torch.as_tensor(ids, device=device)
+        ids_t = all_ids[step]
         out, d, lp, _, meta = render(params, viewmats[ids_t], Ks[ids_t], w, h, rasterize)
         if densify:
             strategy.step_pre_backward(params, optim, state, step, meta)
         target = rgb[ids_t]
         loss = (out - target).abs().mean() + 0.2 * (1 - ssim(out, target))
-        dv = depth[ids_t] > 0
-        if dv.any():
-            loss = loss + 0.1 * (d - depth[ids_t])[dv].abs().mean()
-        lv = labels[ids_t] >= 0
-        if lp is not None and lv.any():
-            loss = loss + 0.05 * torch.nn.functional.nll_loss(torch.log(lp[lv].clamp(min=1e-6)), labels[ids_t][lv])
+        # the depth and label terms as masked means (0 where no pixel has depth / a label): no host sync a step
+        dep = depth[ids_t]
+        dv = dep > 0
+        loss = loss + 0.1 * ((d - dep).abs() * dv).sum() / dv.sum().clamp(min=1)
+        if lp is not None:
+            lab = labels[ids_t]
+            lv = lab >= 0
+            p = lp.gather(-1, lab.clamp(min=0)[..., None])[..., 0].clamp(min=1e-6)
+            loss = loss + 0.05 * -(torch.log(p) * lv).sum() / lv.sum().clamp(min=1)
         loss.backward()
         for o in optim.values():
             o.step()
