@@ -38,7 +38,8 @@ class DenseDino:
         ``torch_compile``: run the model through ``torch.compile`` (inductor, batch dimension dynamic, so the varying
         number of views that pass the cheap checks does not recompile). The first call then compiles (tens of
         seconds); ``benchmarks/search_speed.py`` times it beside the eager model and prints their difference.
-        Off by default: not measured on the GPU yet.
+        Off by default: on an H200 it was 54 against 66 ms for 1,024 views, but +4 % in the whole scorer, and the
+        compile costs ~40 s a process (``docs/design/score.md``).
 
         ``dtype``: the model's precision (default bfloat16 on CUDA, float32 on the CPU).
         """
