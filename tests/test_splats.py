@@ -154,3 +154,36 @@ def test_score_render_of_the_target_channel_agrees_with_the_full_label_render(tr
     assert np.abs(frac - frac_argmax).max() < 0.01, (frac, frac_argmax)
     cover_argmax = coverage_grid(labels == target, 6).numpy()
     assert np.abs(cover.numpy() - cover_argmax).max() < 0.1
+
+
+def test_ssim_by_separable_blur_is_the_11x11_window():
+    """The training loss's SSIM (one separable blur of the five moments) against the 11 x 11 window convolved
+    moment by moment: the same value and gradient, 1 for an image against itself, lower for a noisier one."""
+    import torch.nn.functional as F
+
+    from mobipi_pipeline.splats.metrics import _window, ssim
+
+    def windowed(a, b):
+        x, y = (t.reshape(-1, *t.shape[-3:]).permute(0, 3, 1, 2) for t in (a, b))
+        w = _window(channels=3, dtype=x.dtype)
+        mx, my = F.conv2d(x, w, padding=5, groups=3), F.conv2d(y, w, padding=5, groups=3)
+        sxx = F.conv2d(x * x, w, padding=5, groups=3) - mx**2
+        syy = F.conv2d(y * y, w, padding=5, groups=3) - my**2
+        sxy = F.conv2d(x * y, w, padding=5, groups=3) - mx * my
+        c1, c2 = 0.01**2, 0.03**2
+        return (((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx**2 + my**2 + c1) * (sxx + syy + c2))).mean()
+
+    g = torch.Generator().manual_seed(0)
+    a = torch.rand(2, 40, 56, 3, generator=g, dtype=torch.float64)
+    b = (a + 0.1 * torch.randn(a.shape, generator=g, dtype=torch.float64)).clamp(0, 1)
+    grads = []
+    for f in (ssim, windowed):
+        x = a.clone().requires_grad_(True)
+        v = f(x, b)
+        v.backward()
+        grads.append((float(v), x.grad))
+    assert grads[0][0] == pytest.approx(grads[1][0], abs=1e-12)
+    torch.testing.assert_close(grads[0][1], grads[1][1], rtol=1e-9, atol=1e-12)
+    assert float(ssim(a, a)) == pytest.approx(1.0, abs=1e-12)
+    worse = (a + 0.3 * torch.randn(a.shape, generator=g, dtype=torch.float64)).clamp(0, 1)
+    assert float(ssim(a, worse)) < grads[0][0] < 1.0
