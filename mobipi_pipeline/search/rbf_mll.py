@@ -11,9 +11,10 @@ and its gradient, with alpha = A^-1 r and W = alpha alpha^T - A^-1,
 
     d/dc = sum(alpha),   d/ds = 1/2 tr W,   d/dl_k = 1/2 sum_ij W_ij K_ij (z_ik - z_jk)^2 / l_k.
 
-Autograd through gpytorch's Cholesky path records the same thing as two triangular solves with n right-hand
-sides and their backward (~32 ms a call at n = 506 on the 2-core CPU); here one Cholesky factor and its
-inverse give both the value and the gradient (``benchmarks/search_speed.py --bo-only``'s fit seconds). The
+Autograd through gpytorch's path differentiates the Cholesky factorisation itself (its backward solves
+triangular systems with n right-hand sides): ~32 ms a call at n = 506 on the 2-core CPU. Here one Cholesky
+factor and its inverse give both the value and the gradient, 13 ms (``benchmarks/search_speed.py --bo-only``'s
+fit seconds). The
 priors, the parameter constraints and the 1/n scaling stay gpytorch's own code (``_add_other_terms``), so the
 objective is the one BoTorch would minimise, to rounding (``tests/test_rbf_mll.py``), and L-BFGS-B, its
 bounds, retries and warnings stay BoTorch's.
