@@ -139,6 +139,10 @@ def page(browser):
     ctx = browser.new_context(viewport={"width": 1400, "height": 1000})
     pg = ctx.new_page()
     pg.set_default_timeout(60_000)
+    # Dagster's first-visit dialog can open later than ``_skip_dagster_welcome`` waits on a slow machine (its
+    # backdrop then takes the next click): dismissed before any action whenever it is up
+    skip = pg.get_by_role("button", name="Skip")
+    pg.add_locator_handler(skip, lambda: skip.click())
     yield pg
     ctx.close()
 
