@@ -1,6 +1,7 @@
 """Pose-search speed: K(p) evaluations per second at batch sizes 1, 64 and 512 (splat render + DINO + K_id for
-the poses that pass the cheap checks), and the wall time of whole searches (the profile's budget, and with
---paper the paper's 2,500 + 100 x 5).
+the poses that pass the cheap checks) beside each stage alone, the pipelined scorer's chunks (``--pipeline``),
+and the wall time of whole searches (the profile's budget, and with --paper the paper's 2,500 + 100 x 5). On
+CUDA, last: the compiled DINO alone and in the whole scorer, and bf16 / compiled tokens and K_id against float32.
 
     .venv/bin/python benchmarks/search_speed.py [--scene test-1] [--task turn_on_stove] [--paper]
     .venv/bin/python benchmarks/search_speed.py --bo-only [--bo-iters 100] [--acquisitions qucb greedy_ucb]   # the BO loop alone
