@@ -70,7 +70,6 @@ def main(argv=None):
     from mobipi_pipeline.score.kscore import PoseScorer, ScoreConfig
     from mobipi_pipeline.score.renderers import SimRenderer, SplatRenderer
     from mobipi_pipeline.score.robot_layer import robot_layer
-    from mobipi_pipeline.splats.model import load_splat
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
     from mobipi_pipeline.sim.tasks import training_base_pose
 
@@ -119,9 +118,8 @@ def main(argv=None):
         poses = poses_from_offsets(g, offsets)
         start = poses_from_offsets(g, np.array([[-1.0, 0.0, 0.0]]))[0]  # behind it, facing it (cone off anyway)
         if a.splats is not None:
-            params, meta = load_splat(a.splats / key)
             layer = robot_layer(a.task, a.render_size) if a.robot else None
-            renderer = SplatRenderer(params, meta["labels"], size=a.render_size, robot_layer=layer)
+            renderer = SplatRenderer.from_folder(a.splats / key, size=a.render_size, robot_layer=layer)
         else:
             renderer = SimRenderer(env, size=a.render_size)
         scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], config=cfg, floor_rect=occ.floor)

@@ -73,6 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--views", type=int, required=True, help="number of views (4 per base position)")
     sc.add_argument("--size", type=int, default=256, help="image side in pixels")
     sc.add_argument("--seed", type=int, default=0)
+    sc.add_argument("--heading", default="fixtures",
+                    help="how each position's cameras turn: fixtures (towards a fixture, the default) or random "
+                         "(the reference's)")
+    sc.add_argument("--tasks", nargs="*", default=[],
+                    help="scan the room as these tasks' episodes find it (their targets open); default: at rest")
     sc.add_argument("--out", required=True)
 
     sp = sub.add_parser("splat", help="train or render a 3D Gaussian splat")
@@ -113,15 +118,24 @@ def build_parser() -> argparse.ArgumentParser:
 def _cmd_scan(args) -> int:
     from mobipi_pipeline import scene_registry
     from mobipi_pipeline.io.data_lake import atomic_output_dir
+    from mobipi_pipeline.profiles import ALL_TASKS
     from mobipi_pipeline.scans.scan import capture_scan
+    from mobipi_pipeline.scans.scan_poses import HEADINGS
+    from mobipi_pipeline.sim.footprint import tasks_fixture_state
 
+    if args.heading not in HEADINGS:
+        raise unknown_choice("--heading", args.heading, HEADINGS)
+    for t in args.tasks:
+        if t not in ALL_TASKS:
+            raise unknown_choice("--tasks", t, ALL_TASKS)
     if args.views < 4 or args.views % 4:
         raise InputError(f"--views must be a positive multiple of 4 (4 cameras per position), got {args.views}")
     if not (16 <= args.size <= 2048):
         raise InputError(f"--size must be between 16 and 2048 pixels, got {args.size}")
     spec = scene_registry.load_scene(args.scene)
     with atomic_output_dir(args.out) as tmp:
-        m = capture_scan(spec, tmp, args.views // 4, args.size, args.seed, progress=True)
+        m = capture_scan(spec, tmp, args.views // 4, args.size, args.seed, progress=True, heading=args.heading,
+                         fixture_state=tasks_fixture_state(spec, args.tasks) or None)
     print(f"wrote scan of {spec.key}: {m['views']} views at {args.size}^2, {m['points']} cloud points -> {args.out}")
     return 0
 
@@ -167,7 +181,7 @@ def _cmd_splat(args) -> int:
         vm = torch.tensor(gl_c2w_to_viewmat(c2w), dtype=torch.float32, device=dev)
         with torch.no_grad():
             rgb, _, _, _, _ = render({k: v.to(dev) for k, v in params.items()}, vm, K, args.size, args.size, rasterize,
-                                     with_labels=False)
+                                     with_labels=False, background=meta.get("background", 1.0))
         img = (rgb[0].clamp(0, 1).cpu().numpy() * 255).round().astype(np.uint8)
         atomic_write_bytes(Path(args.out).resolve(), png_bytes(img))
         print(f"wrote {args.out} ({args.size}x{args.size}, {args.camera} at {tuple(args.pose)}, {used})")

@@ -40,12 +40,13 @@ def _subset(kind: str, chosen, valid) -> list[str]:
 
 def plan(profile, tasks=None, scenes=None) -> list[Step]:
     """Every step of ``profile``'s graph in dependency order; the mobile demos and BC w/ Nav only where the
-    profile's benchmark runs a mobile method. ``tasks`` / ``scenes`` (test scenes) keep a part of it: every
+    profile's benchmark runs a mobile method, the splats only where the score renders them. ``tasks`` / ``scenes`` (test scenes) keep a part of it: every
     kitchen is still built (the policy's performance sweep reads them all), and the report covers every
     evaluation in the lake. An unknown method, task or scene is an InputError before anything runs."""
     from mobipi_pipeline.benchmark.methods import MOBILE_METHODS, profile_methods
 
     mobile = any(m in MOBILE_METHODS for m in profile_methods(profile))
+    splats = profile.score_renderer == "splat"  # with the simulator renderer no scan is splatted
     scenes_all = list(dict.fromkeys([*profile.train_scenes, *profile.test_scenes]))
     tasks, tests = _subset("tasks", tasks, profile.tasks), _subset("scenes", scenes, profile.test_scenes)
     scenes = [s for s in scenes_all if s in profile.train_scenes or s in tests]
@@ -56,7 +57,7 @@ def plan(profile, tasks=None, scenes=None) -> list[Step]:
         if s not in tests and not mobile:
             continue
         steps += [Step("scene_scans", s, (("kitchen_scenes", s),)), Step("occupancy_maps", s, (("scene_scans", s),))]
-        if s in tests:
+        if s in tests and splats:
             steps.append(Step("scene_splats", s, (("scene_scans", s),)))
     for t in tasks:
         steps += [Step("dino_feature_banks", t, (("mimicgen_demos", t),)),
@@ -68,7 +69,8 @@ def plan(profile, tasks=None, scenes=None) -> list[Step]:
                       Step("bc_with_nav_policy", t, (("mimicgen_nav_demos", t),))]
     for t in tasks:
         for s in tests:
-            up = (("dino_feature_banks", t), ("scene_splats", s), ("occupancy_maps", s), ("kitchen_scenes", s))
+            up = (("dino_feature_banks", t), *((("scene_splats", s),) if splats else ()), ("occupancy_maps", s),
+                  ("kitchen_scenes", s))
             steps.append(Step("pose_optimisation_runs", f"{s}|{t}", up))
             nav = (("bc_with_nav_policy", t),) if mobile else ()
             steps.append(Step("evaluation_runs", f"{s}|{t}", (*up, ("pose_optimisation_runs", f"{s}|{t}"), (algo, t),

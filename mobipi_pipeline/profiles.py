@@ -15,6 +15,9 @@ from mobipi_pipeline.features.view_offsets import view_offsets
 from mobipi_pipeline.search.acquisitions import ACQUISITIONS, REFINEMENTS
 
 ALL_TASKS = ("close_door", "turn_on_faucet", "turn_on_microwave", "close_drawer", "turn_on_stove")
+# what the score K(p) renders candidate views from: the scene's splat (the method), or the simulator itself (an
+# oracle reconstruction: the score sees the real room, so the table measures the search and the policy alone)
+SCORE_RENDERERS = {"splat": "splat", "simulator": "oracle reconstruction (simulator renders)"}
 
 
 @dataclass(frozen=True)
@@ -36,6 +39,10 @@ class Profile:
     # scans / splats
     scan_positions: int = 8          # random base positions; x 4 cameras each
     scan_image_size: int = 64
+    scan_heading: str = "fixtures"  # each position's cameras turned towards a fixture (scans/scan_poses.py), or
+                                     # "random" (the reference's; paper)
+    scan_task_state: bool = True     # the room scanned as the profile's tasks' episodes find it (their doors and
+                                     # drawers open), not at rest (paper: at rest)
     splat_steps: int = 300
     splat_init_points: int | None = 12_000  # random subsample of the scan cloud (None = all points)
     splat_densify: bool = True       # gsplat DefaultStrategy densification (off for tiny CPU splats: it explodes)
@@ -52,6 +59,7 @@ class Profile:
                                      # its report was measured
     search_refinement: str = "compass"  # the refinement's method: compass (compass search) or trust_region (a local
                                      # GP's trust region, search/trust_region.py); small and paper: trust_region
+    score_renderer: str = "splat"    # SCORE_RENDERERS: "simulator" in oracle (no scan is splatted there)
     score_render_size: int = 224     # splat render side for K(p) (the reference's 224; smoke: 112, for CPU time)
     score_robot_layer: bool = False  # the robot's arm pasted over the splat's renders (score/robot_layer.py); on in
                                      # smoke (its searches reached K at the training pose 5 of 8 times, against 2),
@@ -82,6 +90,16 @@ class Profile:
             raise InputError(f"profile {self.name!r}: policy_algo {self.policy_algo!r} is not among policy_algos "
                              f"{list(self.policy_algos)}")
         view_offsets(*self.bank_view_offsets)
+        from mobipi_pipeline.scans.scan_poses import HEADINGS
+
+        if self.score_renderer not in SCORE_RENDERERS:
+            raise unknown_choice(f"score renderer in profile {self.name!r}", self.score_renderer, SCORE_RENDERERS)
+        if self.score_renderer == "simulator" and self.score_robot_layer:
+            raise InputError(f"profile {self.name!r}: score_robot_layer pastes the arm over splat renders; the "
+                             "simulator renderer shows the robot itself")
+
+        if self.scan_heading not in HEADINGS:
+            raise unknown_choice(f"scan heading in profile {self.name!r}", self.scan_heading, HEADINGS)
         if self.search_acquisition not in ACQUISITIONS:
             raise unknown_choice(f"search acquisition in profile {self.name!r}", self.search_acquisition, ACQUISITIONS)
         if self.search_refinement not in REFINEMENTS:
@@ -91,6 +109,11 @@ class Profile:
                              f"{self.feasibility_test_episodes}")
         if not 0.0 < self.eval_horizon_scale <= 1.0:
             raise ValueError(f"profile {self.name!r}: eval_horizon_scale must be in (0, 1], got {self.eval_horizon_scale}")
+
+    @property
+    def renderer_label(self) -> str:
+        """What the score's views are rendered from, in the report's words."""
+        return SCORE_RENDERERS[self.score_renderer]
 
     def eval_horizon(self, reference: int) -> int:
         """The step limit of an evaluation episode whose reference horizon is ``reference``."""
@@ -115,7 +138,8 @@ PROFILES: dict[str, Profile] = {
         name="smoke", description="2-core CPU in minutes: one task, two training and two test scenes, tiny sizes, "
                                   "Mobi-pi against the default pose, nav_to_object and random_valid (8 episodes each)",
         tasks=("close_door",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2], demos_per_task=16,
-        policy_train_steps=2_500, splat_densify=False, nav_demos_per_task=4, search_refine=6,
+        policy_train_steps=2_500, scan_positions=24, splat_steps=400, splat_init_points=20_000, splat_densify=False,
+        nav_demos_per_task=4, search_refine=6,
         score_render_size=112, dino_input_size=112, eval_episodes=2, eval_seeds=2,
         eval_horizon_scale=0.8, methods=("mobipi", "policy_default", "nav_to_object", "random_valid"),
         policy_algos=("bet",), feasibility_sigmas=(0.0, 0.1), feasibility_test_episodes=1, score_robot_layer=True,
@@ -130,11 +154,23 @@ PROFILES: dict[str, Profile] = {
         eval_episodes=4, eval_seeds=2,
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=10,
     ),
+    "oracle": Profile(
+        name="oracle", description="2-core CPU in hours: the five tasks' table with simulator renders in the splat's "
+                                   "place (an oracle reconstruction), every baseline and score ablation, 20 "
+                                   "episodes a method a task; split it with --tasks",
+        tasks=ALL_TASKS, train_scenes=_TRAIN, test_scenes=_TEST, demos_per_task=60, policy_train_steps=3_000,
+        policy_algos=("bet",), scan_positions=24, score_renderer="simulator", score_render_size=112, dino_input_size=112,
+        search_init=1_000, search_iterations=35, search_batch=5, search_refine=15, search_acquisition="greedy_ucb",
+        search_refinement="trust_region", eval_episodes=2, eval_seeds=2,
+        methods=("mobipi", "policy_default", "policy_perturb_5cm", "nav_to_object", "random_valid",
+                 "mobipi_no_kid", "mobipi_no_kobj", "mobipi_no_kcol"),
+        feasibility_sigmas=(0.0, 0.1), feasibility_episodes=2, feasibility_test_episodes=1,
+    ),
     "paper": Profile(
         name="paper", description="the paper's scale: 5 tasks, 300 demos, 1,000-view scans, 30k splat steps",
         tasks=ALL_TASKS, train_scenes=_TRAIN, test_scenes=_TEST,
         demos_per_task=300, nav_demos_per_task=1_500, policy_train_steps=100_000, policy_size="paper",
-        scan_positions=250, scan_image_size=512, splat_steps=30_000,
+        scan_positions=250, scan_image_size=512, scan_heading="random", scan_task_state=False, splat_steps=30_000,
         splat_init_points=None,
         search_init=2_500, search_iterations=80, search_batch=5, search_refine=20, search_feasible_init=False,
         search_acquisition="greedy_ucb", search_refinement="trust_region",

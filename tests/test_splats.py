@@ -129,7 +129,8 @@ def test_ply_export(trained, tmp_path):
 
 
 def test_heldout_split():
-    assert heldout_indices(16) == [7, 15]
+    assert heldout_indices(16) == [4, 13]
+    assert heldout_indices(32) == [4, 13, 22, 31]  # cameras 0, 1, 2, 3 of positions 1, 3, 5, 7
     assert heldout_indices(4) == [3]
 
 

@@ -20,7 +20,7 @@ from mobipi_pipeline.parallel import step_workers
 PROFILE = get_profile()
 
 
-@dg.asset(op_tags=step_tags("cpu"), partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v13-{PROFILE.name}",
+@dg.asset(op_tags=step_tags("cpu"), partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v14-{PROFILE.name}",
           deps=[pose_optimisation_runs,  # the policy-free searches' chosen poses, same partition
                 dg.AssetDep(POLICY_ASSETS[PROFILE.policy_algo], partition_mapping=BY_TASK),
                 dg.AssetDep(bc_with_nav_policy, partition_mapping=BY_TASK),
@@ -53,7 +53,7 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
         "nav_collisions": summary["nav_collisions"]})
 
 
-@dg.asset(op_tags=step_tags("cpu"), group_name="benchmark", code_version=f"report-v5-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
+@dg.asset(op_tags=step_tags("cpu"), group_name="benchmark", code_version=f"report-v6-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
           description="The benchmark report: success table (successes / episodes, Wilson 95 % intervals), ablations, phi and S_v per task, "
                       "the paper's numbers, bar chart, reached-pose maps, drift flags against the previous report.")
 def benchmark_report(context: dg.AssetExecutionContext, data_lake: DataLakeResource,

@@ -20,7 +20,7 @@ BY_TASK = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="ta
 BY_SCENE = SCENE_OF_TASK_SCENE
 
 
-@dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v11-{PROFILE.name}",
+@dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v12-{PROFILE.name}",
           deps=[dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
                 dg.AssetDep(scene_splats, partition_mapping=BY_SCENE),
                 dg.AssetDep(occupancy_maps, partition_mapping=BY_SCENE),
@@ -35,7 +35,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
     import mlflow as mlf
     import numpy as np
 
-    from mobipi_pipeline.benchmark.evaluation import evaluation_seeds, search_placements
+    from mobipi_pipeline.benchmark.evaluation import evaluation_seeds, profile_renderer, search_placements
     from mobipi_pipeline.benchmark.methods import POLICY_FREE_SEARCHES, profile_methods
     from mobipi_pipeline.features.bank import FeatureBank
     from mobipi_pipeline.features.dense import DenseDino
@@ -49,7 +49,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
     profile = get_profile(data_lake.profile)
     lake = data_lake.lake()
     bank = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
-    splat_dir = lake.require("scene_splats", scene, "splat.json").parent
+    splat_dir = lake.require("scene_splats", scene, "splat.json").parent if profile.score_renderer == "splat" else None
     occ = OccupancyGrid.from_npz(lake.require("occupancy_maps", scene, "occupancy.npz"))
     spec = SceneSpec.load(lake.require("kitchen_scenes", scene, "spec.json"))
     methods = [m for m in profile_methods(profile) if m in POLICY_FREE_SEARCHES]
@@ -74,6 +74,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
                                     "batch": budget.batch, "refine": budget.refine,
                                     "feasible_init": budget.feasible_init, "acquisition": budget.acquisition,
                                     "refinement": budget.refinement, "method": run.result.method,
+                                    "renderer": profile.score_renderer,
                                     "robot_layer": profile.score_robot_layer})
                     mlf.log_metrics({k: s[k] for k in ("best_score", "distance_cm", "yaw_error_deg", "evaluations",
                                                        "seconds", "training_pose_score") if s.get(k) is not None})
@@ -83,16 +84,19 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
                             (tmp / f"{name}.png").write_bytes(png)
                             mlf.log_artifact(str(tmp / f"{name}.png"))
 
-            placements = search_placements(task, spec, occ, splat_dir, bank, DenseDino(load_dinov2()), methods,
-                                           seeds, profile.eval_episodes, budget,
-                                           render_size=profile.score_render_size, log=context.log.info,
-                                           on_search=on_search, robot_layer=profile.score_robot_layer)
+            with profile_renderer(profile, spec, task) as renderer:
+                placements = search_placements(task, spec, occ, splat_dir, bank, DenseDino(load_dinov2()), methods,
+                                               seeds, profile.eval_episodes, budget,
+                                               render_size=profile.score_render_size, log=context.log.info,
+                                               on_search=on_search, robot_layer=profile.score_robot_layer,
+                                               renderer=renderer)
             (tmp / "placements.json").write_text(json.dumps(placements, indent=2) + "\n")
             (tmp / "searches.json").write_text(json.dumps(searches, indent=2) + "\n")
         url = mlflow.run_link(parent)
     out = lake.path("pose_optimisation_runs", context.partition_key)
     ours = [s for s in searches if s["method"] == "mobipi"]
     meta = {"path": dg.MetadataValue.path(str(out)), "searches": len(searches), "methods": ", ".join(methods),
+            "renderer": profile.renderer_label,
             "chosen_poses": dg.MetadataValue.json(placements),
             "evaluations": int(sum(s["evaluations"] for s in searches)),
             "wall_seconds": float(round(sum(s["seconds"] for s in searches), 2)), "mlflow_run": url}

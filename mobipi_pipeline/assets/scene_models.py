@@ -21,10 +21,11 @@ def _scan_dir(lake, key: str):
 
 
 @dg.asset(op_tags=step_tags("cpu"), partitions_def=scene_partitions, deps=[kitchen_scenes], group_name="scene_models",
-          code_version=f"scan-v1-{PROFILE.name}",
-          description="Seeded RGB-D + label scan (reference pattern, robot invisible), nerfstudio format + point cloud.")
+          code_version=f"scan-v2-{PROFILE.name}",
+          description="Seeded RGB-D + label scan (reference pattern, robot invisible, the room as the profile's tasks "
+                      "find it), nerfstudio format + point cloud.")
 def scene_scans(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
-    from mobipi_pipeline.scans.scan import capture_scan
+    from mobipi_pipeline.scans.scan import capture_profile_scan
     from mobipi_pipeline.sim.scene_artifacts import png_bytes
     from mobipi_pipeline.scans.nerfstudio_format import read_scan
     import numpy as np
@@ -34,8 +35,7 @@ def scene_scans(context: dg.AssetExecutionContext, data_lake: DataLakeResource) 
     lake = data_lake.lake()
     spec = SceneSpec.load(lake.require("kitchen_scenes", key, "spec.json"))
     with lake.writing("scene_scans", key) as tmp:
-        manifest = capture_scan(spec, tmp, profile.scan_positions, profile.scan_image_size,
-                                seed=partition_seed("scene_scans", key), progress=True)
+        manifest = capture_profile_scan(spec, profile, tmp, seed=partition_seed("scene_scans", key), progress=True)
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
     scan = read_scan(lake.path("scene_scans", key), check_images=False)
     strip = png_bytes(np.concatenate([scan.rgb(i) for i in range(0, min(8, len(scan)))], 1))
@@ -62,7 +62,7 @@ def occupancy_maps(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
 
 
 @dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
-          code_version=f"splat-v3-{PROFILE.name}",
+          code_version=f"splat-v4-{PROFILE.name}",
           description="Labelled 3D Gaussian splat (gsplat on CUDA, the torch rasteriser elsewhere), held-out quality.")
 def scene_splats(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
     import mlflow as mlf
@@ -88,5 +88,6 @@ def scene_splats(context: dg.AssetExecutionContext, data_lake: DataLakeResource,
         "path": dg.MetadataValue.path(str(lake.path("scene_splats", key))), "backend": meta["backend"],
         "gaussians": meta["gaussians"], "steps": meta["steps"], "train_seconds": meta["seconds"],
         "heldout_psnr": round(h["psnr"], 2), "heldout_ssim": round(h["ssim"], 4), "heldout_depth_l1_m": round(h["depth_l1_m"], 4),
-        "init_psnr": round(meta["init_heldout"]["psnr"], 2), "mlflow_run": url,
+        "init_psnr": round(meta["init_heldout"]["psnr"], 2), "init_ssim": round(meta["init_heldout"]["ssim"], 4),
+        "background": str(meta["background"]), "mlflow_run": url,
         "heldout_gt_vs_render": md_images({"held-out: scan (top) vs splat (bottom)": grid}, 640)})

@@ -6,6 +6,7 @@ The policy-free searches' poses can be chosen ahead, in their own step (``search
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from functools import partial
@@ -37,6 +38,25 @@ def evaluation_seeds(task: str, scene: str, n: int) -> list[int]:
 def placement_key(seed: int, episode: int) -> str:
     """The key of one evaluation start pose in a placements file: "<seed>/<episode>"."""
     return f"{int(seed)}/{int(episode)}"
+
+
+@contextlib.contextmanager
+def profile_renderer(profile, spec, task: str):
+    """The score's view renderer for ``profile``'s searches of ``task`` in ``spec``: None for the splat (the
+    methods load the scene's splat themselves), a ``SimRenderer`` of the scene's simulator, its env closed on
+    exit, for ``score_renderer="simulator"``."""
+    if profile.score_renderer != "simulator":
+        yield None
+        return
+    from mobipi_pipeline.score.renderers import SimRenderer
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+
+    env = KitchenTaskEnv(spec, task, camera_names=[])
+    try:
+        env.reset_episode(0)
+        yield SimRenderer(env, size=profile.score_render_size)
+    finally:
+        env.close()
 
 
 def search_placements(task: str, spec, occupancy, splat_dir, bank, dino, methods, seeds, episodes: int,
@@ -151,7 +171,7 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
     bank = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
     _, frames, _ = demo_first_frames(lake.require("mimicgen_demos", task, "demos.hdf5"))
     occ_path = lake.require("occupancy_maps", scene, "occupancy.npz")
-    splat_dir = lake.require("scene_splats", scene, "splat.json").parent
+    splat_dir = lake.require("scene_splats", scene, "splat.json").parent if profile.score_renderer == "splat" else None
     spec = SceneSpec.load(lake.require("kitchen_scenes", scene, "spec.json"))
     seeds = evaluation_seeds(task, scene, profile.eval_seeds)
     horizons = step_limits(profile, task)
@@ -164,17 +184,19 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
         if missing:
             raise InputError(f"pose_optimisation_runs {scene}|{task} has no placements of {missing} for every start "
                              "pose: rematerialise it")
-    records = run_mobile_evaluation(task, spec, ckpt, OccupancyGrid.from_npz(occ_path), occ_path, splat_dir, bank, frames,
-                                    dino, list(methods), seeds, profile.eval_episodes, SearchBudget.of(profile),
-                                    workers=workers, render_size=profile.score_render_size, log=log,
-                                    mobile_checkpoint=mobile_ckpt, max_steps=horizons["policy"],
-                                    mobile_max_steps=horizons["mobile"], placements=placements,
-                                    robot_layer=profile.score_robot_layer)
+    with profile_renderer(profile, spec, task) as renderer:
+        records = run_mobile_evaluation(task, spec, ckpt, OccupancyGrid.from_npz(occ_path), occ_path, splat_dir, bank,
+                                        frames, dino, list(methods), seeds, profile.eval_episodes,
+                                        SearchBudget.of(profile), workers=workers,
+                                        render_size=profile.score_render_size, log=log, mobile_checkpoint=mobile_ckpt,
+                                        max_steps=horizons["policy"], mobile_max_steps=horizons["mobile"],
+                                        placements=placements, robot_layer=profile.score_robot_layer,
+                                        renderer=renderer)
     s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, scene))
     by_method: dict = {}
     for r in records:
         by_method.setdefault(r["method"], []).append(r["success"])
-    summary = {"task": task, "scene": scene, "seeds": seeds, "episodes_per_seed": profile.eval_episodes,
+    summary = {"task": task, "scene": scene, "renderer": profile.score_renderer, "seeds": seeds, "episodes_per_seed": profile.eval_episodes,
                "max_steps": horizons,
                "success": {m: float(np.mean(v)) for m, v in by_method.items()},
                "episodes": {m: len(v) for m, v in by_method.items()}, "visual_feasibility": s_v,

@@ -73,15 +73,13 @@ def choose(name: str, ctx: MethodContext) -> Placement:
 def _renderer(ctx: MethodContext):
     if "renderer" not in ctx.cache:
         from mobipi_pipeline.score.renderers import SplatRenderer
-        from mobipi_pipeline.splats.model import load_splat
 
-        params, meta = load_splat(Path(ctx.splat_dir))
         layer = None
         if ctx.robot_layer:
             from mobipi_pipeline.score.robot_layer import robot_layer
 
             layer = robot_layer(ctx.task, ctx.render_size)
-        ctx.cache["renderer"] = SplatRenderer(params, meta["labels"], size=ctx.render_size, robot_layer=layer)
+        ctx.cache["renderer"] = SplatRenderer.from_folder(Path(ctx.splat_dir), size=ctx.render_size, robot_layer=layer)
     return ctx.cache["renderer"]
 
 

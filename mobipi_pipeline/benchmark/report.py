@@ -77,15 +77,20 @@ def drift_flags(current: pd.DataFrame, previous: pd.DataFrame | None) -> list[di
 
 
 def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profile: str,
-             horizons: tuple[int | str, int | str] | None = None) -> str:
+             horizons: tuple[int | str, int | str] | None = None, renderer: str = "splat") -> str:
     """The report's text. ``horizons``: the episodes' step limits (policy, BC w/ Nav), stated when given (a
-    number, or a range such as "300-500" where partitions ran with different limits)."""
+    number, or a range such as "300-500" where partitions ran with different limits). ``renderer``: what the
+    score's views were rendered from (``Profile.renderer_label``), stated under the title."""
     present = set(table["method"])
     order = [m for m in method_names() if m in present]  # mobipi first, then the baselines, then the ablations
     methods = order + sorted(present - set(order))
     limit = "" if horizons is None else (f" Episodes stop after {horizons[0]} steps (BC w/ Nav {horizons[1]}); "
                                          f"the paper's horizons are {HORIZON} ({BC_NAV_HORIZON}).")
     lines = [f"# Mobi-pi benchmark report ({profile} profile)", "",
+             f"Score renders: **{renderer}**" + ("" if renderer == "splat" else
+                                                 ": the score sees the real room, not a reconstruction, so this table "
+                                                 "measures the search and the policy without the splat's error") + ".",
+             "",
              "Success: successes/episodes = rate [Wilson 95 % interval], pooled over test scenes and evaluation "
              "seeds; mobipi's cell also gives its ratio to policy_default's rate. Paper: Ours / policy at its "
              f"default pose.{limit}", "", "| task | " + " | ".join(methods) + " | paper (Ours / default) |",

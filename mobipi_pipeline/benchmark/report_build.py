@@ -58,7 +58,7 @@ def build_report(lake, profile) -> dict:
     previous = pd.read_csv(old) if old.is_file() else None
     flags = drift_flags(table, previous)
     horizons = (_span([p for p, _ in limits]), _span([m for _, m in limits]))  # what the partitions ran with
-    md = markdown(table, phi, s_v, flags, profile.name, horizons)
+    md = markdown(table, phi, s_v, flags, profile.name, horizons, renderer=profile.renderer_label)
     chart = bar_chart(table)
     per_part, maps = {}, {}
     with lake.writing("benchmark_report") as tmp:

@@ -19,17 +19,20 @@ ROBOT_PARKING = (-1000.0, -1000.0, 0.0)  # beyond the far clip plane: the robot 
 
 
 def capture_scan(spec: SceneSpec, out_dir: str | Path, positions: int, size: int, seed: int,
-                 fixture_state: dict[str, float] | None = None, progress: bool = False) -> dict:
+                 fixture_state: dict[str, float] | None = None, progress: bool = False,
+                 heading: str = "random", base_camera: bool = False) -> dict:
     """Write a scan of ``spec`` into ``out_dir``; returns a manifest (views, points, seed).
 
-    ``fixture_state`` sets joints before the scan (default: every fixture closed, the room at rest).
+    ``fixture_state`` sets joints before the scan (default: every fixture closed, the room at rest);
+    ``heading``: how each position's cameras turn (``scan_poses.HEADINGS``); ``base_camera``: a fifth camera
+    a position at the robot's base cameras' height and tilt.
     """
     from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
 
     out = Path(out_dir)
     for d in ("images", "depth", "labels"):
         (out / d).mkdir(parents=True, exist_ok=True)
-    c2w, bases = scan_poses(spec, positions, seed)
+    c2w, bases = scan_poses(spec, positions, seed, heading=heading, base_camera=base_camera)
     env = KitchenTaskEnv(spec, "close_door", camera_names=[])
     try:
         env.reset_episode(0)
@@ -46,9 +49,22 @@ def capture_scan(spec: SceneSpec, out_dir: str | Path, positions: int, size: int
     finally:
         env.close()
     meta = {**intrinsics(size, FOVY), "frames": frames, "labels": label_names, "depth_unit_scale_factor": DEPTH_SCALE,
-            "scene": spec.key, "seed": int(seed), "scan_positions": bases.round(6).tolist()}
+            "scene": spec.key, "seed": int(seed), "heading": heading, "base_camera": base_camera, "scan_positions": bases.round(6).tolist()}
     (out / "transforms.json").write_text(json.dumps(meta, indent=1) + "\n")
     pts, cols, labs = scan_point_cloud(read_scan(out), seed=seed)
     np.savez_compressed(out / "points.npz", xyz=pts, rgb=cols, label=labs)
     return {"scene": spec.key, "views": len(frames), "size": size, "positions": positions, "seed": int(seed),
+            "heading": heading, "fixture_state": {k: round(float(v), 6) for k, v in (fixture_state or {}).items()},
             "points": int(len(pts))}
+
+
+def capture_profile_scan(spec: SceneSpec, profile, out_dir: str | Path, seed: int, progress: bool = False) -> dict:
+    """``capture_scan`` with a run profile's scan settings (``scan_positions``, ``scan_image_size``,
+    ``scan_heading``; with ``scan_task_state`` the room as the profile's tasks' episodes find it): what the
+    ``scene_scans`` asset writes."""
+    from mobipi_pipeline.sim.footprint import tasks_fixture_state
+
+    state = tasks_fixture_state(spec, profile.tasks) if profile.scan_task_state else None
+    return capture_scan(spec, out_dir, profile.scan_positions, profile.scan_image_size, seed=seed, progress=progress,
+                        fixture_state=state, heading=profile.scan_heading)
+

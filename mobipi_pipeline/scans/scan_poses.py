@@ -1,8 +1,14 @@
 """Scan camera poses: N random collision-free base positions x 4 cameras (reference scan pattern).
 
 Heights 3.0, 2.1, 1.2, 0.3 m, tilted 30 and 15 deg down (upper two) and 15 and 30 deg up (lower two), one
-random heading per position. Poses are camera-to-world 4x4 matrices in OpenGL axes (x right, y up, looking
-along -z), which is also nerfstudio's convention.
+heading per position. Poses are camera-to-world 4x4 matrices in OpenGL axes (x right, y up, looking along -z),
+which is also nerfstudio's convention.
+
+Headings (``heading``): ``"random"`` is the reference's (uniform), ``"fixtures"`` turns each position towards
+the front of a fixture drawn at random (+- 20 deg of jitter), as a person scanning a kitchen points the camera
+at its counters. With few positions the difference decides what the splat knows: smoke's 8 random headings
+faced bare walls in 7 of 8 positions on test-0 (a one-wall kitchen), so the counters were seen from one
+position only.
 """
 
 from __future__ import annotations
@@ -11,11 +17,16 @@ import math
 
 import numpy as np
 
+from mobipi_pipeline.errors import unknown_choice
 from mobipi_pipeline.sim.footprint import footprint_free
 from mobipi_pipeline.sim.scene_spec import SceneSpec
 
 HEIGHTS = (3.0, 2.1, 1.2, 0.3)
 TILTS_DEG = (-30.0, -15.0, 15.0, 30.0)  # negative = looking down
+HEADINGS = ("random", "fixtures")
+# the base cameras' height and tilt (sim/camera_rig.py: agentview_* at 1.95 m, looking 32.5 deg down)
+BASE_CAMERA_VIEW = (1.95, -32.5)
+AIM_JITTER_DEG = 20.0
 
 
 def camera_to_world(position, yaw: float, pitch: float) -> np.ndarray:
@@ -29,18 +40,36 @@ def camera_to_world(position, yaw: float, pitch: float) -> np.ndarray:
     return T
 
 
-def scan_poses(spec: SceneSpec, positions: int, seed: int, max_tries: int = 200_000) -> tuple[np.ndarray, np.ndarray]:
-    """(camera-to-world matrices (4N, 4, 4), base poses (N, 3)) for ``positions`` random free base positions."""
+def _candidates(spec: SceneSpec, heading: str, rng: np.random.Generator, n: int = 256) -> np.ndarray:
+    """(n, 3) candidate base poses: uniform positions on the floor, headings as ``heading`` says."""
+    if heading == "random":
+        return rng.uniform([0.0, 0.0, -math.pi], [spec.width, spec.depth, math.pi], size=(n, 3))
+    xy = rng.uniform([0.0, 0.0], [spec.width, spec.depth], size=(n, 2))
+    fronts = np.array([[f.x, f.y] for f in spec.fixtures], float)
+    aim = fronts[rng.integers(0, len(fronts), size=n)] - xy
+    yaw = np.arctan2(aim[:, 1], aim[:, 0]) + np.radians(AIM_JITTER_DEG) * rng.uniform(-1.0, 1.0, size=n)
+    return np.column_stack([xy, yaw])
+
+
+def scan_poses(spec: SceneSpec, positions: int, seed: int, heading: str = "random", base_camera: bool = False,
+               max_tries: int = 200_000) -> tuple[np.ndarray, np.ndarray]:
+    """(camera-to-world matrices (cN, 4, 4), base poses (N, 3)) for ``positions`` random free base positions,
+    c = 4 cameras a position, 5 with ``base_camera`` (a fifth at the base cameras' height and tilt)."""
+    if heading not in HEADINGS:
+        raise unknown_choice("scan heading", heading, HEADINGS)
+    if heading == "fixtures" and not spec.fixtures:
+        heading = "random"
     rng = np.random.default_rng([int(seed), 0x5CA7])
     bases = []
     tries = 0
     while len(bases) < positions and tries < max_tries:
-        batch = rng.uniform([0.0, 0.0, -math.pi], [spec.width, spec.depth, math.pi], size=(256, 3))
+        batch = _candidates(spec, heading, rng)
         tries += len(batch)
         ok = footprint_free(spec, batch, margin=0.05)
         bases.extend(batch[ok][: positions - len(bases)])
     if len(bases) < positions:
         raise RuntimeError(f"scene {spec.key}: found only {len(bases)} free scan positions")
     bases = np.asarray(bases)
-    mats = [camera_to_world((b[0], b[1], h), b[2], math.radians(t)) for b in bases for h, t in zip(HEIGHTS, TILTS_DEG)]
+    rig = list(zip(HEIGHTS, TILTS_DEG)) + ([BASE_CAMERA_VIEW] if base_camera else [])
+    mats = [camera_to_world((b[0], b[1], h), b[2], math.radians(t)) for b in bases for h, t in rig]
     return np.asarray(mats), bases

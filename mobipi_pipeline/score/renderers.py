@@ -20,8 +20,9 @@ CAMS = tuple(BASE_CAMERA_RIG)
 
 class SplatRenderer:
     def __init__(self, params: dict, label_names: list[str], size: int = 224, backend: str = "auto",
-                 chunk: int | None = None, chunk_bytes: float = 2**31, robot_layer=None):
-        """``chunk``: poses per rasteriser call; by default as many as keep the per-call colour tensor
+                 chunk: int | None = None, chunk_bytes: float = 2**31, robot_layer=None, background=1.0):
+        """``background``: the colour behind the Gaussians (the splat's ``background``, as it was trained).
+        ``chunk``: poses per rasteriser call; by default as many as keep the per-call colour tensor
         (views x Gaussians x channels, which gsplat materialises) under ``chunk_bytes`` (2 GiB): 128 poses of a
         400k-Gaussian splat with ~25 label channels asked for 12.6 GiB and ran out of memory beside other jobs.
         ``robot_layer`` (``score.robot_layer.RobotLayer`` at ``size``): the arm pasted over every render, its
@@ -33,6 +34,7 @@ class SplatRenderer:
         self.params = {k: v.detach().to(self.device) for k, v in params.items()}
         self.label_names = list(label_names)
         self.size = size
+        self.background = background
         self._chunk, self._chunk_bytes = chunk, chunk_bytes
         f = size / (2 * np.tan(np.radians(FOVY_DEG) / 2))
         self.K = torch.tensor([[f, 0, size / 2], [0, f, size / 2], [0, 0, 1]], dtype=torch.float32, device=self.device)
@@ -44,6 +46,14 @@ class SplatRenderer:
             self._robot = (torch.as_tensor(robot_layer.rgb, device=self.device)[None],
                            torch.as_tensor(robot_layer.mask, device=self.device)[None])
             self._robot_label = self.label_names.index("robot") if "robot" in self.label_names else -1
+
+    @classmethod
+    def from_folder(cls, folder, **kw) -> "SplatRenderer":
+        """The renderer of a splat folder (``splat.pt`` + ``splat.json``): its labels and its background."""
+        from mobipi_pipeline.splats.model import load_splat
+
+        params, meta = load_splat(folder)
+        return cls(params, meta["labels"], background=meta.get("background", 1.0), **kw)
 
     def chunk_for(self, channels: int, cap: int = 512) -> int:
         """Poses per rasteriser call for ``channels`` rendered channels (see ``__init__``)."""
@@ -61,7 +71,8 @@ class SplatRenderer:
             c2w = np.concatenate([base_cameras_c2w(p, c)[:, None] for c in CAMS], 1).reshape(-1, 4, 4)
             vm = torch.tensor(gl_c2w_to_viewmat(c2w), dtype=torch.float32, device=self.device)
             Ks = self.K.expand(len(vm), 3, 3).contiguous()
-            rgb, _, lp, alpha, _ = render(self.params, vm, Ks, self.size, self.size, self.rasterize, **render_kw)
+            rgb, _, lp, alpha, _ = render(self.params, vm, Ks, self.size, self.size, self.rasterize,
+                                          background=self.background, **render_kw)
             rgb = (rgb.clamp(0, 1) * 255).round().to(torch.uint8).reshape(len(p), len(CAMS), self.size, self.size, 3)
             if self._robot is not None:
                 rgb = torch.where(self._robot[1][..., None], self._robot[0], rgb)

@@ -127,17 +127,15 @@ def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=No
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
     from mobipi_pipeline.score.renderers import SplatRenderer
-    from mobipi_pipeline.splats.model import load_splat
 
     if bank.task != task:
         raise InputError(f"feature bank is for task {bank.task!r}, not {task!r}")
-    params, meta = load_splat(Path(splat_dir))
     layer = None
     if robot:
         from mobipi_pipeline.score.robot_layer import robot_layer
 
         layer = robot_layer(task, render_size)
-    renderer = SplatRenderer(params, meta["labels"], size=render_size, backend=backend, robot_layer=layer)
+    renderer = SplatRenderer.from_folder(Path(splat_dir), size=render_size, backend=backend, robot_layer=layer)
     target = spec.targets[task]
     if target not in renderer.label_names:
         raise InputError(f"splat {splat_dir} has no label {target!r} (the target of {task} in {spec.key})")

@@ -38,6 +38,16 @@ def initial_fixture_state(spec: SceneSpec, task: str | None, fraction: float = 1
     return state
 
 
+def tasks_fixture_state(spec: SceneSpec, tasks, fraction: float = 0.95) -> dict[str, float]:
+    """The room as the tasks' episodes find it: each task's target opened to ``fraction`` (the middle of the
+    90-100 % its episodes start at), all else closed; several tasks' states together (one scan serves them)."""
+    state: dict[str, float] = {}
+    for task in tasks:
+        if task in spec.targets:
+            state.update(initial_fixture_state(spec, task, fraction))
+    return state
+
+
 def _rect(origin_xy, yaw, lc, lh, lyaw=0.0):
     c, s = math.cos(yaw), math.sin(yaw)
     cx = origin_xy[0] + c * lc[0] - s * lc[1]

@@ -9,6 +9,8 @@ import numpy as np
 import torch
 
 SH_C0 = 0.28209479177387814
+# splat.json's "format": 2 added the background colour the splat was trained against (before it, white)
+SPLAT_FORMAT = 2
 
 
 def gl_c2w_to_viewmat(c2w: np.ndarray) -> np.ndarray:
@@ -52,8 +54,9 @@ def init_params(xyz: np.ndarray, rgb: np.ndarray, labels: np.ndarray, n_labels: 
 
 
 def render(params: dict, viewmats: torch.Tensor, Ks: torch.Tensor, width: int, height: int, rasterize,
-           with_labels: bool = True, background: float = 1.0, label_subset: list[int] | None = None):
+           with_labels: bool = True, background=1.0, label_subset: list[int] | None = None):
     """Render colour [C,H,W,3], expected depth [C,H,W], label probabilities [C,H,W,L] (or None), alpha, meta.
+    ``background``: the colour behind the Gaussians, one grey level or (r, g, b) in [0, 1].
     ``label_subset``: render only these label channels (L = its length); the rasteriser's cost and memory grow
     with the channel count, so the score renders just its target's."""
     colors = torch.sigmoid(params["colors"])
@@ -64,7 +67,7 @@ def render(params: dict, viewmats: torch.Tensor, Ks: torch.Tensor, width: int, h
     feat = torch.cat(feats, -1)
     C = viewmats.shape[0]
     bg = torch.zeros(C, feat.shape[-1], device=feat.device, dtype=feat.dtype)
-    bg[:, :3] = background
+    bg[:, :3] = torch.as_tensor(background, dtype=feat.dtype, device=feat.device)
     out, alpha, meta = rasterize(params["means"], params["quats"], torch.exp(params["scales"]),
                                  torch.sigmoid(params["opacities"]), feat, viewmats, Ks, width, height,
                                  render_mode="RGB+ED", backgrounds=bg, packed=False)
@@ -76,18 +79,30 @@ def render(params: dict, viewmats: torch.Tensor, Ks: torch.Tensor, width: int, h
 def save_splat(params: dict, out_dir: Path, label_names: list[str], meta: dict) -> None:
     out_dir = Path(out_dir)
     torch.save({k: v.detach().cpu() for k, v in params.items()}, out_dir / "splat.pt")
-    (out_dir / "splat.json").write_text(json.dumps({**meta, "labels": label_names}, indent=2) + "\n")
+    (out_dir / "splat.json").write_text(json.dumps({**meta, "format": SPLAT_FORMAT, "labels": label_names}, indent=2)
+                                         + "\n")
     export_ply(params, out_dir / "splat.ply")
 
 
 def load_splat(folder: Path, device="cpu") -> tuple[dict, dict]:
-    folder = Path(folder)
-    if not (folder / "splat.pt").is_file():
-        from mobipi_pipeline.errors import InputError
+    """(parameters, splat.json) of a folder written by ``save_splat``; a folder that is not one, or that an older
+    version wrote, is an ``InputError`` naming it."""
+    from mobipi_pipeline.errors import InputError
 
-        raise InputError(f"splat folder {folder} has no splat.pt")
+    folder = Path(folder)
+    for name in ("splat.pt", "splat.json"):
+        if not (folder / name).is_file():
+            raise InputError(f"splat folder {folder} has no {name}")
+    try:
+        meta = json.loads((folder / "splat.json").read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise InputError(f"splat folder {folder}: splat.json is not valid JSON ({e})") from None
+    if not isinstance(meta, dict) or meta.get("format", 1) != SPLAT_FORMAT:
+        got = meta.get("format", 1) if isinstance(meta, dict) else "?"
+        raise InputError(f"splat folder {folder} is of format {got}, this version reads format {SPLAT_FORMAT}: "
+                         f"train it again (mobipi splat train, or re-materialise scene_splats)")
     raw = torch.load(folder / "splat.pt", map_location=device, weights_only=True)
-    return {k: v.to(device) for k, v in raw.items()}, json.loads((folder / "splat.json").read_text())
+    return {k: v.to(device) for k, v in raw.items()}, meta
 
 
 def export_ply(params: dict, path: Path) -> None:

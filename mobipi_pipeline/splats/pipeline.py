@@ -25,7 +25,7 @@ def load_points(scan_dir: Path, max_points: int | None, seed: int) -> dict:
     return pts
 
 
-def heldout_grid(params, scan, backend: str, n: int = 4) -> np.ndarray:
+def heldout_grid(params, scan, backend: str, n: int = 4, background=1.0) -> np.ndarray:
     """Image grid: held-out ground truth (top row) above the splat's renders (bottom row)."""
     rasterize, used = get_rasterizer(backend)
     dev = "cuda" if used == "gsplat" else "cpu"
@@ -34,7 +34,8 @@ def heldout_grid(params, scan, backend: str, n: int = 4) -> np.ndarray:
     vm = torch.tensor(gl_c2w_to_viewmat(scan.c2w[idx]), dtype=torch.float32, device=dev)
     Ks = torch.tensor(np.repeat(scan.K[None], len(idx), 0), dtype=torch.float32, device=dev)
     with torch.no_grad():
-        out, _, _, _, _ = render({k: v.to(dev) for k, v in params.items()}, vm, Ks, w, h, rasterize, with_labels=False)
+        out, _, _, _, _ = render({k: v.to(dev) for k, v in params.items()}, vm, Ks, w, h, rasterize, with_labels=False,
+                               background=background)
     renders = (out.clamp(0, 1).cpu().numpy() * 255).round().astype(np.uint8)
     top = np.concatenate([scan.rgb(i) for i in idx], 1)
     return np.concatenate([top, np.concatenate(list(renders), 1)], 0)
@@ -51,9 +52,10 @@ def train_from_scan(scan_dir: Path, out_dir: Path, steps: int, seed: int, backen
     meta = {"scan": str(Path(scan_dir).resolve()), "steps": steps, "seed": seed, "backend": res.backend,
             "seconds": round(res.seconds, 2), "gaussians": res.n_gaussians, "init_points": int(len(pts["xyz"])),
             "heldout": res.heldout, "init_heldout": res.init_heldout, "history": res.history,
-            "width": scan.size[0], "height": scan.size[1], "densify": densify}
+            "width": scan.size[0], "height": scan.size[1], "densify": densify, "background": list(res.background)}
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     save_splat(res.params, out_dir, scan.label_names, meta)
-    (out_dir / "heldout_grid.png").write_bytes(png_bytes(heldout_grid(res.params, scan, res.backend)))
+    (out_dir / "heldout_grid.png").write_bytes(png_bytes(heldout_grid(res.params, scan, res.backend,
+                                                                                 background=res.background)))
     return meta

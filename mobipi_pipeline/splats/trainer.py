@@ -1,9 +1,9 @@
 """Train a labelled 3D Gaussian splat from a scan (gsplat on CUDA, the torch rasteriser elsewhere).
 
-Loss: L1 + 0.2 (1 - SSIM) on colour against a white background, 0.1 x L1 on expected depth where the scan has
+Loss: L1 + 0.2 (1 - SSIM) on colour against the scan's background (``scan_background``), 0.1 x L1 on expected depth where the scan has
 depth, 0.05 x cross-entropy of the rendered label probabilities where the scan has labels. Densification is
 gsplat's ``DefaultStrategy`` (clone / split / prune from screen-space gradients), its schedule scaled to the
-step budget. Every 8th view is held out for PSNR / SSIM / depth error.
+step budget. One view in 8 is held out for PSNR / SSIM / depth error (``heldout_indices``).
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ class SplatTrainResult:
     heldout: dict
     init_heldout: dict
     history: list = field(default_factory=list)
+    background: tuple = (1.0, 1.0, 1.0)
 
 
 def _views(scan: Scan, device):
@@ -47,17 +48,31 @@ def _views(scan: Scan, device):
     return rgb, depth, labels, viewmats, Ks
 
 
+def scan_background(rgb: torch.Tensor, depth: torch.Tensor, min_fraction: float = 0.005) -> tuple:
+    """The colour (r, g, b) in [0, 1] behind the scene: the median of the pixels with no depth (a simulated scan's
+    sky beyond the far plane, black in the kitchens), or white where under ``min_fraction`` of the pixels have
+    none (a scan without depth, or a closed room). Rendering a splat over white where the scan saw black sky
+    cost test-1's held-out views 10 dB (docs/design/scans_and_splats.md)."""
+    none = depth <= 0
+    if bool(none.all()) or float(none.float().mean()) < min_fraction:
+        return (1.0, 1.0, 1.0)
+    return tuple(round(float(v), 4) for v in rgb[none].median(0).values)
+
+
 def heldout_indices(n: int) -> list[int]:
-    return list(range(7, n, 8)) or [n - 1]
+    """One view in 8 held out, the k-th at 8 k + 4 + (k mod 4): a scan's views come 4 cameras a position, so
+    the held-out views go through all four cameras (every 8th view would be camera 3 alone, the lowest one,
+    looking up)."""
+    return [i for i in (8 * k + 4 + k % 4 for k in range(n // 8)) if i < n] or [n - 1]
 
 
 @torch.no_grad()
-def evaluate(params, scan: Scan, idx: list[int], rasterize, device, views=None) -> dict:
+def evaluate(params, scan: Scan, idx: list[int], rasterize, device, views=None, background=1.0) -> dict:
     rgb, depth, labels, viewmats, Ks = views or _views(scan, device)
     w, h = scan.size
     ps, ss, de, la = [], [], [], []
     for i in idx:
-        out, d, lp, _, _ = render(params, viewmats[i:i + 1], Ks[i:i + 1], w, h, rasterize)
+        out, d, lp, _, _ = render(params, viewmats[i:i + 1], Ks[i:i + 1], w, h, rasterize, background=background)
         ps.append(psnr(out[0].clamp(0, 1), rgb[i]))
         ss.append(float(ssim(out[0].clamp(0, 1), rgb[i])))
         valid = depth[i] > 0
@@ -73,6 +88,14 @@ def train_splat(scan: Scan, points: dict, steps: int, seed: int = 0, backend: st
                 progress: bool = False, densify: bool = True, log_every: int = 50, on_log=None) -> SplatTrainResult:
     from gsplat.strategy import DefaultStrategy
 
+    from mobipi_pipeline.errors import InputError
+
+    if steps < 1:
+        raise InputError(f"splat training steps must be at least 1, got {steps}")
+    if len(scan) < 2:
+        raise InputError(f"scan {scan.root} has {len(scan)} view(s): a splat needs at least 2 (one is held out)")
+    if len(points["xyz"]) == 0:
+        raise InputError(f"scan {scan.root}: its point cloud (points.npz) is empty, nothing to start the splat from")
     torch.manual_seed(seed)
     rng = np.random.default_rng([int(seed), 0x59A7])
     rasterize, used = get_rasterizer(backend)
@@ -84,7 +107,8 @@ def train_splat(scan: Scan, points: dict, steps: int, seed: int = 0, backend: st
     params = init_params(points["xyz"], points["rgb"], points["label"], n_labels, device)
     held = heldout_indices(len(scan))
     train_idx = [i for i in range(len(scan)) if i not in held]
-    init_metrics = evaluate(params, scan, held, rasterize, device, views)
+    bg = scan_background(rgb, depth)
+    init_metrics = evaluate(params, scan, held, rasterize, device, views, bg)
     scene_scale = float(np.linalg.norm(points["xyz"].max(0) - points["xyz"].min(0)) / 2)
     # fused Adam on CUDA: one kernel a parameter group instead of a handful (the same update to rounding)
     optim = {k: torch.optim.Adam([v], lr=LR[k] * (scene_scale if k == "means" else 1.0), eps=1e-15,
@@ -102,7 +126,7 @@ def train_splat(scan: Scan, points: dict, steps: int, seed: int = 0, backend: st
     bar = tqdm(range(steps), desc="splat", disable=not progress)
     for step in bar:
         ids_t = all_ids[step]
-        out, d, lp, _, meta = render(params, viewmats[ids_t], Ks[ids_t], w, h, rasterize)
+        out, d, lp, _, meta = render(params, viewmats[ids_t], Ks[ids_t], w, h, rasterize, background=bg)
         if densify:
             strategy.step_pre_backward(params, optim, state, step, meta)
         target = rgb[ids_t]
@@ -131,8 +155,8 @@ def train_splat(scan: Scan, points: dict, steps: int, seed: int = 0, backend: st
     if device == "cuda":
         torch.cuda.synchronize()
     seconds = time.perf_counter() - t0
-    heldout = evaluate(params, scan, held, rasterize, device, views)
+    heldout = evaluate(params, scan, held, rasterize, device, views, bg)
     return SplatTrainResult(params=params, backend=used, steps=steps, seconds=seconds, n_gaussians=len(params["means"]),
-                            heldout=heldout, init_heldout=init_metrics, history=history)
+                            heldout=heldout, init_heldout=init_metrics, history=history, background=bg)
 
 
