@@ -41,6 +41,7 @@ class Profile:
     scan_image_size: int = 64
     scan_heading: str = "fixtures"  # each position's cameras turned towards a fixture (scans/scan_poses.py), or
                                      # "random" (the reference's; paper)
+    scan_base_camera: bool = False   # a fifth scan camera a position at the base cameras' height and tilt
     scan_task_state: bool = True     # the room scanned as the profile's tasks' episodes find it (their doors and
                                      # drawers open), not at rest (paper: at rest)
     splat_steps: int = 300
@@ -138,7 +139,7 @@ PROFILES: dict[str, Profile] = {
         name="smoke", description="2-core CPU in minutes: one task, two training and two test scenes, tiny sizes, "
                                   "Mobi-pi against the default pose, nav_to_object and random_valid (8 episodes each)",
         tasks=("close_door",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2], demos_per_task=16,
-        policy_train_steps=2_500, scan_positions=24, splat_steps=400, splat_init_points=20_000, splat_densify=False,
+        policy_train_steps=2_500, scan_positions=24, scan_base_camera=True, splat_steps=400, splat_init_points=20_000, splat_densify=False,
         nav_demos_per_task=4, search_refine=6,
         score_render_size=112, dino_input_size=112, eval_episodes=2, eval_seeds=2,
         eval_horizon_scale=0.8, methods=("mobipi", "policy_default", "nav_to_object", "random_valid"),

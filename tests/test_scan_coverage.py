@@ -12,30 +12,38 @@ import torch
 from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.scans.nerfstudio_format import read_scan
 from mobipi_pipeline.scans.scan import capture_scan
-from mobipi_pipeline.scans.scan_poses import AIM_JITTER_DEG, scan_poses
+from mobipi_pipeline.scans.scan_poses import AIM_JITTER_DEG, LATERAL_M, STANDOFF_M, scan_poses
 from mobipi_pipeline.sim.footprint import footprint_free, tasks_fixture_state
+from mobipi_pipeline.sim.geometry import world_to_local_xy
 from mobipi_pipeline.splats.model import load_splat, save_splat
 from mobipi_pipeline.splats.trainer import scan_background, train_splat
 
 
-def _aim_error_deg(spec, bases):
-    """Per base pose, the smallest angle (deg) between its heading and the direction to any fixture's front."""
-    fronts = np.array([[f.x, f.y] for f in spec.fixtures])
-    d = fronts[None] - bases[:, None, :2]
-    ang = np.arctan2(d[..., 1], d[..., 0]) - bases[:, 2:3]
-    return np.degrees(np.abs(np.angle(np.exp(1j * ang)))).min(1)
+def _facing(spec, bases):
+    """Per base pose, the fixtures it stands in front of (within STANDOFF_M ahead, LATERAL_M aside) and faces
+    (heading within AIM_JITTER_DEG of the fixture's inward normal), as a bool matrix (poses, fixtures)."""
+    out = np.zeros((len(bases), len(spec.fixtures)), bool)
+    for j, f in enumerate(spec.fixtures):
+        local = world_to_local_xy((f.x, f.y), f.yaw, bases[:, :2])
+        err = np.degrees(np.abs(np.angle(np.exp(1j * (bases[:, 2] - f.yaw - math.pi / 2)))))
+        out[:, j] = ((np.abs(local[:, 0]) <= LATERAL_M + 1e-9) & (-local[:, 1] >= STANDOFF_M[0] - 1e-9)
+                     & (-local[:, 1] <= STANDOFF_M[1] + 1e-9) & (err <= AIM_JITTER_DEG + 1e-6))
+    return out
 
 
-def test_fixture_headings_face_a_fixture_and_random_ones_do_not(scenes):
+def test_fixture_headings_stand_before_every_fixture_and_random_ones_do_not(scenes):
     spec = scenes("test-0")
     c2w, bases = scan_poses(spec, 40, seed=3, heading="fixtures")
     assert c2w.shape == (160, 4, 4) and footprint_free(spec, bases, margin=0.05).all()
-    assert (_aim_error_deg(spec, bases) <= AIM_JITTER_DEG + 1e-6).all()
+    facing = _facing(spec, bases)
+    assert facing.any(1).all()  # every position stands before a fixture and faces it
+    reachable = [j for j, f in enumerate(spec.fixtures) if f.kind != "wall_cabinet"]
+    assert facing[:, reachable].any(0).all()  # every floor fixture got its turn
     # the camera looks along its heading: -z of the c2w (OpenGL axes) projected on the floor
     fwd = -c2w[::4, :3, 2]
     np.testing.assert_allclose(np.arctan2(fwd[:, 1], fwd[:, 0]), np.angle(np.exp(1j * bases[:, 2])), atol=1e-9)
     _, rand = scan_poses(spec, 40, seed=3, heading="random")
-    assert (_aim_error_deg(spec, rand) > AIM_JITTER_DEG).sum() >= 10  # uniform headings miss the fixtures often
+    assert (~_facing(spec, rand).any(1)).sum() >= 20  # uniform poses mostly face no fixture from before it
     with pytest.raises(InputError, match="scan heading"):
         scan_poses(spec, 4, seed=3, heading="spiral")
 

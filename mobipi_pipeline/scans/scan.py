@@ -60,11 +60,11 @@ def capture_scan(spec: SceneSpec, out_dir: str | Path, positions: int, size: int
 
 def capture_profile_scan(spec: SceneSpec, profile, out_dir: str | Path, seed: int, progress: bool = False) -> dict:
     """``capture_scan`` with a run profile's scan settings (``scan_positions``, ``scan_image_size``,
-    ``scan_heading``; with ``scan_task_state`` the room as the profile's tasks' episodes find it): what the
+    ``scan_heading``, ``scan_base_camera``; with ``scan_task_state`` the room as the profile's tasks' episodes find it): what the
     ``scene_scans`` asset writes."""
     from mobipi_pipeline.sim.footprint import tasks_fixture_state
 
     state = tasks_fixture_state(spec, profile.tasks) if profile.scan_task_state else None
     return capture_scan(spec, out_dir, profile.scan_positions, profile.scan_image_size, seed=seed, progress=progress,
-                        fixture_state=state, heading=profile.scan_heading)
+                        fixture_state=state, heading=profile.scan_heading, base_camera=profile.scan_base_camera)
 
