@@ -7,7 +7,7 @@ training-relative pose of unseen test scenes, side by side.
         [--size tiny] [--steps 3000] [--sigmas 0 0.05 0.1 0.2] [--episodes 10] [--test-scenes test-0 ...]
 
 The demos' task and training layouts come from the file (``mobipi demos generate``, the lake's
-``mimicgen_demos``, or ``cpu_proxy.py``'s cache). The limit each row is measured against is the same policy's
+``mimicgen_demos``). The limit each row is measured against is the same policy's
 success at sigma 0 (its own training pose).
 """
 

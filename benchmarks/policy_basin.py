@@ -12,7 +12,7 @@ scene) and prints it.
 
     python benchmarks/policy_basin.py --checkpoint DIR --task close_door --replay RECORDS.parquet --out FILE.md
 
-``--replay``: for each episode of a ``cpu_proxy.py`` run, the policy placed directly at the pose the drive
+``--replay``: for each episode of an evaluation (a lake's ``evaluation_runs`` or ``benchmark_report`` records), the policy placed directly at the pose the drive
 reached and at the chosen pose, with that episode's seed, beside the episode's own outcome: whether a failure
 is the drive's or the policy's at that pose.
 """
@@ -38,7 +38,7 @@ def main(argv=None):
     ap.add_argument("--checkpoint", type=Path, required=True, help="the arm policy's checkpoint folder")
     ap.add_argument("--task", required=True)
     ap.add_argument("--scenes", nargs="+", help="the scenes of the offset table (not with --replay)")
-    ap.add_argument("--replay", type=Path, help="a cpu_proxy.py records.parquet: replay its episodes' poses")
+    ap.add_argument("--replay", type=Path, help="an evaluation's records.parquet: replay its episodes' poses")
     ap.add_argument("--yaw-deg", type=float, nargs="+", default=[-6, -4, -2, 0, 2, 4, 6])
     ap.add_argument("--shift-cm", type=float, nargs="+", default=[0.0],
                     help="forward and left shifts (each one of these, both axes; 0 = yaw only)")

@@ -180,3 +180,25 @@ def test_placements_chosen_ahead_are_the_evaluations_poses(ctx, tmp_path):
                                    log=lambda _m: None, placements=given)
     assert rec["chosen_ahead"] and rec["choice_score"] == 0.5
     assert np.allclose([rec["base_x"], rec["base_y"], rec["base_yaw"]], goal)
+
+
+def test_the_simulator_renderer_of_a_profile_searches_without_a_splat(ctx):
+    """``score_renderer="simulator"`` (the oracle profile): the searches score MuJoCo renders of the scene, no splat
+    folder is read, and the renderer's env is closed when the step is done."""
+    import dataclasses
+
+    from mobipi_pipeline.benchmark.evaluation import placement_key, profile_renderer, search_placements
+    from mobipi_pipeline.profiles import get_profile
+    from mobipi_pipeline.score.renderers import SimRenderer
+
+    oracle = dataclasses.replace(get_profile("oracle"), name="oracle-test", score_render_size=ctx.render_size)
+    with profile_renderer(get_profile("smoke"), ctx.spec, TASK) as none:
+        assert none is None  # a splat profile: the methods load the scene's splat themselves
+    with profile_renderer(oracle, ctx.spec, TASK) as renderer:
+        assert isinstance(renderer, SimRenderer) and renderer.size == ctx.render_size
+        ahead = search_placements(TASK, ctx.spec, ctx.occupancy, None, ctx.bank, ctx.dino, ["mobipi"], [3], 1,
+                                  ctx.search_budget, render_size=ctx.render_size, log=lambda _m: None,
+                                  renderer=renderer)
+        entry = ahead["mobipi"][placement_key(3, 0)]
+        assert entry["score"] > 0 and len(entry["pose"]) == 3
+    assert renderer.env.sim is None  # the env was closed on leaving the block

@@ -9,14 +9,14 @@ from mobipi_pipeline.profiles import PROFILES, get_profile
 
 
 def test_profiles(monkeypatch):
-    assert set(PROFILES) == {"smoke", "small", "paper"}
+    assert set(PROFILES) == {"smoke", "small", "oracle", "paper"}
     monkeypatch.delenv("MOBIPI_PROFILE", raising=False)
     assert get_profile().name == "smoke"
     monkeypatch.setenv("MOBIPI_PROFILE", "small")
     assert get_profile().name == "small"
     assert get_profile("paper").demos_per_task == 300
     assert get_profile("paper").search_init == 2500
-    with pytest.raises(InputError, match="unknown profile 'huge'.*smoke, small, paper"):
+    with pytest.raises(InputError, match="unknown profile 'huge'.*smoke, small, oracle, paper"):
         get_profile("huge")
 
 
@@ -28,6 +28,36 @@ def test_evaluation_horizons_per_profile():
     for bad in (0.0, -0.5, 1.5):
         with pytest.raises(ValueError, match="profile 'x': eval_horizon_scale must be in"):
             dataclasses.replace(get_profile("smoke"), name="x", eval_horizon_scale=bad)
+
+
+def test_the_oracle_profile_scores_with_the_simulator_and_splats_nothing():
+    from mobipi_pipeline.benchmark.methods import profile_methods
+    from mobipi_pipeline.main_job import plan
+    from mobipi_pipeline.profiles import ALL_TASKS
+
+    oracle = get_profile("oracle")
+    assert oracle.score_renderer == "simulator" and oracle.tasks == ALL_TASKS and len(oracle.test_scenes) == 5
+    assert oracle.renderer_label.startswith("oracle reconstruction")
+    assert get_profile("smoke").renderer_label == "splat"
+    assert len(oracle.test_scenes) * oracle.eval_seeds * oracle.eval_episodes >= 20  # episodes a method a task
+    assert set(profile_methods(oracle)) == {"mobipi", "policy_default", "policy_perturb_5cm", "nav_to_object",
+                                            "random_valid", "mobipi_no_kid", "mobipi_no_kobj", "mobipi_no_kcol"}
+    steps = plan(oracle, tasks=["close_drawer"], scenes=["test-2"])
+    assert "scene_splats" not in {s.asset for s in steps}
+    search = next(s for s in steps if s.asset == "pose_optimisation_runs")
+    assert search.partition == "test-2|close_drawer" and all(a != "scene_splats" for a, _ in search.upstream)
+    assert ("scene_splats", "test-0") in [(s.asset, s.partition) for s in plan(get_profile("smoke"))]
+    with pytest.raises(InputError, match=r"--tasks 'open_fridge': not a task of this profile; valid: close_door"):
+        plan(oracle, tasks=["open_fridge"])
+
+
+def test_a_profile_with_an_unknown_renderer_or_an_arm_over_the_simulator_is_refused():
+    with pytest.raises(InputError, match=r"score renderer in profile 'x' 'nerf'; valid choices: splat, simulator"):
+        dataclasses.replace(get_profile("oracle"), name="x", score_renderer="nerf")
+    with pytest.raises(InputError, match="simulator renderer shows the robot itself"):
+        dataclasses.replace(get_profile("oracle"), name="x", score_robot_layer=True)
+    with pytest.raises(InputError, match=r"scan heading in profile 'x' 'spiral'"):
+        dataclasses.replace(get_profile("smoke"), name="x", scan_heading="spiral")
 
 
 def test_extra_scenes_file(tmp_path, monkeypatch):

@@ -62,7 +62,8 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
             def on_search(method, seed, episode, run, scorer):
                 if method == "mobipi":  # K at the training-relative pose: did the search reach it?
                     run.score_training_pose(scorer)
-                s = {"method": method, "eval_seed": seed, "eval_episode": episode, **run.summary()}
+                summ = run.summary()  # its "method" names the search (e.g. bo_qucb+refine): kept as "search"
+                s = {**summ, "search": summ["method"], "method": method, "eval_seed": seed, "eval_episode": episode}
                 searches.append(s)
                 if method != "mobipi":
                     return

@@ -9,7 +9,9 @@ import json
 
 import pandas as pd
 
+from mobipi_pipeline.benchmark.diagnosis import diagnosis_markdown
 from mobipi_pipeline.benchmark.evaluation import step_limits
+from mobipi_pipeline.benchmark.methods import MOBILE_METHODS, method_names
 from mobipi_pipeline.benchmark.report import bar_chart, drift_flags, markdown, reached_pose_map, success_table
 from mobipi_pipeline.benchmark.report_html import report_page
 from mobipi_pipeline.errors import InputError
@@ -59,6 +61,8 @@ def build_report(lake, profile) -> dict:
     flags = drift_flags(table, previous)
     horizons = (_span([p for p, _ in limits]), _span([m for _, m in limits]))  # what the partitions ran with
     md = markdown(table, phi, s_v, flags, profile.name, horizons, renderer=profile.renderer_label)
+    placed = [m for m in method_names() if m in set(records["method"]) and m not in MOBILE_METHODS]
+    md += "\n" + diagnosis_markdown(records[records["method"].isin(placed)], placed)
     chart = bar_chart(table)
     per_part, maps = {}, {}
     with lake.writing("benchmark_report") as tmp:
