@@ -56,10 +56,9 @@ class Profile:
     search_feasible_init: bool = True  # initial poses drawn inside the view cone and free footprint (paper: uniform)
     search_acquisition: str = "qucb"  # BO's batch acquisition: qucb (BoTorch's MC batch UCB, L-BFGS-B) or greedy_ucb
                                      # (UCB ranked over sampled candidates, the official code's way; search/greedy_ucb.py).
-                                     # small and paper: greedy_ucb (docs/design/search.md); smoke keeps qucb, with which
-                                     # its report was measured
+                                     # smoke, small and paper: greedy_ucb (docs/design/search.md)
     search_refinement: str = "compass"  # the refinement's method: compass (compass search) or trust_region (a local
-                                     # GP's trust region, search/trust_region.py); small and paper: trust_region
+                                     # GP's trust region, search/trust_region.py); smoke, small and paper: trust_region
     score_renderer: str = "splat"    # SCORE_RENDERERS: "simulator" in oracle (no scan is splatted there)
     score_render_size: int = 224     # splat render side for K(p) (the reference's 224; smoke: 112, for CPU time)
     score_robot_layer: bool = False  # the robot's arm pasted over the splat's renders (score/robot_layer.py); on in
@@ -140,7 +139,7 @@ PROFILES: dict[str, Profile] = {
                                   "Mobi-pi against the default pose, nav_to_object and random_valid (8 episodes each)",
         tasks=("close_door",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2], demos_per_task=16,
         policy_train_steps=2_500, scan_positions=24, scan_base_camera=True, splat_steps=400, splat_init_points=20_000, splat_densify=False,
-        nav_demos_per_task=4, search_refine=6,
+        nav_demos_per_task=4, search_refine=6, search_acquisition="greedy_ucb", search_refinement="trust_region",
         score_render_size=112, dino_input_size=112, eval_episodes=2, eval_seeds=2,
         eval_horizon_scale=0.8, methods=("mobipi", "policy_default", "nav_to_object", "random_valid"),
         policy_algos=("bet",), feasibility_sigmas=(0.0, 0.1), feasibility_test_episodes=1, score_robot_layer=True,

@@ -20,7 +20,7 @@ BY_TASK = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="ta
 BY_SCENE = SCENE_OF_TASK_SCENE
 
 
-@dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v12-{PROFILE.name}",
+@dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v13-{PROFILE.name}",
           deps=[dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
                 dg.AssetDep(scene_splats, partition_mapping=BY_SCENE),
                 dg.AssetDep(occupancy_maps, partition_mapping=BY_SCENE),
@@ -35,7 +35,8 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
     import mlflow as mlf
     import numpy as np
 
-    from mobipi_pipeline.benchmark.evaluation import evaluation_seeds, profile_renderer, search_placements
+    from mobipi_pipeline.benchmark.evaluation import (evaluation_seeds, profile_renderer, profile_splat_dir,
+                                                      search_placements)
     from mobipi_pipeline.benchmark.methods import POLICY_FREE_SEARCHES, profile_methods
     from mobipi_pipeline.features.bank import FeatureBank
     from mobipi_pipeline.features.dense import DenseDino
@@ -49,7 +50,7 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
     profile = get_profile(data_lake.profile)
     lake = data_lake.lake()
     bank = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
-    splat_dir = lake.require("scene_splats", scene, "splat.json").parent if profile.score_renderer == "splat" else None
+    splat_dir = profile_splat_dir(lake, profile, scene)
     occ = OccupancyGrid.from_npz(lake.require("occupancy_maps", scene, "occupancy.npz"))
     spec = SceneSpec.load(lake.require("kitchen_scenes", scene, "spec.json"))
     methods = [m for m in profile_methods(profile) if m in POLICY_FREE_SEARCHES]

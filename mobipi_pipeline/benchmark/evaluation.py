@@ -40,6 +40,11 @@ def placement_key(seed: int, episode: int) -> str:
     return f"{int(seed)}/{int(episode)}"
 
 
+def profile_splat_dir(lake, profile, scene: str):
+    """The scene's splat folder where ``profile`` scores on splats; None where it renders with the simulator."""
+    return lake.require("scene_splats", scene, "splat.json").parent if profile.score_renderer == "splat" else None
+
+
 @contextlib.contextmanager
 def profile_renderer(profile, spec, task: str):
     """The score's view renderer for ``profile``'s searches of ``task`` in ``spec``: None for the splat (the
@@ -171,7 +176,7 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
     bank = FeatureBank.load(lake.require("dino_feature_banks", task, "bank.pt"))
     _, frames, _ = demo_first_frames(lake.require("mimicgen_demos", task, "demos.hdf5"))
     occ_path = lake.require("occupancy_maps", scene, "occupancy.npz")
-    splat_dir = lake.require("scene_splats", scene, "splat.json").parent if profile.score_renderer == "splat" else None
+    splat_dir = profile_splat_dir(lake, profile, scene)
     spec = SceneSpec.load(lake.require("kitchen_scenes", scene, "spec.json"))
     seeds = evaluation_seeds(task, scene, profile.eval_seeds)
     horizons = step_limits(profile, task)
@@ -196,8 +201,8 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
     by_method: dict = {}
     for r in records:
         by_method.setdefault(r["method"], []).append(r["success"])
-    summary = {"task": task, "scene": scene, "renderer": profile.score_renderer, "seeds": seeds, "episodes_per_seed": profile.eval_episodes,
-               "max_steps": horizons,
+    summary = {"task": task, "scene": scene, "renderer": profile.score_renderer, "seeds": seeds,
+               "episodes_per_seed": profile.eval_episodes, "max_steps": horizons,
                "success": {m: float(np.mean(v)) for m, v in by_method.items()},
                "episodes": {m: len(v) for m, v in by_method.items()}, "visual_feasibility": s_v,
                "unreachable": int(sum(r.get("nav_unreachable", False) for r in records)),
