@@ -8,8 +8,14 @@ from mobipi_pipeline.cli import main
 
 def test_scan_splat_render_occupancy(tmp_path, capsys):
     scan = tmp_path / "scan"
-    assert main(["scan", "--scene", "train-1", "--views", "16", "--size", "40", "--out", str(scan)]) == 0
+    # the reference's random pattern: 4 positions facing fixtures see too little floor for the occupancy grid
+    assert main(["scan", "--scene", "train-1", "--views", "16", "--size", "40", "--heading", "random",
+                 "--out", str(scan)]) == 0
     assert (scan / "transforms.json").exists()
+    few = tmp_path / "few"
+    assert main(["scan", "--scene", "train-1", "--views", "16", "--size", "40", "--out", str(few)]) == 0
+    assert main(["occupancy", "--scan", str(few), "--out", str(tmp_path / "occ_few")]) == 2
+    assert "too few floor points" in capsys.readouterr().err and not (tmp_path / "occ_few").exists()
     splat = tmp_path / "splat"
     assert main(["splat", "train", "--scan", str(scan), "--steps", "40", "--out", str(splat), "--backend", "torch",
                  "--max-points", "2000"]) == 0

@@ -31,7 +31,7 @@ def test_scene_model_assets(tmp_path, tiny):
                              instance=instance)
         assert out.success
         scan_md = out.asset_materializations_for_node("scene_scans")[0].metadata
-        assert scan_md["views"].value == 24
+        assert tiny.scan_base_camera and scan_md["views"].value == 6 * 5  # 4 reference cameras + the base camera
         occ_md = out.asset_materializations_for_node("occupancy_maps")[0].metadata
         assert 0 < occ_md["occupied_fraction"].value < 1
         sp = out.asset_materializations_for_node("scene_splats")[0].metadata

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mobipi_pipeline.scans.nerfstudio_format import Scan
+from mobipi_pipeline.scans.nerfstudio_format import Scan, ScanError
 from mobipi_pipeline.scans.pointcloud import backproject
 from mobipi_pipeline.sim.footprint import ARM_FRONT, ARM_Z_MIN, FOOTPRINT_HALF, FOOTPRINT_OFFSET
 
@@ -113,7 +113,8 @@ def build_occupancy(scan: Scan, resolution: float = 0.025, z_min: float = Z_MIN,
     pts = scan_points(scan)
     floor_pts = pts[np.abs(pts[:, 2]) < 0.02]
     if len(floor_pts) < 100:
-        raise ValueError(f"scan {scan.root}: too few floor points ({len(floor_pts)}) to find the floor")
+        raise ScanError(f"scan {scan.root}: too few floor points ({len(floor_pts)}) to find the floor; scan more "
+                        "views, or views that look down at it")
     lo = np.percentile(floor_pts[:, :2], 0.2, axis=0)
     hi = np.percentile(floor_pts[:, :2], 99.8, axis=0)
     origin = lo - 0.25
