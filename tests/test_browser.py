@@ -189,7 +189,9 @@ def test_the_report_plot_renders_as_an_image_and_links_its_mlflow_run(ui, page):
     link = page.locator(f"a[href^='{ui['mlflow']}/#/experiments/']").first
     link.wait_for()
     href = link.get_attribute("href")
-    page.get_by_text("[Show Markdown]").first.click()  # the bar chart's markdown opens in a dialog
+    # the bar chart's markdown opens in a dialog: the asset's last metadata entry (the report's own text, longer
+    # than the UI shows inline, has a "[Show Markdown]" of its own before it)
+    page.get_by_text("[Show Markdown]").last.click()
     img = page.locator("img[src^='data:image/png;base64,']").first
     img.wait_for()
     page.wait_for_function("img => img.complete && img.naturalWidth > 0", arg=img.element_handle())
