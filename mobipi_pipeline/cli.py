@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from mobipi_pipeline.errors import InputError, StepFailed, unknown_choice
+from mobipi_pipeline.profiles import profile_choices
 
 
 class _Parser(argparse.ArgumentParser):
@@ -21,7 +22,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_profile(p):
-    p.add_argument("--profile", default=None, help="run profile: smoke (default), small, paper; or $MOBIPI_PROFILE")
+    p.add_argument("--profile", default=None, help=f"run profile: {profile_choices()}; or $MOBIPI_PROFILE")
 
 
 def build_parser() -> argparse.ArgumentParser:

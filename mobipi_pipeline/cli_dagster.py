@@ -9,11 +9,12 @@ from __future__ import annotations
 import os
 
 from mobipi_pipeline.errors import InputError, StepFailed, unknown_choice
+from mobipi_pipeline.profiles import profile_choices
 
 
 def add_dagster_parsers(sub, parser_class) -> None:
     rn = sub.add_parser("run", help="the main job: materialise every asset of a profile through Dagster")
-    rn.add_argument("--profile", dest="run_profile", default=None, help="smoke (default), small or paper")
+    rn.add_argument("--profile", dest="run_profile", default=None, help=profile_choices())
     rn.add_argument("--jobs", type=int, default=None,
                     help="CPU steps run at once (default: $MOBIPI_JOBS, else a quarter of the cores, at least 2)")
     rn.add_argument("--gpu-slots", type=int, default=None,
@@ -26,7 +27,7 @@ def add_dagster_parsers(sub, parser_class) -> None:
     m = sub.add_parser("materialize", help="materialise one asset partition through Dagster (with its check)")
     m.add_argument("asset", help="asset key, e.g. kitchen_scenes")
     m.add_argument("--partition", default=None, help="partition key: a scene (train-0), a task, or scene|task")
-    m.add_argument("--profile", dest="run_profile", default=None, help="smoke (default), small or paper")
+    m.add_argument("--profile", dest="run_profile", default=None, help=profile_choices())
     sub.add_parser("home", help="prepare the Dagster home and MLflow store, repair stale runs, print their state")
 
 

@@ -39,7 +39,8 @@ def _subset(kind: str, chosen, valid) -> list[str]:
 
 
 def plan(profile, tasks=None, scenes=None) -> list[Step]:
-    """Every step of ``profile``'s graph in dependency order; the mobile demos and BC w/ Nav only where the
+    """Every step of ``profile``'s graph in dependency order, which is also the order in which ready steps take a
+    free slot (so what the evaluations wait on comes first); the mobile demos and BC w/ Nav only where the
     profile's benchmark runs a mobile method, the splats only where the score renders them. ``tasks`` / ``scenes`` (test scenes) keep a part of it: every
     kitchen is still built (the policy's performance sweep reads them all), and the report covers every
     evaluation in the lake. An unknown method, task or scene is an InputError before anything runs."""
@@ -59,10 +60,9 @@ def plan(profile, tasks=None, scenes=None) -> list[Step]:
         steps += [Step("scene_scans", s, (("kitchen_scenes", s),)), Step("occupancy_maps", s, (("scene_scans", s),))]
         if s in tests and splats:
             steps.append(Step("scene_splats", s, (("scene_scans", s),)))
-    for t in tasks:
-        steps += [Step("dino_feature_banks", t, (("mimicgen_demos", t),)),
-                  *(Step(f"{a}_policy", t, (("mimicgen_demos", t),)) for a in profile.policy_algos),
-                  Step("manipulation_performance", t, ((algo, t), *(("kitchen_scenes", s) for s in scenes_all)))]
+    for t in tasks:  # the policies before the bank: the evaluations wait on them longest
+        steps += [*(Step(f"{a}_policy", t, (("mimicgen_demos", t),)) for a in profile.policy_algos),
+                  Step("dino_feature_banks", t, (("mimicgen_demos", t),))]
         if mobile:
             steps += [Step("mimicgen_nav_demos", t, tuple(x for s in profile.train_scenes
                                                           for x in (("kitchen_scenes", s), ("occupancy_maps", s)))),
@@ -75,6 +75,10 @@ def plan(profile, tasks=None, scenes=None) -> list[Step]:
             nav = (("bc_with_nav_policy", t),) if mobile else ()
             steps.append(Step("evaluation_runs", f"{s}|{t}", (*up, ("pose_optimisation_runs", f"{s}|{t}"), (algo, t),
                                                               *nav, ("mimicgen_demos", t))))
+    # the sweep last: only the report reads it, so a free slot goes to an evaluation first (on smoke's fresh run
+    # the sweep, listed before them, took the slot the second evaluation then waited 57 s for)
+    steps += [Step("manipulation_performance", t, ((algo, t), *(("kitchen_scenes", s) for s in scenes_all)))
+              for t in tasks]
     steps.append(Step("benchmark_report", None, tuple([("evaluation_runs", f"{s}|{t}") for t in tasks for s in tests]
                                                       + [("manipulation_performance", t) for t in tasks])))
     return steps

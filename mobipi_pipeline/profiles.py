@@ -1,5 +1,6 @@
 """Named run profiles, defined in one place: ``smoke`` (2-core CPU, minutes), ``small`` (one GPU, under an
-hour) and ``paper`` (the paper's scale). Chosen by ``MOBIPI_PROFILE`` (default ``smoke``) or ``--profile``.
+hour), ``oracle`` (the five tasks' table with simulator renders, 2-core CPU in hours) and ``paper`` (the paper's
+scale). Chosen by ``MOBIPI_PROFILE`` (default ``smoke``) or ``--profile``.
 
 Every later stage reads its sizes from here, so a profile is the whole description of an experiment's scale.
 """
@@ -178,6 +179,11 @@ PROFILES: dict[str, Profile] = {
         feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=50,
     ),
 }
+
+
+def profile_choices() -> str:
+    """The profiles as a command's help lists them."""
+    return ", ".join(f"{n} (default)" if n == "smoke" else n for n in PROFILES)
 
 
 def get_profile(name: str | None = None) -> Profile:

@@ -124,6 +124,10 @@ def test_main_job_second_run_materialises_nothing(tmp_path, monkeypatch):
     # the training layout is scanned for its occupancy grid, which plans the mobile demos' drives
     assert ("occupancy_maps", "train-0") in [(s.asset, s.partition) for s in full]
     assert order.index("mimicgen_nav_demos") < order.index("bc_with_nav_policy") < order.index("evaluation_runs")
+    # a free slot goes to the first ready step of the plan: the policy before the bank, the evaluations before
+    # the policy's performance sweep, which only the report reads
+    assert order.index("bet_policy") < order.index("dino_feature_banks")
+    assert order.index("evaluation_runs") < order.index("manipulation_performance") < order.index("benchmark_report")
     with pytest.raises(InputError, match=r"unknown placement method in profile 'jobtest' 'teleport'; valid choices: "
                                          r"mobipi, policy_default"):
         main_job.plan(dataclasses.replace(tiny, methods=("mobipi", "teleport")))

@@ -29,3 +29,22 @@ def test_scripted_motion_operates_fixture(scenes, task):
     # the base held still while the arm worked
     np.testing.assert_allclose(env.base_pose()[:2], base0[:2], atol=0.01)
     env.close()
+
+
+def test_the_drawer_is_pushed_to_its_stop_in_the_widest_kitchen(scenes):
+    """The drawer expert pushes near the drawer's edge on the robot's side, so its reach does not grow with the
+    drawer's width: in the widest of the ten kitchens' drawers (train-2, 0.595 m), where a push at the centre ran
+    out of reach 1.5-1.9 cm before the stop, it closes the drawer to the stop, not just past the threshold."""
+    from mobipi_pipeline.sim.tasks import CLOSED_THRESHOLD
+
+    spec = scenes("train-2")
+    drawer = spec.fixture(spec.targets["close_drawer"])
+    assert drawer.width > 0.59
+    env = KitchenTaskEnv(spec, "close_drawer", camera_names=[])
+    joint = drawer.joint("drawer")
+    for seed in (0, 1):
+        env.reset_episode(seed=seed)
+        assert joint.normalised(env.fixture_state()[joint.name]) > 0.85
+        assert run_expert(env).success
+        assert joint.normalised(env.fixture_state()[joint.name]) < CLOSED_THRESHOLD / 5
+    env.close()

@@ -1,7 +1,7 @@
 """Object frames and end-effector poses used by MimicGen-style generation.
 
 Each task has one *interaction frame* on its target fixture (a 4x4 world pose): the microwave door's hinge
-rotated with the door (close_door), the drawer's front (close_drawer), the faucet lever's hub
+rotated with the door (close_door), the drawer's front at the push point (close_drawer), the faucet lever's hub
 (turn_on_faucet), the start button (turn_on_microwave) and the episode's chosen knob (turn_on_stove). Source
 trajectories are stored relative to it and re-targeted to a new scene by ``T_new @ inv(T_src) @ T_eef``.
 """
@@ -14,6 +14,14 @@ import numpy as np
 
 from mobipi_pipeline.sim.layout import COUNTER_HEIGHT
 from mobipi_pipeline.sim.scene_spec import SceneSpec
+
+# close_drawer is pushed this far in from the drawer front's edge on the robot's side (the training pose stands
+# beside that edge, w/2 + 0.30 m from the centre), so the reach is the same 0.42 m sideways for every drawer width.
+# Pushed at the centre, the 0.45-0.60 m drawers put it 0.53-0.60 m out; at the wide ones the arm ran out of reach
+# 1.5-1.9 cm before the stop (train-2, 0.595 m: 2 of 3 expert episodes failed, train-3 1 of 3; the threshold is
+# 1.5 cm), so demos closed it 0-1.3 cm short and the policy learned a push that ends at the threshold. Pushed
+# here, the expert closes it to the stop in all 30 episodes (3 in each of the 10 kitchens).
+DRAWER_PUSH_INSET = 0.12
 
 
 def pose_matrix(pos, yaw: float = 0.0, R: np.ndarray | None = None) -> np.ndarray:
@@ -43,7 +51,8 @@ def object_frame(spec: SceneSpec, task: str, fixture_state: dict[str, float], in
         from mobipi_pipeline.sim.mjcf import FRONT_TOP
 
         dh = float(f.params.get("drawer_height", 0.15))
-        return pose_matrix(_module_point(f, (0.0, -0.02 - q), FRONT_TOP - dh), f.yaw)  # bottom edge of its front
+        # the bottom edge of its front, at the push point
+        return pose_matrix(_module_point(f, (-f.width / 2 + DRAWER_PUSH_INSET, -0.02 - q), FRONT_TOP - dh), f.yaw)
     if task == "turn_on_faucet":
         fx = float(f.params.get("faucet_side", 0.0))
         return pose_matrix(_module_point(f, (fx, 0.52), COUNTER_HEIGHT + 0.245), f.yaw)

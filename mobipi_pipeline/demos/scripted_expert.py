@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mobipi_pipeline.demos.frames import DRAWER_PUSH_INSET
 from mobipi_pipeline.sim.geometry import local_to_world_xy, rot2
 from mobipi_pipeline.sim.layout import COUNTER_HEIGHT
 from mobipi_pipeline.sim.scene_spec import SceneSpec
@@ -81,12 +82,13 @@ def task_waypoints(spec: SceneSpec, task: str, fixture_state: dict[str, float], 
     if task == "close_drawer":
         q = fixture_state[f.joint("drawer").name]
         face = -0.02 - q
+        x = -f.width / 2 + DRAWER_PUSH_INSET  # near the edge on the robot's side: the same reach for every width
         z = COUNTER_HEIGHT - 0.06 - float(f.params.get("drawer_height", 0.15)) + 0.03
         return [
-            W((0.0, face - 0.12), COUNTER_HEIGHT + 0.08, segment="approach", speed=0.7, tol=0.03, max_steps=120),
-            W((0.0, face - 0.07), z, segment="contact", speed=0.4, tol=0.015, max_steps=80),
-            W((0.0, 0.0), z, segment="interact", speed=0.35, tol=0.015, max_steps=80),
-            W((0.0, -0.15), COUNTER_HEIGHT + 0.08, segment="retreat", speed=0.5, tol=0.03, max_steps=30),
+            W((x, face - 0.12), COUNTER_HEIGHT + 0.08, segment="approach", speed=0.7, tol=0.03, max_steps=120),
+            W((x, face - 0.07), z, segment="contact", speed=0.4, tol=0.015, max_steps=80),
+            W((x, 0.0), z, segment="interact", speed=0.35, tol=0.015, max_steps=80),
+            W((x, -0.15), COUNTER_HEIGHT + 0.08, segment="retreat", speed=0.5, tol=0.03, max_steps=30),
         ]
     if task == "turn_on_faucet":
         fx, fy = float(f.params.get("faucet_side", 0.0)), 0.52
