@@ -53,8 +53,10 @@ def cmd_run(args) -> int:
     from mobipi_pipeline.profiles import get_profile
 
     profile = get_profile(args.run_profile or args.profile)
+    from mobipi_pipeline.main_job import plan, run_profile
+
+    plan(profile, _split(args.tasks), _split(args.scenes))  # a bad --tasks / --scenes: before the home is touched
     home, _ = prepare()
-    from mobipi_pipeline.main_job import run_profile
     from mobipi_pipeline.resources import MlflowTracking
 
     print(f"mobipi run: profile {profile.name} ({profile.description}); Dagster instance {home}")

@@ -41,6 +41,7 @@ def test_bad_subset_on_the_command_line_is_one_line(tmp_path):
     assert out.returncode == 2, out.stderr
     assert out.stderr.strip().splitlines()[-1].startswith("mobipi: error: --scenes 'test-9': not a scene")
     assert "Traceback" not in out.stderr
+    assert not (tmp_path / "home").exists() and not (tmp_path / "lake").exists()  # refused before any work
 
 
 def test_gpu_lane_sets_the_instance_pool(monkeypatch):

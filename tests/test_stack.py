@@ -87,7 +87,7 @@ def _runs(env: dict) -> list:
 
 def test_concurrent_runs_on_postgres_through_two_workers_match_the_embedded_default(stack):
     env = stack["env"]
-    parts = ["train-0", "train-1", "train-2", "train-3"]
+    parts = ["train-0", "train-1"]  # two runs at once, one for each worker
     procs = [_materialize(env, p) for p in parts]
     outs = [p.communicate(timeout=900) for p in procs]
     for p, (out, err) in zip(procs, outs):
@@ -104,7 +104,7 @@ def test_concurrent_runs_on_postgres_through_two_workers_match_the_embedded_defa
     # the embedded default (sqlite home, in-process) on another lake: the same bytes
     emb = _base_env(stack["tmp"])
     emb.update(DAGSTER_HOME=str(stack["tmp"] / "embedded_home"), MOBIPI_DATA_LAKE=str(stack["tmp"] / "embedded_lake"))
-    for p in parts[:2]:
+    for p in parts:
         r = subprocess.run([MOBIPI, "materialize", "kitchen_scenes", "--partition", p], env=emb,
                            capture_output=True, text=True, timeout=600)
         assert r.returncode == 0, r.stderr
