@@ -21,7 +21,6 @@ from mobipi_pipeline.splats.model import get_rasterizer, gl_c2w_to_viewmat, init
 
 FUSED_ADAM = True  # (off: the foreach Adam, the update the splats were trained with before 2026-12-21)
 LR = {"means": 1.6e-4, "scales": 5e-3, "quats": 1e-3, "opacities": 5e-2, "colors": 2.5e-3 * 4, "labels": 1e-2}
-MEANS_LR_FINAL = 1.0  # the means' learning rate decays exponentially to this share of LR["means"] by the last step
 
 
 @dataclass
@@ -115,7 +114,6 @@ def train_splat(scan: Scan, points: dict, steps: int, seed: int = 0, backend: st
     optim = {k: torch.optim.Adam([v], lr=LR[k] * (scene_scale if k == "means" else 1.0), eps=1e-15,
                                  fused=FUSED_ADAM and device == "cuda")
              for k, v in params.items()}
-    means_decay = torch.optim.lr_scheduler.ExponentialLR(optim["means"], gamma=MEANS_LR_FINAL ** (1.0 / steps))
     strategy = DefaultStrategy(refine_start_iter=max(steps // 6, 20), refine_stop_iter=int(steps * 0.6),
                                refine_every=max(steps // 30, 10), reset_every=10**9, verbose=False)
     strategy.check_sanity(params, optim)
@@ -146,7 +144,6 @@ def train_splat(scan: Scan, points: dict, steps: int, seed: int = 0, backend: st
         for o in optim.values():
             o.step()
             o.zero_grad(set_to_none=True)
-        means_decay.step()
         if densify:
             strategy.step_post_backward(params, optim, state, step, meta, packed=False)
         if step % log_every == 0 or step == steps - 1:
