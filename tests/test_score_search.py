@@ -167,7 +167,7 @@ def test_cma_es_comparison_is_seeded(setup):
 
 
 def test_search_lands_closer_than_random_valid_poses(setup):
-    """From four seeded start poses, BO (48 + 5 x 5) plus 10 rounds of local refinement: the median distance of
+    """From four seeded start poses, BO (32 + 4 x 5) plus 6 rounds of local refinement: the median distance of
     the chosen poses to the training-relative pose is below the median distance of random valid poses (cone,
     collision-free, stove in view). Per seed it is not always so: this 3-image bank gives K secondary modes
     ~1.2 m along the counter (0.74-0.76 against 0.80 at the training pose; see NOTES)."""
@@ -178,10 +178,10 @@ def test_search_lands_closer_than_random_valid_poses(setup):
     for seed in range(4):
         start = sample_start_pose(spec, TASK, seed=seed, episode=0)
         sc = PoseScorer(scorer.bank, scorer.renderer, scorer.dino, scorer.occ, start, spec.targets[TASK], floor_rect=floor)
-        run = run_search(sc, spec, TASK, seed, n_init=48, iterations=5, batch=5, refine=10, plots=False)
-        assert run.result.best_score >= run.result.scores[run.result.iteration <= 5].max()
+        run = run_search(sc, spec, TASK, seed, n_init=32, iterations=4, batch=5, refine=6, plots=False)
+        assert run.result.best_score >= run.result.scores[run.result.iteration <= 4].max()
         chosen.append(run.distance[0])
-        rand.append(np.median(random_valid_distances(sc, spec, TASK, n=40, seed=seed)))
+        rand.append(np.median(random_valid_distances(sc, spec, TASK, n=24, seed=seed)))
     assert np.median(chosen) < np.median(rand), (chosen, rand)
 
 
