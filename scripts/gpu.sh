@@ -124,6 +124,9 @@ case "$cmd" in
   bundle) bundle ;;
   stage) stage "$@" ;;
   start)
+    # RESTART=1: launch again after a run that ended (e.g. a step that needed .gpu/dino before the second call
+    # brought it); the ledger skips the steps already done
+    [ -z "${RESTART:-}" ] || rm -f "$W/run.started" "$W/run.rc"
     setup; environment
     python3 -c "import dagster, mlflow, robosuite, mujoco, gsplat, torch; print('dagster', dagster.__version__, \
 'mlflow', mlflow.__version__, 'torch', torch.__version__, 'cuda', torch.cuda.is_available())"
