@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 
 from mobipi_pipeline.errors import InputError, StepFailed, unknown_choice
-from mobipi_pipeline.profiles import profile_choices
+from mobipi_pipeline.profiles import get_profile, profile_choices
 
 
 def add_dagster_parsers(sub, parser_class) -> None:
@@ -50,8 +50,6 @@ def prepare(printer=print):
 
 
 def cmd_run(args) -> int:
-    from mobipi_pipeline.profiles import get_profile
-
     profile = get_profile(args.run_profile or args.profile)
     from mobipi_pipeline.main_job import plan, run_profile
 
@@ -80,8 +78,6 @@ def _split(values):
 
 
 def cmd_materialize(args) -> int:
-    from mobipi_pipeline.profiles import get_profile
-
     profile = get_profile(args.run_profile or args.profile)
     os.environ["MOBIPI_PROFILE"] = profile.name
     home, _ = prepare()

@@ -24,6 +24,11 @@ from mobipi_pipeline.sim.scene_spec import SceneSpec
 DRAWER_PUSH_INSET = 0.12
 
 
+def drawer_push_x(drawer) -> float:
+    """The push point's x in the drawer cabinet's module frame (``DRAWER_PUSH_INSET`` in from its -x edge)."""
+    return -drawer.width / 2 + DRAWER_PUSH_INSET
+
+
 def pose_matrix(pos, yaw: float = 0.0, R: np.ndarray | None = None) -> np.ndarray:
     T = np.eye(4)
     if R is None:
@@ -52,7 +57,7 @@ def object_frame(spec: SceneSpec, task: str, fixture_state: dict[str, float], in
 
         dh = float(f.params.get("drawer_height", 0.15))
         # the bottom edge of its front, at the push point
-        return pose_matrix(_module_point(f, (-f.width / 2 + DRAWER_PUSH_INSET, -0.02 - q), FRONT_TOP - dh), f.yaw)
+        return pose_matrix(_module_point(f, (drawer_push_x(f), -0.02 - q), FRONT_TOP - dh), f.yaw)
     if task == "turn_on_faucet":
         fx = float(f.params.get("faucet_side", 0.0))
         return pose_matrix(_module_point(f, (fx, 0.52), COUNTER_HEIGHT + 0.245), f.yaw)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mobipi_pipeline.demos.frames import DRAWER_PUSH_INSET
+from mobipi_pipeline.demos.frames import drawer_push_x
 from mobipi_pipeline.sim.geometry import local_to_world_xy, rot2
 from mobipi_pipeline.sim.layout import COUNTER_HEIGHT
 from mobipi_pipeline.sim.scene_spec import SceneSpec
@@ -82,7 +82,7 @@ def task_waypoints(spec: SceneSpec, task: str, fixture_state: dict[str, float], 
     if task == "close_drawer":
         q = fixture_state[f.joint("drawer").name]
         face = -0.02 - q
-        x = -f.width / 2 + DRAWER_PUSH_INSET  # near the edge on the robot's side: the same reach for every width
+        x = drawer_push_x(f)  # near the edge on the robot's side: the same reach for every width
         z = COUNTER_HEIGHT - 0.06 - float(f.params.get("drawer_height", 0.15)) + 0.03
         return [
             W((x, face - 0.12), COUNTER_HEIGHT + 0.08, segment="approach", speed=0.7, tol=0.03, max_steps=120),
