@@ -61,12 +61,12 @@ def test_unreachable_goals_are_reported(world):
     import dataclasses
 
     goal = training_base_pose(spec, TASK)
-    walled = dataclasses.replace(occ, occupied=occ.occupied.copy())
+    walled = dataclasses.replace(occ, occupied=occ.occupied.copy(), occupied_low=occ.occupied_low.copy())
     cx, cy = goal[0] - 0.6 * np.cos(goal[2]), goal[1] - 0.6 * np.sin(goal[2])
     i, j, _ = occ.cells(np.array([[cx, cy]]))
     r = int(0.9 / occ.resolution)
     jj, ii = np.ogrid[: occ.occupied.shape[0], : occ.occupied.shape[1]]
     ring = (np.hypot(ii - i[0], jj - j[0]) > r - 2) & (np.hypot(ii - i[0], jj - j[0]) < r)
-    walled.occupied[ring] = True
+    walled.occupied[ring] = walled.occupied_low[ring] = True
     with pytest.raises(Unreachable, match="no free path"):
         plan_path(walled, start, goal)

@@ -4,7 +4,7 @@ import numpy as np
 
 from mobipi_pipeline.scans.nerfstudio_format import read_scan
 from mobipi_pipeline.scans.occupancy import OccupancyGrid, build_occupancy, write_occupancy
-from mobipi_pipeline.scans.scan import capture_scan
+from mobipi_pipeline.scans.scan import capture_profile_scan, capture_scan
 from mobipi_pipeline.sim.footprint import inside_floor
 from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
 
@@ -68,3 +68,58 @@ def test_quick_occupancy_one_scan_several_arm_bands(scenes):
     low, high = quick_occupancy(scenes("test-0"), positions=12, size=64, arm_z_mins=(1.0, 1.245))
     np.testing.assert_array_equal(low.occupied, high.occupied)
     assert (high.occupied_high <= low.occupied_high).all() and low.occupied_high.sum() > high.occupied_high.sum()
+
+
+def test_base_bands_fit_the_robot_body(scenes):
+    """Below PEDESTAL_TOP the feet box is the robot's whole footprint; between PEDESTAL_TOP and the band's top
+    (1.0 m) every collision geom of the robot behind the base box's front lies inside the column box."""
+    from mobipi_pipeline.scans.occupancy import Z_MAX
+    from mobipi_pipeline.sim.footprint import COLUMN_AHEAD, COLUMN_HALF_WIDTH, FOOTPRINT_HALF, FOOTPRINT_OFFSET, PEDESTAL_TOP
+
+    front = FOOTPRINT_OFFSET[0] + FOOTPRINT_HALF[0]
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+    env = KitchenTaskEnv(scenes("test-3"), "close_door", camera_names=[], has_offscreen_renderer=False)
+    env.reset_episode(3)
+    m, d = env.sim.model, env.sim.data
+    x, y, yaw = env.base_pose()
+    column, feet_top = 0, None
+    for g in np.nonzero(env._robot_geom)[0]:
+        if m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0:
+            continue
+        c = d.geom_xpos[g] + (m.geom_aabb[g, :3] + signs * m.geom_aabb[g, 3:]) @ d.geom_xmat[g].reshape(3, 3).T
+        ahead = (c[:, 0] - x) * np.cos(yaw) + (c[:, 1] - y) * np.sin(yaw)
+        side = -(c[:, 0] - x) * np.sin(yaw) + (c[:, 1] - y) * np.cos(yaw)
+        if m.geom_id2name(g) == "mobilebase0_pedestal_feet_col":
+            feet_top = c[:, 2].max()
+            continue
+        if c[:, 2].min() < Z_MAX and c[:, 2].max() > PEDESTAL_TOP and ahead.max() <= front:
+            column += 1
+            assert COLUMN_AHEAD[0] <= ahead.min() and ahead.max() <= COLUMN_AHEAD[1], (m.geom_id2name(g), ahead)
+            assert np.abs(side).max() <= COLUMN_HALF_WIDTH, (m.geom_id2name(g), side)
+    env.close()
+    assert column >= 3  # the support posts and link0
+    assert PEDESTAL_TOP - 0.03 <= feet_top <= PEDESTAL_TOP, feet_top
+
+
+def test_every_training_pose_is_free_on_the_oracle_scans(scenes, tmp_path):
+    """Each task's training pose in test-0..4 passes the planner's goal check and K_col's check on the grid of
+    the oracle profile's scan (fixtures heading, the tasks' doors open). Before the floor rectangle covered the
+    scan's base positions and the band above the feet box shrank to the column, 11 of the 25 failed, so
+    policy_default's drive never started there."""
+    from mobipi_pipeline.profiles import PROFILES
+    from mobipi_pipeline.seeds import partition_seed
+    from mobipi_pipeline.sim.footprint import footprint_rects, rect_corners
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    profile = PROFILES["oracle"]
+    for key in profile.test_scenes:
+        spec = scenes(key)
+        capture_profile_scan(spec, profile, tmp_path / key, seed=partition_seed("scene_scans", key))
+        scan = read_scan(tmp_path / key)
+        occ = build_occupancy(scan)
+        corners = rect_corners(footprint_rects(np.array(scan.meta["scan_positions"]))).reshape(-1, 2)
+        assert (corners >= occ.floor[:2] - 1e-9).all() and (corners <= occ.floor[2:] + 1e-9).all()
+        for task in profile.tasks:
+            goal = training_base_pose(spec, task)
+            assert occ.is_free(*goal, margin=-0.05, arm=False), (key, task, "planner goal check")
+            assert occ.is_free(*goal, margin=-0.05), (key, task, "K_col")

@@ -20,7 +20,7 @@ from mobipi_pipeline.parallel import step_workers
 PROFILE = get_profile()
 
 
-@dg.asset(op_tags=step_tags("cpu"), partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v14-{PROFILE.name}",
+@dg.asset(op_tags=step_tags("cpu"), partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v15-{PROFILE.name}",
           deps=[pose_optimisation_runs,  # the policy-free searches' chosen poses, same partition
                 dg.AssetDep(POLICY_ASSETS[PROFILE.policy_algo], partition_mapping=BY_TASK),
                 dg.AssetDep(bc_with_nav_policy, partition_mapping=BY_TASK),

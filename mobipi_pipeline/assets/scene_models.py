@@ -45,7 +45,7 @@ def scene_scans(context: dg.AssetExecutionContext, data_lake: DataLakeResource) 
 
 
 @dg.asset(op_tags=step_tags("cpu"), partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
-          code_version="occupancy-v2", description="2-D occupancy grid (0.05-1.0 m obstacles + arm band) from the scan.")
+          code_version="occupancy-v3", description="2-D occupancy grid from the scan: 0.05-1.0 m obstacles (feet box up to 0.40 m, column above), arm band.")
 def occupancy_maps(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
     from mobipi_pipeline.scans.nerfstudio_format import read_scan
     from mobipi_pipeline.scans.occupancy import build_occupancy, write_occupancy

@@ -1,9 +1,18 @@
 """A 2-D occupancy grid from a scan's depth points, and a vectorised robot-footprint check on it.
 
-Obstacles are points between 0.05 m and 1.0 m above the floor (the reference's collision band) for the base
-box; the tucked arm, which reaches ahead of the base above counter height, is checked against a second grid of
-points between ``ARM_Z_MIN`` (1.245 m, just under the tucked gripper) and 1.6 m (walls, wall cabinets, tall
-appliances). The floor's extent is the rectangle covered by floor points. ``is_free(x, y, yaw)`` takes arrays.
+Obstacles are points in the reference's collision band, 0.05 m to 1.0 m above the floor, checked where the
+robot has a body at those heights: the base's feet box against points up to ``PEDESTAL_TOP`` (0.40 m), the
+narrow column above it (support posts, the arm's first link) against the whole band. The tucked arm, which
+reaches ahead of the base above counter height, is checked against a third grid of points between
+``ARM_Z_MIN`` (1.245 m, just under the tucked gripper) and 1.6 m (walls, wall cabinets, tall appliances). With
+the whole band over the whole feet box, a training pose failed where an open microwave door or a counter's lip
+at 0.7-1.0 m overhangs the feet box (close_door in test-3, turn_on_microwave in test-4), though the demos start
+there and MuJoCo finds no contact.
+
+The floor's extent is the rectangle covered by floor points and by the scan's base positions' footprints (the
+scanning robot stood there): a scan that looks at the fixtures sees floor only near them (in test-0 y 2.88-3.90
+of a 3.90 m deep room), and every task's training pose stood half outside that rectangle.
+``is_free(x, y, yaw)`` takes arrays.
 """
 
 from __future__ import annotations
@@ -17,7 +26,8 @@ import numpy as np
 
 from mobipi_pipeline.scans.nerfstudio_format import Scan, ScanError
 from mobipi_pipeline.scans.pointcloud import backproject
-from mobipi_pipeline.sim.footprint import ARM_FRONT, ARM_Z_MIN, FOOTPRINT_HALF, FOOTPRINT_OFFSET
+from mobipi_pipeline.sim.footprint import (ARM_FRONT, ARM_Z_MIN, COLUMN_AHEAD, COLUMN_HALF_WIDTH, FOOTPRINT_HALF,
+                                           FOOTPRINT_OFFSET, PEDESTAL_TOP, footprint_rects, rect_corners)
 
 Z_MIN, Z_MAX = 0.05, 1.0
 ARM_Z_MAX = 1.6
@@ -31,15 +41,23 @@ class OccupancyGrid:
     resolution: float
     floor: np.ndarray          # [xmin, ymin, xmax, ymax] of the floor
     occupied_high: np.ndarray  # (H, W) bool: obstacles ARM_Z_MIN-1.6 m (for the arm)
+    occupied_low: np.ndarray | None = None  # (H, W) bool: obstacles 0.05 m-PEDESTAL_TOP (the feet box); None: ``occupied``
+
+    def __post_init__(self):
+        if self.occupied_low is None:
+            self.occupied_low = self.occupied
 
     def to_npz(self, path: Path) -> None:
-        np.savez_compressed(path, occupied=self.occupied, occupied_high=self.occupied_high, origin=self.origin,
-                            resolution=self.resolution, floor=self.floor)
+        np.savez_compressed(path, occupied=self.occupied, occupied_high=self.occupied_high,
+                            occupied_low=self.occupied_low, origin=self.origin, resolution=self.resolution,
+                            floor=self.floor)
 
     @classmethod
     def from_npz(cls, path: Path) -> "OccupancyGrid":
         d = np.load(path)
-        return cls(d["occupied"].astype(bool), d["origin"], float(d["resolution"]), d["floor"], d["occupied_high"].astype(bool))
+        low = d["occupied_low"].astype(bool) if "occupied_low" in d else None
+        return cls(d["occupied"].astype(bool), d["origin"], float(d["resolution"]), d["floor"],
+                   d["occupied_high"].astype(bool), low)
 
     def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ij = np.floor((xy - self.origin) / self.resolution).astype(np.int64)
@@ -48,7 +66,7 @@ class OccupancyGrid:
 
     def is_free(self, x, y, yaw, margin: float = 0.0, floor_margin: float = 0.0, arm: bool = True) -> np.ndarray:
         """Vectorised footprint check: arrays x, y, yaw (broadcast) -> bool array. ``arm=False`` checks the
-        base box only (not the tucked arm's box in the ARM_Z_MIN-1.6 m band)."""
+        base (feet box and column) only, not the tucked arm's box in the ARM_Z_MIN-1.6 m band."""
         x, y, yaw = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float), np.asarray(yaw, float))
         shape = x.shape
         x, y, yaw = x.reshape(-1), y.reshape(-1), yaw.reshape(-1)
@@ -56,12 +74,15 @@ class OccupancyGrid:
         base_front = FOOTPRINT_OFFSET[0] + FOOTPRINT_HALF[0] + margin
         half_y = FOOTPRINT_HALF[1] + margin
         base = self._box_samples(back, base_front, -half_y, half_y)
-        arm_check = arm
-        arm = self._box_samples(base_front, ARM_FRONT + margin, -ARM_HALF_WIDTH - margin, ARM_HALF_WIDTH + margin)
+        column = self._box_samples(COLUMN_AHEAD[0] - margin, COLUMN_AHEAD[1] + margin,
+                                   -COLUMN_HALF_WIDTH - margin, COLUMN_HALF_WIDTH + margin)
+        arm_box = self._box_samples(base_front, ARM_FRONT + margin, -ARM_HALF_WIDTH - margin, ARM_HALF_WIDTH + margin)
         free = np.ones(len(x), bool)
         fx0, fy0, fx1, fy1 = self.floor
-        bands = ((base, self.occupied, True), (arm, self.occupied_high, False))
-        for samples, grid, check_floor in (bands if arm_check else bands[:1]):
+        bands = [(base, self.occupied_low, True), (column, self.occupied, False)]
+        if arm:
+            bands.append((arm_box, self.occupied_high, False))
+        for samples, grid, check_floor in bands:
             c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
             wx = x[:, None] + c * samples[None, :, 0] - s * samples[None, :, 1]
             wy = y[:, None] + s * samples[None, :, 0] + c * samples[None, :, 1]
@@ -108,6 +129,18 @@ def scan_points(scan: Scan, stride: int = 1) -> np.ndarray:
     return np.concatenate(pts)
 
 
+def floor_rectangle(scan: Scan, floor_pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) xy corners of the floor: the floor points' extent (0.2-99.8th percentiles) grown to cover the
+    footprints of the base positions the scan was taken from, where it records them (``scan_positions``)."""
+    lo = np.percentile(floor_pts[:, :2], 0.2, axis=0)
+    hi = np.percentile(floor_pts[:, :2], 99.8, axis=0)
+    bases = np.asarray(scan.meta.get("scan_positions") or [], float).reshape(-1, 3)
+    if len(bases):
+        corners = rect_corners(footprint_rects(bases)).reshape(-1, 2)
+        lo, hi = np.minimum(lo, corners.min(0)), np.maximum(hi, corners.max(0))
+    return lo, hi
+
+
 def build_occupancy(scan: Scan, resolution: float = 0.025, z_min: float = Z_MIN, z_max: float = Z_MAX,
                     arm_z_min: float = ARM_Z_MIN) -> OccupancyGrid:
     pts = scan_points(scan)
@@ -115,19 +148,18 @@ def build_occupancy(scan: Scan, resolution: float = 0.025, z_min: float = Z_MIN,
     if len(floor_pts) < 100:
         raise ScanError(f"scan {scan.root}: too few floor points ({len(floor_pts)}) to find the floor; scan more "
                         "views, or views that look down at it")
-    lo = np.percentile(floor_pts[:, :2], 0.2, axis=0)
-    hi = np.percentile(floor_pts[:, :2], 99.8, axis=0)
+    lo, hi = floor_rectangle(scan, floor_pts)
     origin = lo - 0.25
     shape = np.ceil((hi + 0.25 - origin) / resolution).astype(int)
     grids = []
-    for a, b in ((z_min, z_max), (arm_z_min, ARM_Z_MAX)):
+    for a, b in ((z_min, z_max), (arm_z_min, ARM_Z_MAX), (z_min, PEDESTAL_TOP)):
         occ = np.zeros((shape[1], shape[0]), bool)
         obs = pts[(pts[:, 2] >= a) & (pts[:, 2] <= b)]
         ij = np.floor((obs[:, :2] - origin) / resolution).astype(np.int64)
         ok = (ij[:, 0] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < shape[1])
         occ[ij[ok, 1], ij[ok, 0]] = True
         grids.append(occ)
-    return OccupancyGrid(grids[0], origin, resolution, np.r_[lo, hi], grids[1])
+    return OccupancyGrid(grids[0], origin, resolution, np.r_[lo, hi], grids[1], grids[2])
 
 
 def write_occupancy(grid: OccupancyGrid, out_dir: Path) -> dict:

@@ -16,6 +16,14 @@ from mobipi_pipeline.sim.scene_spec import SceneSpec
 
 FOOTPRINT_OFFSET = (-0.20, 0.0)
 FOOTPRINT_HALF = (0.35, 0.25)
+# Above the pedestal's feet box (pedestal_feet_col, 0-0.38 m) the robot is a narrow column: the base's support
+# posts and the arm's link0 (0.30-1.08 m) lie within COLUMN_AHEAD of the base point and COLUMN_HALF_WIDTH to
+# either side. So what overhangs the feet box between PEDESTAL_TOP and 1.0 m (an open microwave door, a
+# counter's lip, an open drawer) is no obstacle unless it reaches the column. tests/test_occupancy.py checks
+# these figures against the MuJoCo model.
+PEDESTAL_TOP = 0.40   # the feet box's top (0.38 m) plus 2 cm
+COLUMN_AHEAD = (-0.21, 0.12)
+COLUMN_HALF_WIDTH = 0.13
 # The tucked arm reaches ARM_FRONT ahead of the base point (above counter height): the floor check uses the
 # footprint stretched to it, so the arm never ends up in a wall.
 ARM_FRONT = 0.45
