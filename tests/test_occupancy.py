@@ -101,14 +101,19 @@ def test_base_bands_fit_the_robot_body(scenes):
     assert PEDESTAL_TOP - 0.03 <= feet_top <= PEDESTAL_TOP, feet_top
 
 
-def test_every_training_pose_is_free_on_the_oracle_scans(scenes, tmp_path):
+def test_every_training_pose_is_free_and_reachable_on_the_oracle_scans(scenes, tmp_path):
     """Each task's training pose in test-0..4 passes the planner's goal check and K_col's check on the grid of
-    the oracle profile's scan (fixtures heading, the tasks' doors open). Before the floor rectangle covered the
-    scan's base positions and the band above the feet box shrank to the column, 11 of the 25 failed, so
-    policy_default's drive never started there."""
+    the oracle profile's scan (fixtures heading, the tasks' doors open), and in test-0 the planner reaches it
+    from every evaluation start pose. Before the floor rectangle covered the scan's base positions and the band
+    above the feet box shrank to the column, 11 of the 25 poses failed, so policy_default's drive never
+    started there; before the planner counted the start's footprint as floor, 6 of test-0's 20 start poses
+    (9 of the profile's 100) had no path."""
+    from mobipi_pipeline.benchmark.evaluation import evaluation_seeds
+    from mobipi_pipeline.nav.planner import plan_path
     from mobipi_pipeline.profiles import PROFILES
     from mobipi_pipeline.seeds import partition_seed
     from mobipi_pipeline.sim.footprint import footprint_rects, rect_corners
+    from mobipi_pipeline.sim.start_poses import sample_start_pose
     from mobipi_pipeline.sim.tasks import training_base_pose
 
     profile = PROFILES["oracle"]
@@ -123,3 +128,8 @@ def test_every_training_pose_is_free_on_the_oracle_scans(scenes, tmp_path):
             goal = training_base_pose(spec, task)
             assert occ.is_free(*goal, margin=-0.05, arm=False), (key, task, "planner goal check")
             assert occ.is_free(*goal, margin=-0.05), (key, task, "K_col")
+            if key != "test-0":
+                continue
+            for seed in evaluation_seeds(task, key, profile.eval_seeds):
+                for e in range(profile.eval_episodes):
+                    plan_path(occ, sample_start_pose(spec, task, seed=seed, episode=e), goal)  # Unreachable fails it

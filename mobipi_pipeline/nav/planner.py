@@ -3,7 +3,8 @@
 The base is holonomic. A plan keeps one heading while it translates, turns in place once at a pre-goal point
 (``approach`` metres behind the goal along its heading, in open floor) and then drives straight onto the goal,
 so the footprint check (``OccupancyGrid.is_free``, the same one K_col uses) is exact along the whole plan.
-The final approach checks the base box only (see ``plan_path``). The translate-then-turn order is tried with the start heading and with the goal heading (turning at the
+The final approach checks the base box only (see ``plan_path``); the floor rectangle covers the start's
+footprint. The translate-then-turn order is tried with the start heading and with the goal heading (turning at the
 start); approach distances are tried from long to short. No free plan -> ``Unreachable``.
 """
 
@@ -83,6 +84,9 @@ def _shortcut(occ, pts, yaw, margin):
 def plan_path(occ, start, goal, margin: float = -0.05, cell: float = 0.05) -> Plan:
     """A collision-free plan from ``start`` to ``goal`` (x, y, yaw) on the occupancy grid, or ``Unreachable``."""
     start, goal = np.asarray(start, float)[:3], np.asarray(goal, float)[:3]
+    # The robot stands on floor at its start, though the scan may not have seen that floor (a scan that faces
+    # the fixtures leaves the far side of the room out of the floor rectangle)
+    occ = occ.with_floor_under(start)
     # The final straight approach checks the base box only: the grid's arm box (tucked arm, ARM_Z_MIN-1.6 m) is
     # conservative next to countertop appliances, and the simulator records any real contact anyway.
     if not occ.is_free(goal[0], goal[1], goal[2], margin=margin, arm=False):

@@ -11,12 +11,14 @@ there and MuJoCo finds no contact.
 
 The floor's extent is the rectangle covered by floor points and by the scan's base positions' footprints (the
 scanning robot stood there): a scan that looks at the fixtures sees floor only near them (in test-0 y 2.88-3.90
-of a 3.90 m deep room), and every task's training pose stood half outside that rectangle.
+of a 3.90 m deep room), and every task's training pose stood half outside that rectangle. The planner grows it
+again to cover the robot's start (``with_floor_under``).
 ``is_free(x, y, yaw)`` takes arrays.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 from dataclasses import dataclass
@@ -58,6 +60,13 @@ class OccupancyGrid:
         low = d["occupied_low"].astype(bool) if "occupied_low" in d else None
         return cls(d["occupied"].astype(bool), d["origin"], float(d["resolution"]), d["floor"],
                    d["occupied_high"].astype(bool), low)
+
+    def with_floor_under(self, poses) -> "OccupancyGrid":
+        """This grid with its floor rectangle grown to cover the footprints of base ``poses`` (N, 3) where the
+        robot is known to stand (the planner's start): the arrays are shared, not copied."""
+        corners = rect_corners(footprint_rects(np.asarray(poses, float).reshape(-1, 3))).reshape(-1, 2)
+        lo, hi = np.minimum(self.floor[:2], corners.min(0)), np.maximum(self.floor[2:], corners.max(0))
+        return dataclasses.replace(self, floor=np.r_[lo, hi])
 
     def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ij = np.floor((xy - self.origin) / self.resolution).astype(np.int64)
