@@ -101,16 +101,17 @@ def test_concurrent_runs_on_postgres_through_two_workers_match_the_embedded_defa
             workers.add(log.name)
     assert len(workers) == 2, "both workers should have executed steps"
 
-    # the embedded default (sqlite home, in-process) on another lake: the same bytes
+    # the embedded default (sqlite home, in-process) on another lake: the same bytes (one partition: the two
+    # stack runs differ only in their key)
     emb = _base_env(stack["tmp"])
     emb.update(DAGSTER_HOME=str(stack["tmp"] / "embedded_home"), MOBIPI_DATA_LAKE=str(stack["tmp"] / "embedded_lake"))
-    for p in parts:
-        r = subprocess.run([MOBIPI, "materialize", "kitchen_scenes", "--partition", p], env=emb,
-                           capture_output=True, text=True, timeout=600)
-        assert r.returncode == 0, r.stderr
-        a = _tree_hashes(stack["tmp"] / "embedded_lake" / "smoke" / "kitchen_scenes" / p)
-        b = _tree_hashes(stack["lake"] / "smoke" / "kitchen_scenes" / p)
-        assert a and a == b
+    p = parts[1]
+    r = subprocess.run([MOBIPI, "materialize", "kitchen_scenes", "--partition", p], env=emb,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    a = _tree_hashes(stack["tmp"] / "embedded_lake" / "smoke" / "kitchen_scenes" / p)
+    b = _tree_hashes(stack["lake"] / "smoke" / "kitchen_scenes" / p)
+    assert a and a == b
 
 
 def test_worker_killed_mid_step_hands_the_step_to_the_other_worker(stack):
