@@ -122,7 +122,7 @@ def main(argv=None):
             renderer = SplatRenderer.from_folder(a.splats / key, size=a.render_size, robot_layer=layer)
         else:
             renderer = SimRenderer(env, size=a.render_size)
-        scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], config=cfg, floor_rect=occ.floor)
+        scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], config=cfg, floor_rect=occ.seen_floor)
         k = np.concatenate([scorer(poses[i:i + 64]).scores for i in range(0, len(poses), 64)])
         env.close()
         grids[key] = k.reshape(n, n, n)

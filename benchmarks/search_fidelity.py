@@ -190,7 +190,7 @@ def main(argv=None):
             t = time.perf_counter()
             start = sample_start_pose(spec, a.task, seed=seed, episode=0)
             scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], config=cfg,
-                                floor_rect=occ.floor)
+                                floor_rect=occ.seen_floor)
             run = run_budget(scorer, spec, a.task, seed, budget, plots=False)
             if a.histories is not None:
                 (a.histories / key).mkdir(parents=True, exist_ok=True)

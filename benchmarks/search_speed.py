@@ -104,7 +104,7 @@ def main() -> None:
     first = None  # the whole searches run on the first render size's scorer
     for size in a.render_sizes:
         renderer = SplatRenderer(params, scan.label_names, size=size)
-        scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], floor_rect=occ.floor)
+        scorer = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], floor_rect=occ.seen_floor)
         first = first or scorer
         rng = np.random.default_rng(0)  # the same poses for every size
         print(f"\nK(p) evaluations/s (render {size}^2 x 2 cameras, bank {a.bank} x 2 cameras, backend "
@@ -127,7 +127,7 @@ def main() -> None:
         if chunks and split in rates:
             print(f"  pipelined (the next chunk rendered while this one is in DINO), batch {split}:")
             for c in chunks:
-                piped = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], floor_rect=occ.floor,
+                piped = PoseScorer(bank, renderer, dino, occ, start, spec.targets[a.task], floor_rect=occ.seen_floor,
                                    pipeline=c)
                 r, _ = evaluation_rate(piped, near[np.arange(split) % len(near)], sync, gpu)
                 print(f"    chunk {c:4d}: {r:10.1f} evaluations/s ({r / rates[split]:.2f} x the plain scorer; "
@@ -157,7 +157,7 @@ def main() -> None:
             print(f"  K(p) with the compiled DINO, batch {len(poses)}:")
             for c in [None] + list(a.pipeline if a.pipeline is not None else [128, 256]):
                 sc = PoseScorer(scorer.bank, scorer.renderer, comp, occ, start, spec.targets[a.task],
-                                floor_rect=occ.floor, pipeline=c)
+                                floor_rect=occ.seen_floor, pipeline=c)
                 r, _ = evaluation_rate(sc, poses, sync, gpu)
                 print(f"    {'plain' if c is None else f'pipelined, chunk {c}':20s} {r:10.1f} evaluations/s")
 

@@ -106,7 +106,7 @@ def main(argv=None):
             for name, renderer in (("sim", SimRenderer(env, size=size)),
                                    ("splat", SplatRenderer.from_folder(folder, size=size, robot_layer=layer))):
                 scorer = PoseScorer(bank, renderer, dino, occ, g, spec.targets[a.task], config=cfg,
-                                    floor_rect=occ.floor)
+                                    floor_rect=occ.seen_floor)
                 ks[name] = np.concatenate([scorer(poses[i:i + 64]).scores for i in range(0, len(poses), 64)])
         finally:
             env.close()

@@ -124,8 +124,11 @@ def test_every_training_pose_is_free_and_reachable_on_the_oracle_scans(scenes, t
         occ = build_occupancy(scan)
         corners = rect_corners(footprint_rects(np.array(scan.meta["scan_positions"]))).reshape(-1, 2)
         assert (corners >= occ.floor[:2] - 1e-9).all() and (corners <= occ.floor[2:] + 1e-9).all()
+        assert (occ.seen_floor[:2] >= occ.floor[:2]).all() and (occ.seen_floor[2:] <= occ.floor[2:]).all()
         for task in profile.tasks:
             goal = training_base_pose(spec, task)
+            x0, y0, x1, y1 = occ.seen_floor  # the search's box holds the pose
+            assert x0 <= goal[0] <= x1 and y0 <= goal[1] <= y1, (key, task, "search box")
             assert occ.is_free(*goal, margin=-0.05, arm=False), (key, task, "planner goal check")
             assert occ.is_free(*goal, margin=-0.05), (key, task, "K_col")
             if key != "test-0":

@@ -89,7 +89,7 @@ def _search(ctx: MethodContext, config: ScoreConfig, dino=None, bank=None) -> Pl
 
     renderer = _renderer(ctx)
     scorer = PoseScorer(bank or ctx.bank, renderer, dino or ctx.dino, ctx.occupancy, ctx.start_pose,
-                        ctx.spec.targets[ctx.task], config=config, floor_rect=ctx.occupancy.floor)
+                        ctx.spec.targets[ctx.task], config=config, floor_rect=ctx.occupancy.seen_floor)
     run = run_budget(scorer, ctx.spec, ctx.task, ctx.seed, ctx.search_budget, plots=False,
                      score_training_pose=False)  # the placement needs the chosen pose only
     ctx.cache["last_search"] = (run, scorer)  # for a caller that plots or logs the search
@@ -184,8 +184,8 @@ def random_valid(ctx):
     from mobipi_pipeline.search.bayes_opt import pose_bounds
 
     scorer = PoseScorer(ctx.bank, _renderer(ctx), ctx.dino, ctx.occupancy, ctx.start_pose, ctx.spec.targets[ctx.task],
-                        config=ScoreConfig(kobj="visible"), floor_rect=ctx.occupancy.floor)  # its checks only
-    bounds = pose_bounds(ctx.occupancy.floor, float(ctx.start_pose[2]))
+                        config=ScoreConfig(kobj="visible"), floor_rect=ctx.occupancy.seen_floor)  # its checks only
+    bounds = pose_bounds(ctx.occupancy.seen_floor, float(ctx.start_pose[2]))
     rng = np.random.default_rng([int(ctx.seed), 0x4A])
     lo, hi = bounds[:, 0], bounds[:, 1]
     for attempt in range(40):

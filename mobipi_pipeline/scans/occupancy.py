@@ -9,10 +9,13 @@ the whole band over the whole feet box, a training pose failed where an open mic
 at 0.7-1.0 m overhangs the feet box (close_door in test-3, turn_on_microwave in test-4), though the demos start
 there and MuJoCo finds no contact.
 
-The floor's extent is the rectangle covered by floor points and by the scan's base positions' footprints (the
-scanning robot stood there): a scan that looks at the fixtures sees floor only near them (in test-0 y 2.88-3.90
-of a 3.90 m deep room), and every task's training pose stood half outside that rectangle. The planner grows it
-again to cover the robot's start (``with_floor_under``).
+The floor's extent (``floor``, what the footprint must stand inside) is the rectangle covered by floor points
+and by the scan's base positions' footprints (the scanning robot stood there): a scan that looks at the fixtures
+sees floor only near them (in test-0 y 2.88-3.90 of a 3.90 m deep room), and every task's training pose stood
+half outside that rectangle. The planner grows it again to cover the robot's start (``with_floor_under``). The
+search's box stays the floor points' rectangle (``seen_floor``, the reference's floor rectangle): with the grown
+one, smoke's 64 initial poses spread over twice the area and its searches chose within 3 cm / 3 deg of the
+training pose in 5 of 8, not 6.
 ``is_free(x, y, yaw)`` takes arrays.
 """
 
@@ -44,22 +47,26 @@ class OccupancyGrid:
     floor: np.ndarray          # [xmin, ymin, xmax, ymax] of the floor
     occupied_high: np.ndarray  # (H, W) bool: obstacles ARM_Z_MIN-1.6 m (for the arm)
     occupied_low: np.ndarray | None = None  # (H, W) bool: obstacles 0.05 m-PEDESTAL_TOP (the feet box); None: ``occupied``
+    seen_floor: np.ndarray | None = None    # [xmin, ymin, xmax, ymax] of the scan's floor points: the search's box
+                                            # (the reference's floor rectangle); None: ``floor``
 
     def __post_init__(self):
         if self.occupied_low is None:
             self.occupied_low = self.occupied
+        if self.seen_floor is None:
+            self.seen_floor = self.floor
 
     def to_npz(self, path: Path) -> None:
         np.savez_compressed(path, occupied=self.occupied, occupied_high=self.occupied_high,
                             occupied_low=self.occupied_low, origin=self.origin, resolution=self.resolution,
-                            floor=self.floor)
+                            floor=self.floor, seen_floor=self.seen_floor)
 
     @classmethod
     def from_npz(cls, path: Path) -> "OccupancyGrid":
         d = np.load(path)
         low = d["occupied_low"].astype(bool) if "occupied_low" in d else None
         return cls(d["occupied"].astype(bool), d["origin"], float(d["resolution"]), d["floor"],
-                   d["occupied_high"].astype(bool), low)
+                   d["occupied_high"].astype(bool), low, d["seen_floor"] if "seen_floor" in d else None)
 
     def with_floor_under(self, poses) -> "OccupancyGrid":
         """This grid with its floor rectangle grown to cover the footprints of base ``poses`` (N, 3) where the
@@ -138,16 +145,16 @@ def scan_points(scan: Scan, stride: int = 1) -> np.ndarray:
     return np.concatenate(pts)
 
 
-def floor_rectangle(scan: Scan, floor_pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) xy corners of the floor: the floor points' extent (0.2-99.8th percentiles) grown to cover the
-    footprints of the base positions the scan was taken from, where it records them (``scan_positions``)."""
-    lo = np.percentile(floor_pts[:, :2], 0.2, axis=0)
-    hi = np.percentile(floor_pts[:, :2], 99.8, axis=0)
+def floor_rectangles(scan: Scan, floor_pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """([xmin, ymin, xmax, ymax] of the floor points (0.2-99.8th percentiles), the same grown to cover the
+    footprints of the base positions the scan was taken from, where it records them (``scan_positions``))."""
+    seen = np.r_[np.percentile(floor_pts[:, :2], 0.2, axis=0), np.percentile(floor_pts[:, :2], 99.8, axis=0)]
+    lo, hi = seen[:2], seen[2:]
     bases = np.asarray(scan.meta.get("scan_positions") or [], float).reshape(-1, 3)
     if len(bases):
         corners = rect_corners(footprint_rects(bases)).reshape(-1, 2)
         lo, hi = np.minimum(lo, corners.min(0)), np.maximum(hi, corners.max(0))
-    return lo, hi
+    return seen, np.r_[lo, hi]
 
 
 def build_occupancy(scan: Scan, resolution: float = 0.025, z_min: float = Z_MIN, z_max: float = Z_MAX,
@@ -157,7 +164,8 @@ def build_occupancy(scan: Scan, resolution: float = 0.025, z_min: float = Z_MIN,
     if len(floor_pts) < 100:
         raise ScanError(f"scan {scan.root}: too few floor points ({len(floor_pts)}) to find the floor; scan more "
                         "views, or views that look down at it")
-    lo, hi = floor_rectangle(scan, floor_pts)
+    seen, floor = floor_rectangles(scan, floor_pts)
+    lo, hi = floor[:2], floor[2:]
     origin = lo - 0.25
     shape = np.ceil((hi + 0.25 - origin) / resolution).astype(int)
     grids = []
@@ -168,7 +176,7 @@ def build_occupancy(scan: Scan, resolution: float = 0.025, z_min: float = Z_MIN,
         ok = (ij[:, 0] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < shape[1])
         occ[ij[ok, 1], ij[ok, 0]] = True
         grids.append(occ)
-    return OccupancyGrid(grids[0], origin, resolution, np.r_[lo, hi], grids[1], grids[2])
+    return OccupancyGrid(grids[0], origin, resolution, floor, grids[1], grids[2], seen)
 
 
 def write_occupancy(grid: OccupancyGrid, out_dir: Path) -> dict:
@@ -179,6 +187,7 @@ def write_occupancy(grid: OccupancyGrid, out_dir: Path) -> dict:
     grid.to_npz(out_dir / "occupancy.npz")
     (out_dir / "occupancy.png").write_bytes(png_bytes(grid.image()))
     meta = {"resolution": grid.resolution, "origin": grid.origin.tolist(), "floor": grid.floor.tolist(),
+            "seen_floor": grid.seen_floor.tolist(),
             "shape": list(grid.occupied.shape), "occupied_fraction": float(grid.occupied.mean())}
     (out_dir / "occupancy.json").write_text(json.dumps(meta, indent=2) + "\n")
     return meta

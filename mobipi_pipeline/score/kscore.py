@@ -70,7 +70,7 @@ class PoseScorer:
         self.start = np.asarray(start_pose, dtype=float)
         self.cfg = config or ScoreConfig()
         self.target = renderer.label_names.index(target_label)
-        self.floor = np.asarray(floor_rect if floor_rect is not None else occupancy.floor, dtype=float)
+        self.floor = np.asarray(floor_rect if floor_rect is not None else occupancy.seen_floor, dtype=float)
         self.evaluations = 0
         if self.cfg.kobj not in KOBJ_MODES:
             raise ValueError(f"ScoreConfig.kobj must be one of {KOBJ_MODES}, got {self.cfg.kobj!r}")

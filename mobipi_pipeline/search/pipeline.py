@@ -140,7 +140,7 @@ def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=No
     if target not in renderer.label_names:
         raise InputError(f"splat {splat_dir} has no label {target!r} (the target of {task} in {spec.key})")
     dino = dino or DenseDino(load_dinov2(), device=renderer.device)
-    return PoseScorer(bank, renderer, dino, occupancy, start_pose, target, config=config, floor_rect=occupancy.floor)
+    return PoseScorer(bank, renderer, dino, occupancy, start_pose, target, config=config, floor_rect=occupancy.seen_floor)
 
 
 def run_search(scorer: PoseScorer, spec, task: str, seed: int, method: str = "bo", n_init: int = 64,
