@@ -255,8 +255,9 @@ def test_the_pipelined_scorer_gives_the_scores_of_one_render_then_one_dino_pass(
     goal = training_base_pose(spec, TASK)
     rng = np.random.default_rng(0)
     near = goal + rng.uniform(-1, 1, (200, 3)) * [0.8, 0.8, np.pi]  # near the stove, some of them turned away
-    poses = near[plain.cheap_codes(near) == 0][:10]                # those that pass the cone and K_col
-    poses = poses[np.argsort(one(poses).codes >= 0, kind="stable")]  # those that do not see it first
+    passing = near[plain.cheap_codes(near) == 0][:30]                # those that pass the cone and K_col
+    sees = one(passing).codes >= 0
+    poses = np.concatenate([passing[~sees][:4], passing[sees][:6]])  # those that do not see it first
     a, b = one(poses), piped(poses)
     assert (a.codes[:3] == CODE_NOT_VISIBLE).all() and (a.codes[-3:] >= 0).all(), a.codes  # a chunk of each
     np.testing.assert_array_equal(a.codes < 0, b.codes < 0)
