@@ -13,9 +13,8 @@ The floor's extent (``floor``, what the footprint must stand inside) is the rect
 and by the scan's base positions' footprints (the scanning robot stood there): a scan that looks at the fixtures
 sees floor only near them (in test-0 y 2.88-3.90 of a 3.90 m deep room), and every task's training pose stood
 half outside that rectangle. The planner grows it again to cover the robot's start (``with_floor_under``). The
-search's box stays the floor points' rectangle (``seen_floor``, the reference's floor rectangle): with the grown
-one, smoke's 64 initial poses spread over twice the area and its searches chose within 3 cm / 3 deg of the
-training pose in 5 of 8, not 6.
+search's box stays the floor points' rectangle (``seen_floor``, the reference's floor rectangle): the grown one
+spread smoke's 64 initial poses over twice the area in test-0.
 ``is_free(x, y, yaw)`` takes arrays.
 """
 
