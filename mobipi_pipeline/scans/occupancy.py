@@ -70,9 +70,7 @@ class OccupancyGrid:
     def with_floor_under(self, poses) -> "OccupancyGrid":
         """This grid with its floor rectangle grown to cover the footprints of base ``poses`` (N, 3) where the
         robot is known to stand (the planner's start): the arrays are shared, not copied."""
-        corners = rect_corners(footprint_rects(np.asarray(poses, float).reshape(-1, 3))).reshape(-1, 2)
-        lo, hi = np.minimum(self.floor[:2], corners.min(0)), np.maximum(self.floor[2:], corners.max(0))
-        return dataclasses.replace(self, floor=np.r_[lo, hi])
+        return dataclasses.replace(self, floor=covering_footprints(self.floor, poses))
 
     def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ij = np.floor((xy - self.origin) / self.resolution).astype(np.int64)
@@ -144,16 +142,20 @@ def scan_points(scan: Scan, stride: int = 1) -> np.ndarray:
     return np.concatenate(pts)
 
 
+def covering_footprints(rect: np.ndarray, poses) -> np.ndarray:
+    """[xmin, ymin, xmax, ymax] ``rect`` grown to cover the footprints of base ``poses`` (N, 3); N = 0: ``rect``."""
+    poses = np.asarray(poses, float).reshape(-1, 3)
+    if not len(poses):
+        return np.asarray(rect, float)
+    corners = rect_corners(footprint_rects(poses)).reshape(-1, 2)
+    return np.r_[np.minimum(rect[:2], corners.min(0)), np.maximum(rect[2:], corners.max(0))]
+
+
 def floor_rectangles(scan: Scan, floor_pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """([xmin, ymin, xmax, ymax] of the floor points (0.2-99.8th percentiles), the same grown to cover the
     footprints of the base positions the scan was taken from, where it records them (``scan_positions``))."""
     seen = np.r_[np.percentile(floor_pts[:, :2], 0.2, axis=0), np.percentile(floor_pts[:, :2], 99.8, axis=0)]
-    lo, hi = seen[:2], seen[2:]
-    bases = np.asarray(scan.meta.get("scan_positions") or [], float).reshape(-1, 3)
-    if len(bases):
-        corners = rect_corners(footprint_rects(bases)).reshape(-1, 2)
-        lo, hi = np.minimum(lo, corners.min(0)), np.maximum(hi, corners.max(0))
-    return seen, np.r_[lo, hi]
+    return seen, covering_footprints(seen, scan.meta.get("scan_positions") or [])
 
 
 def build_occupancy(scan: Scan, resolution: float = 0.025, z_min: float = Z_MIN, z_max: float = Z_MAX,
