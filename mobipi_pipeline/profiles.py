@@ -161,7 +161,7 @@ PROFILES: dict[str, Profile] = {
         name="oracle", description="2-core CPU in hours: the five tasks' table with simulator renders in the splat's "
                                    "place (an oracle reconstruction), every baseline and score ablation, 20 "
                                    "episodes a method a task; split it with --tasks",
-        tasks=ALL_TASKS, train_scenes=_TRAIN, test_scenes=_TEST, demos_per_task=60, policy_train_steps=3_000,
+        tasks=ALL_TASKS, train_scenes=_TRAIN, test_scenes=_TEST, demos_per_task=60, policy_train_steps=6_000,
         policy_algos=("bet",), scan_positions=24, score_renderer="simulator", score_render_size=112, dino_input_size=112,
         search_init=1_000, search_iterations=35, search_batch=5, search_refine=15, search_acquisition="greedy_ucb",
         search_refinement="trust_region", eval_episodes=2, eval_seeds=2,

@@ -46,7 +46,7 @@ def _policy_asset(algo: str, name: str | None = None, demos=mimicgen_demos, desc
                                   "task's demos from the fixed training pose (self-describing checkpoint folder).")
 
     @dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, name=name, partitions_def=task_partitions, deps=[demos], group_name="policies",
-              code_version=f"{algo}-v3-{PROFILE.name}", description=description)
+              code_version=f"{algo}-v4-{PROFILE.name}", description=description)
     def _asset(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
         import dataclasses
 

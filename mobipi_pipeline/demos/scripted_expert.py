@@ -21,6 +21,12 @@ from mobipi_pipeline.sim.scene_spec import SceneSpec
 POS_SCALE = 0.05   # metres per unit of arm action (OSC output_max)
 ROT_SCALE = 0.5    # radians per unit of arm action
 OPEN, CLOSED = -1.0, 1.0
+# turn_on_faucet: the contact point and the sweep's end, local x from the lever's hub (the sink's faucet_side,
+# drawn in -0.06..+0.06 m). 11 cm clears the lever for every offset: the same waypoints with the offset held at
+# the training mean (a policy that does not see the lever) turn the handle in 20 of 20 episodes over train-0..4
+# and test-0..4, against 16 of 20 at 6 cm, whose misses (train-0, test-2: lever at +0.04) are the 6 cm
+# policy's (docs/results/2026-12-22_cpu_oracle_policies/)
+FAUCET_CONTACT_SIDE, FAUCET_SWEEP_END = 0.11, -0.10
 
 
 @dataclass
@@ -91,13 +97,15 @@ def task_waypoints(spec: SceneSpec, task: str, fixture_state: dict[str, float], 
             W((x, -0.15), COUNTER_HEIGHT + 0.08, segment="retreat", speed=0.5, tol=0.03, max_steps=30),
         ]
     if task == "turn_on_faucet":
+        # come down beside the lever, clear of it wherever the layouts put it, and sweep it round past its hub
         fx, fy = float(f.params.get("faucet_side", 0.0)), 0.52
         z = COUNTER_HEIGHT + 0.26
+        x0, x1 = fx + FAUCET_CONTACT_SIDE, fx + FAUCET_SWEEP_END
         return [
-            W((fx + 0.06, fy - 0.095), z + 0.05, segment="approach", speed=0.6, tol=0.02, max_steps=80),
-            W((fx + 0.06, fy - 0.095), z, segment="contact", speed=0.4, tol=0.012),
-            W((fx - 0.09, fy - 0.095), z, segment="interact", speed=0.3, tol=0.012, max_steps=60),
-            W((fx - 0.09, fy - 0.20), z + 0.10, segment="retreat", speed=0.5, tol=0.03, max_steps=30),
+            W((x0, fy - 0.095), z + 0.05, segment="approach", speed=0.6, tol=0.02, max_steps=80),
+            W((x0, fy - 0.095), z, segment="contact", speed=0.4, tol=0.012),
+            W((x1, fy - 0.095), z, segment="interact", speed=0.3, tol=0.012, max_steps=60),
+            W((x1, fy - 0.20), z + 0.10, segment="retreat", speed=0.5, tol=0.03, max_steps=30),
         ]
     if task == "turn_on_microwave":
         from mobipi_pipeline.sim.mjcf import microwave_button_local
