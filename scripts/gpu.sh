@@ -133,7 +133,14 @@ case "$cmd" in
     if [ ! -f "$W/run.started" ]; then
       # gsplat's CUDA extension builds once (minutes) while the first steps run; the splat steps wait on its lock
       (cd /tmp && setsid nohup python3 -c "from gsplat.cuda._backend import _C" > "$W/gsplat_build.log" 2>&1 < /dev/null &)
-      launch "python3 -m mobipi_pipeline.cli run${*:+ $(printf '%q ' "$@")}"
+      # the DINO weights come with the second call; where a step needed them before (the oracle plan's first
+      # bank can be ready in 60 s), the run stops, and is launched again once they are here (the ledger skips
+      # what is done), after waiting for them at most 10 minutes
+      run="python3 -m mobipi_pipeline.cli run${*:+ $(printf '%q ' "$@")}"
+      if [ -d "$W/dino" ]; then launch "$run"; else
+        launch "$run || { for i in \$(seq 120); do [ -d '$W/dino' ] && break; sleep 5; done; [ -d '$W/dino' ] || exit 1
+echo 'mobipi run: again, with the DINO weights'; $run; }"
+      fi
     fi
     wait_run "${WAIT:-240}" ;;
   wait) environment; wait_run "${1:-540}" ;;
