@@ -139,10 +139,11 @@ PROFILES: dict[str, Profile] = {
         name="smoke", description="2-core CPU in minutes: one task, two training and two test scenes, tiny sizes, "
                                   "Mobi-pi against the default pose, nav_to_object and random_valid (8 episodes each)",
         tasks=("close_door",), train_scenes=_TRAIN[:2], test_scenes=_TEST[:2], demos_per_task=16,
-        # 24 scan positions: 32 raised the splat's K at test-4's training pose from 0.89 to 0.93 of the simulator's,
-        # but smoke's searches then chose within 3 cm / 3 deg of it in 4 of 8 (mobipi 1/8), against 6 of 8 (3/8)
-        policy_train_steps=2_500, scan_positions=24, scan_base_camera=True, splat_steps=400, splat_init_points=20_000, splat_densify=False,
-        nav_demos_per_task=4, search_refine=6, search_acquisition="greedy_ucb", search_refinement="trust_region",
+        # 32 scan positions: the splat's K at the training pose >= 0.9 of the simulator's on test-0..4 (test-4:
+        # 0.93, 0.89 at 24). 12 refinement rounds (144 evaluations): on the same splats smoke's searches chose
+        # within 3 cm / 3 deg of that pose in 7 of 8, each reaching K there less 0.01; 6 rounds 4 of 8
+        policy_train_steps=2_500, scan_positions=32, scan_base_camera=True, splat_steps=400, splat_init_points=20_000, splat_densify=False,
+        nav_demos_per_task=4, search_refine=12, search_acquisition="greedy_ucb", search_refinement="trust_region",
         score_render_size=112, dino_input_size=112, eval_episodes=2, eval_seeds=2,
         eval_horizon_scale=0.8, methods=("mobipi", "policy_default", "nav_to_object", "random_valid"),
         policy_algos=("bet",), feasibility_sigmas=(0.0, 0.1), feasibility_test_episodes=1, score_robot_layer=True,

@@ -21,7 +21,7 @@ def _scan_dir(lake, key: str):
 
 
 @dg.asset(op_tags=step_tags("cpu"), partitions_def=scene_partitions, deps=[kitchen_scenes], group_name="scene_models",
-          code_version=f"scan-v3-{PROFILE.name}",
+          code_version=f"scan-v4-{PROFILE.name}",
           description="Seeded RGB-D + label scan (reference pattern, robot invisible, the room as the profile's tasks "
                       "find it), nerfstudio format + point cloud.")
 def scene_scans(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
