@@ -9,7 +9,8 @@ each K's maximum lies (cm / deg from the pose).
 
 A scene without a splat under ``--splats`` gets one built under ``--work`` the way the ``scene_scans`` and
 ``scene_splats`` assets build it (the profile's scan settings, steps and initial points; their partition seeds),
-so scenes outside the profile are measured at its scale too. The cone and K_col are off: every grid pose is
+so scenes outside the profile are measured at its scale too; such a folder is reused only where its
+``settings.json`` matches the profile's scan and splat settings. The cone and K_col are off: every grid pose is
 rendered and scored.
 """
 
@@ -17,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+import shutil
 import time
 from pathlib import Path
 
@@ -26,6 +29,9 @@ from inputs import bank_or_exit, fail, scenes_or_exit
 from score_landscape import grid_offsets, peak, poses_from_offsets
 
 LIMIT = 0.9
+# the profile's fields a scan and its splat are built from (a --work folder built under others is rebuilt)
+SPLAT_SETTINGS = ("scan_positions", "scan_image_size", "scan_heading", "scan_base_camera", "scan_task_state",
+                  "splat_steps", "splat_init_points", "splat_densify")
 
 
 def splat_for(key: str, spec, profile, splats: Path | None, work: Path, log=print) -> Path:
@@ -37,12 +43,19 @@ def splat_for(key: str, spec, profile, splats: Path | None, work: Path, log=prin
     if splats is not None and (splats / key / "splat.json").is_file():
         return splats / key
     out = work / profile.name / key
-    if not (out / "splat" / "splat.json").is_file():
-        t = time.perf_counter()
-        capture_profile_scan(spec, profile, out / "scan", seed=partition_seed("scene_scans", key))
-        train_from_scan(out / "scan", out / "splat", profile.splat_steps, seed=partition_seed("scene_splats", key),
-                        backend="auto", max_points=profile.splat_init_points, densify=profile.splat_densify)
-        log(f"{key}: scan and splat at {profile.name}'s scale in {time.perf_counter() - t:.0f} s")
+    settings = {f: getattr(profile, f) for f in SPLAT_SETTINGS}
+    stamp = out / "settings.json"
+    if (out / "splat" / "splat.json").is_file() and stamp.is_file() and json.loads(stamp.read_text()) == settings:
+        return out / "splat"
+    if out.exists():  # built under other settings (or before they were recorded), or cut off: built again
+        log(f"{key}: {out} was not built with the profile's scan and splat settings; building it again")
+        shutil.rmtree(out)
+    t = time.perf_counter()
+    capture_profile_scan(spec, profile, out / "scan", seed=partition_seed("scene_scans", key))
+    train_from_scan(out / "scan", out / "splat", profile.splat_steps, seed=partition_seed("scene_splats", key),
+                    backend="auto", max_points=profile.splat_init_points, densify=profile.splat_densify)
+    stamp.write_text(json.dumps(settings))
+    log(f"{key}: scan and splat at {profile.name}'s scale in {time.perf_counter() - t:.0f} s")
     return out / "splat"
 
 
