@@ -27,6 +27,7 @@ OPEN, CLOSED = -1.0, 1.0
 # and test-0..4, against 16 of 20 at 6 cm, whose misses (train-0, test-2: lever at +0.04) are the 6 cm
 # policy's (docs/results/2026-12-22_cpu_oracle_policies/)
 FAUCET_CONTACT_SIDE, FAUCET_SWEEP_END = 0.11, -0.10
+MICROWAVE_LIFT = 0.10  # turn_on_microwave: the retreat rises this far above the button before it backs away
 
 
 @dataclass
@@ -120,7 +121,10 @@ def task_waypoints(spec: SceneSpec, task: str, fixture_state: dict[str, float], 
             W((bx, front - 0.05), bz + 0.01, segment="contact", speed=0.4, tol=0.01, max_steps=80),
             # press past the button's 12 mm travel: it bottoms out, so the latch (6 mm) is passed with margin
             W((bx, front + 0.025), bz + 0.01, segment="interact", speed=0.25, tol=0.004, max_steps=25, hold=4),
-            W((bx, front - 0.18), bz + 0.10, segment="retreat", speed=0.6, tol=0.03, max_steps=40, hold=2),
+            # lift off the pressed button before backing away: the way back never passes the face the press
+            # starts from, so a policy cannot take the moment before the press for the start of the retreat
+            W((bx, front + 0.025), bz + MICROWAVE_LIFT, segment="retreat", speed=0.5, tol=0.02, max_steps=30),
+            W((bx, front - 0.18), bz + MICROWAVE_LIFT, segment="retreat", speed=0.6, tol=0.03, max_steps=40, hold=2),
         ]
     if task == "turn_on_stove":
         k = int(info["knob"])
