@@ -48,3 +48,31 @@ def test_the_drawer_is_pushed_to_its_stop_in_the_widest_kitchen(scenes):
         assert run_expert(env).success
         assert joint.normalised(env.fixture_state()[joint.name]) < CLOSED_THRESHOLD / 5
     env.close()
+
+
+def test_one_faucet_push_turns_the_lever_wherever_the_layouts_put_it(scenes):
+    """The faucet expert comes down 11 cm beside the lever: the waypoints made for a lever at the sink's centre
+    turn the handle with the lever at either end of the layouts' range (faucet_side -0.06..+0.06 m), so a policy
+    that does not follow the lever's offset still turns it (at 6 cm beside it, such a push missed the lever at
+    +0.04)."""
+    from mobipi_pipeline.demos.scripted_expert import task_waypoints
+    from mobipi_pipeline.sim.scene_spec import SceneSpec
+
+    task = "turn_on_faucet"
+    base = scenes("train-1")
+
+    def with_side(side):
+        d = base.to_dict()
+        for f in d["fixtures"]:
+            if f["name"] == base.targets[task]:
+                f["params"]["faucet_side"] = side
+        return SceneSpec.from_dict(d)
+
+    for side in (-0.06, 0.06):
+        env = KitchenTaskEnv(with_side(side), task, camera_names=[])
+        env.reset_episode(seed=0)
+        centred = task_waypoints(with_side(0.0), task, env.fixture_state(), env.episode_info)
+        handle = env.scene.fixture(env.scene.targets[task]).joint("handle")
+        result = run_expert(env, waypoints=centred)
+        assert result.success, (side, handle.normalised(env.fixture_state()[handle.name]))
+        env.close()

@@ -196,10 +196,11 @@ def waypoint_world(spec: SceneSpec, task: str, wp: Waypoint) -> np.ndarray:
 
 
 def run_expert(env, rng: np.random.Generator | None = None, action_noise: float = 0.0, max_steps: int | None = None,
-               settle_steps: int = 5, on_step=None) -> ExpertResult:
-    """Execute the expert from the env's current (just reset) state; returns the actions taken and success."""
+               settle_steps: int = 5, on_step=None, waypoints: list[Waypoint] | None = None) -> ExpertResult:
+    """Execute the expert from the env's current (just reset) state; returns the actions taken and success.
+    ``waypoints``: these instead of the task's for this scene and state (e.g. another layout's)."""
     spec, task = env.scene, env.task.name
-    wps = task_waypoints(spec, task, env.fixture_state(), env.episode_info)
+    wps = waypoints if waypoints is not None else task_waypoints(spec, task, env.fixture_state(), env.episode_info)
     tracker = WaypointTracker(env)
     max_steps = max_steps or env.horizon
     actions, segs, wpi = [], [], []
