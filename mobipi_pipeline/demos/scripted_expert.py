@@ -27,7 +27,9 @@ OPEN, CLOSED = -1.0, 1.0
 # and test-0..4, against 16 of 20 at 6 cm, whose misses (train-0, test-2: lever at +0.04) are the 6 cm
 # policy's (docs/results/2026-12-22_cpu_oracle_policies/)
 FAUCET_CONTACT_SIDE, FAUCET_SWEEP_END = 0.11, -0.10
-MICROWAVE_LIFT = 0.10  # turn_on_microwave: the retreat rises this far above the button before it backs away
+# turn_on_microwave: the retreat rises this far above the pressed button before it backs away (the oracle policy
+# at its own pose: 20 of 20, against 17 of 20 backing straight out; docs/results/2026-12-22_cpu_oracle_policies/)
+MICROWAVE_LIFT = 0.10
 
 
 @dataclass
