@@ -76,3 +76,30 @@ def test_one_faucet_push_turns_the_lever_wherever_the_layouts_put_it(scenes):
         result = run_expert(env, waypoints=centred)
         assert result.success, (side, handle.normalised(env.fixture_state()[handle.name]))
         env.close()
+
+
+def test_the_gripper_comes_down_between_the_open_door_and_a_wall(scenes):
+    """test-4 puts the microwave's hinge 17 cm from the west wall, the gap the close_door expert must come down in
+    beside the open door. Turned a quarter turn, the gripper reaches the contact height there and sweeps the door
+    shut in as many steps as elsewhere; with its wide side across the gap it lodged 11 cm above that height on the
+    wall and the door's top edge and needed 403-441 steps."""
+    from mobipi_pipeline.demos.scripted_expert import task_waypoints, waypoint_world
+
+    spec = scenes("test-4")
+    task = "close_door"
+    f = spec.fixture(spec.targets[task])
+    assert f.x - f.width / 2 < 0.2, "test-4's microwave no longer sits beside the wall: pick the kitchen that does"
+    env = KitchenTaskEnv(spec, task, camera_names=[])
+    env.reset_episode(seed=1)
+    contact = next(w for w in task_waypoints(spec, task, env.fixture_state(), env.episode_info) if w.segment == "contact")
+    lowest = []
+
+    def record(e, a):
+        lowest.append(float(e.sim.data.site_xpos[e.robots[0].eef_site_id["right"]][2]))
+
+    result = run_expert(env, on_step=record)
+    env.close()
+    contact_z = waypoint_world(spec, task, contact)[2]
+    sweep_start = result.segments.index("interact")
+    assert min(lowest[:sweep_start]) < contact_z + 0.015, (min(lowest[:sweep_start]), contact_z)
+    assert result.success and result.steps < 320, (result.success, result.steps)

@@ -30,6 +30,12 @@ FAUCET_CONTACT_SIDE, FAUCET_SWEEP_END = 0.11, -0.10
 # turn_on_microwave: the retreat rises this far above the pressed button before it backs away (the oracle policy
 # at its own pose: 20 of 20, against 17 of 20 backing straight out; docs/results/2026-12-22_cpu_oracle_policies/)
 MICROWAVE_LIFT = 0.10
+# close_door: the gripper turns a quarter turn about the vertical before it comes down beside the open door, so
+# its narrow side faces the gap between door and wall. Where a layout puts the microwave's hinge 17 cm from a wall
+# (test-4), the hand's wide side (20 cm) lodged between wall and door 11 cm above the contact height, and the
+# expert took 403-441 steps (elsewhere 255-280); turned, 280-282 there and 268-285 in the other nine kitchens
+# (docs/results/2026-12-22_cpu_oracle_policies/)
+DOOR_YAW = math.pi / 2
 
 
 @dataclass
@@ -77,16 +83,17 @@ def task_waypoints(spec: SceneSpec, task: str, fixture_state: dict[str, float], 
             return hinge + r * np.array([math.cos(phi), -math.sin(phi)]) + d * np.array([-math.sin(phi), -math.cos(phi)])
 
         p0 = arc(phi0, delta + 0.03)
+        y = DOOR_YAW
         pts = [
-            W((p0[0] + 0.10, p0[1] + 0.10), top + 0.10, segment="approach", speed=0.6, tol=0.03, max_steps=80),
-            W((p0[0], p0[1]), top + 0.10, segment="approach", speed=0.5, tol=0.02, max_steps=60),
-            W((p0[0], p0[1]), zc, segment="contact", speed=0.4, tol=0.015, max_steps=60),
+            W((p0[0] + 0.10, p0[1] + 0.10), top + 0.10, segment="approach", speed=0.6, tol=0.03, max_steps=80, yaw=y),
+            W((p0[0], p0[1]), top + 0.10, segment="approach", speed=0.5, tol=0.02, max_steps=60, yaw=y),
+            W((p0[0], p0[1]), zc, segment="contact", speed=0.4, tol=0.015, max_steps=60, yaw=y),
         ]
         for phi in np.linspace(phi0 - 0.2, -0.3, 10):
             p = arc(phi, delta - 0.03)
-            pts.append(W((p[0], p[1]), zc, segment="interact", speed=0.35, tol=0.02, max_steps=25))
+            pts.append(W((p[0], p[1]), zc, segment="interact", speed=0.35, tol=0.02, max_steps=25, yaw=y))
         end = pts[-1].local
-        pts.append(W((end[0], end[1] - 0.12), zc + 0.05, segment="retreat", speed=0.5, tol=0.03, max_steps=30))
+        pts.append(W((end[0], end[1] - 0.12), zc + 0.05, segment="retreat", speed=0.5, tol=0.03, max_steps=30, yaw=y))
         return pts
     if task == "close_drawer":
         q = fixture_state[f.joint("drawer").name]
