@@ -2,9 +2,10 @@
 ``dagster dev``), in dependency order, one Dagster run per asset partition, with progress lines.
 
 Re-running reuses what is up to date: after each step a ledger entry (``<lake>/<profile>/.main_job``) records
-its inputs (a hash of the asset's code version and the stamps of its upstream partitions) and its own stamp
-(inputs + the Dagster run id). A step whose inputs are unchanged and whose data is still in the lake is
-skipped; a step that runs again gets a new stamp, so everything downstream of it runs again too.
+its inputs (a hash of the asset's code version and the stamps of its upstream partitions), its own stamp
+(inputs + the Dagster run id) and its partition's files (size and SHA-256, ``io/manifest.py``). A step whose
+inputs are unchanged and whose files are still in the lake as they were made is skipped; a step that runs again
+gets a new stamp, so everything downstream of it runs again too.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from dataclasses import dataclass
 from mobipi_pipeline.cluster.executor import executor_name
 from mobipi_pipeline.errors import InputError, StepFailed
 from mobipi_pipeline.io.data_lake import atomic_write_bytes
+from mobipi_pipeline.io.manifest import first_change, manifest
+from mobipi_pipeline.io.run_lock import exclusive_run
 from mobipi_pipeline.process_control import OWNER_TAG, owner
 from mobipi_pipeline.profiles import get_profile
 
@@ -130,6 +133,7 @@ class _Materializer:
         self.defs = dg.Definitions(assets=graph.ASSETS, asset_checks=graph.ASSET_CHECKS, jobs=graph.ASSET_JOBS,
                                    resources=self.resources)
         self.remote = executor_name() != "default"
+        self.in_worker = False  # (a worker of the main job's pool: its interrupts are the main process's to report)
 
     @staticmethod
     def _reconstructable(job: str):
@@ -176,8 +180,15 @@ class _Materializer:
         if not res.success:
             failures = [e for e in res.all_events if e.is_step_failure]
             err = failures[0].step_failure_data.error if failures else None
-            while err is not None and err.cause is not None:  # the asset's own exception, under Dagster's wrapper
+            chain = []  # the asset's own exception last, under Dagster's wrappers
+            while err is not None:
+                chain.append(err)
                 err = err.cause
+            if not self.in_worker and any(e.cls_name == "DagsterExecutionInterruptedError" for e in chain):
+                # SIGTERM or Ctrl-C to this process while Dagster ran the step here (--jobs 1): Dagster has
+                # recorded the run's failure; the command stops as interrupted, not as a failed step
+                raise KeyboardInterrupt("the step's run was interrupted")
+            err = chain[-1] if chain else None
             error = err.message.strip() if err is not None else "the run failed"
         return res.success, res.run_id, error
 
@@ -202,6 +213,7 @@ def _worker_init(profile, instance_ref, threads: int, cpu_jobs: int) -> None:
 
     torch.set_num_threads(threads)
     _WORKER = _Materializer(profile, instance_ref)
+    _WORKER.in_worker = True
     term_interrupts_work()  # from now on SIGTERM from the main process fails the step's run, then ends it
 
 
@@ -309,11 +321,8 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
 
     Dagster runs one job per run and has no cross-run order short of an asset backfill, which needs the
     dagster-daemon and a run launcher (a fresh code-server process per run); so the order, the skip of what is
-    up to date (the ledger) and the two lanes are this scheduler's, and the GPU bound is Dagster's pool."""
-    import concurrent.futures as cf
-    from concurrent.futures.process import BrokenProcessPool
-    import multiprocessing as mp
-
+    up to date (the ledger) and the two lanes are this scheduler's, and the GPU bound is Dagster's pool. One run
+    at a time on a profile's lake: a second gets an ``InputError`` naming the first (``io/run_lock.py``)."""
     profile = get_profile(profile_name)
     from mobipi_pipeline.resources import DataLakeResource
 
@@ -323,7 +332,6 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
     steps = plan(profile, tasks, scenes)  # (bad tasks or scenes: before the asset graph loads)
     local = _Materializer(profile)
     gpu = 0 if local.remote else gpu_lane(local.instance, gpu_slots)  # (on the stack, queues route GPU steps)
-    lanes = {"cpu": jobs, "gpu": gpu}
     if gpu:
         from mobipi_pipeline.assets.step_kinds import GPU_POOL
 
@@ -331,6 +339,16 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
                 "--gpu-slots or the UI's Concurrency page changes it)")
     lake = DataLakeResource(profile=profile.name).lake()
     ledger = Ledger(lake.root / ".main_job")
+    with exclusive_run(ledger.root, f"the {profile.name} lake {lake.root}"):
+        return _run_steps(steps, profile, local, lake, ledger, jobs, gpu, printer)
+
+
+def _run_steps(steps, profile, local, lake, ledger, jobs, gpu, printer) -> dict:
+    import concurrent.futures as cf
+    from concurrent.futures.process import BrokenProcessPool
+    import multiprocessing as mp
+
+    lanes = {"cpu": jobs, "gpu": gpu}
     index = {(s.asset, s.partition): i for i, s in enumerate(steps, 1)}
     t0 = time.perf_counter()
     done = skipped = 0
@@ -355,9 +373,11 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
         if not ok:
             raise StepFailed(f"{label(step)} failed (run {run_id}): {error}; see dagster dev")
         stamp = hashlib.sha256(f"{inputs}|{run_id}".encode()).hexdigest()[:16]
+        out = lake.path(step.asset, step.partition)
         ledger.put(step.asset, step.partition, {"inputs": inputs, "stamp": stamp,
                                                 "code_version": local.code_version(step.asset), "run_id": run_id,
-                                                "seconds": round(time.perf_counter() - started, 1)})
+                                                "seconds": round(time.perf_counter() - started, 1),
+                                                "files": manifest(out) if out.exists() else {}})
         done += 1
         finished.add((step.asset, step.partition))
         printer(f"{label(step)}: materialised in {time.perf_counter() - started:.0f} s (run {run_id[:8]}); "
@@ -374,12 +394,16 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
                 pending.remove(step)
                 inputs = expected_inputs(step, local.code_version(step.asset), ledger)
                 entry = ledger.get(step.asset, step.partition)
-                if entry is not None and inputs is not None and entry.get("inputs") == inputs \
-                        and lake.path(step.asset, step.partition).exists():
-                    skipped += 1
-                    finished.add((step.asset, step.partition))
-                    printer(f"{label(step)}: up to date")
-                    continue
+                out = lake.path(step.asset, step.partition)
+                if entry is not None and inputs is not None and entry.get("inputs") == inputs and out.exists():
+                    # (a ledger written before the manifests: its entries are taken as they are)
+                    change = first_change(out, entry["files"]) if "files" in entry else None
+                    if change is None:
+                        skipped += 1
+                        finished.add((step.asset, step.partition))
+                        printer(f"{label(step)}: up to date")
+                        continue
+                    printer(f"{label(step)}: {change} since it was made ({out}): materialising it again")
                 started = time.perf_counter()
                 if pool is None:
                     finish(step, inputs, *local(step.asset, step.partition), started)

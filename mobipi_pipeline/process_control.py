@@ -131,19 +131,36 @@ def term_interrupts_work() -> None:
 
 
 _SIGNALLED: list[str] = []
+_WAKEUP: list[int] = []  # the read end of the pipe the interpreter writes each signal's number to
 
 
 def terminate_interrupts() -> None:
     """In a command's main process: SIGTERM raises KeyboardInterrupt as Ctrl-C does, so the same cleanup runs
-    (Dagster records the run's failure, pools stop); :func:`stop_reason` then says which signal it was."""
+    (Dagster records the run's failure, pools stop); :func:`stop_reason` then says which signal it was.
+
+    While Dagster executes a run in this process it puts its own handler on SIGTERM (SIGINT's, which fails the
+    run as interrupted), so this handler does not see that signal; the interpreter's wakeup pipe does, whatever
+    Python handler runs, and :func:`stop_reason` reads it."""
     def _term(_sig, _frame):
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         _SIGNALLED.append("SIGTERM")
         raise KeyboardInterrupt("SIGTERM")
 
     signal.signal(signal.SIGTERM, _term)
+    if not _WAKEUP:
+        r, w = os.pipe()
+        os.set_blocking(r, False)
+        os.set_blocking(w, False)
+        signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+        _WAKEUP.append(r)
 
 
 def stop_reason() -> tuple[str, int]:
     """(signal name, exit code) of the interrupt being handled: SIGTERM 143, else SIGINT 130."""
+    if _WAKEUP and not _SIGNALLED:
+        try:
+            if signal.SIGTERM in os.read(_WAKEUP[0], 4096):
+                _SIGNALLED.append("SIGTERM")
+        except BlockingIOError:  # (no signal came through the pipe)
+            pass
     return ("SIGTERM", 143) if _SIGNALLED else ("SIGINT", 130)

@@ -212,3 +212,25 @@ def test_signals_stop_mobipi_run_and_every_worker(tmp_path, how):
     assert runs and not [r for r in runs.values() if r.status == dg.DagsterRunStatus.STARTED]
     subprocess.run([MOBIPI, "home"], cwd=ROOT, env=env, capture_output=True, timeout=300)
     assert not any((lake / "smoke" / ".tmp").iterdir())
+
+
+def test_sigterm_stops_mobipi_run_with_one_job_in_process(tmp_path):
+    """``--jobs 1`` runs each step in this process, where Dagster holds SIGTERM while it executes the step: the
+    run still ends as stopped by SIGTERM (143), not as a failed step, and its Dagster run is marked failed."""
+    env = _env(tmp_path)
+    lake, home = tmp_path / "lake", tmp_path / "home"
+    proc = subprocess.Popen([MOBIPI, "run", "--jobs", "1"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    _wait_for_temp_folder(proc, lake)
+    proc.send_signal(signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=30)
+        pytest.fail("mobipi run --jobs 1 did not stop within 60 s of SIGTERM")
+    assert proc.returncode == 143, err[-3000:]
+    assert err.strip().splitlines()[-1].startswith("mobipi: stopped by SIGTERM"), err[-3000:]
+    assert "Traceback" not in err and "DagsterExecutionInterruptedError" not in err, err[-3000:]
+    runs = _runs(home)
+    assert runs and not [r for r in runs.values() if r.status == dg.DagsterRunStatus.STARTED]

@@ -1,6 +1,7 @@
 """The report builds from a small set of stored records; the main job skips what is up to date."""
 
 import dataclasses
+import os
 import json
 
 import numpy as np
@@ -38,7 +39,8 @@ def test_report_builds_from_stored_records(tmp_path, scenes):
         _records("close_drawer", "test-0", rates).to_parquet(tmp / "records.parquet")
         (tmp / "summary.json").write_text(json.dumps({"visual_feasibility": 0.12}))
     with lake.writing("manipulation_performance", "close_drawer") as tmp:
-        (tmp / "summary.json").write_text(json.dumps({"fit": {"phi": 0.15, "gamma": 4.6, "c0": 0.9}}))
+        (tmp / "summary.json").write_text(json.dumps({"fit": {"phi": 0.15, "gamma": 4.6, "c0": 0.9},
+                                                      "sweep": [{"sigma": s} for s in (0.0, 0.05, 0.3)]}))
     occ = OccupancyGrid(np.zeros((80, 100), bool), np.zeros(2), 0.05, np.array([0, 0, 5.0, 4.0]), np.zeros((80, 100), bool))
     with lake.writing("occupancy_maps", "test-0") as tmp:
         occ.to_npz(tmp / "occupancy.npz")
@@ -97,6 +99,15 @@ def test_success_intervals_are_wilson_95():
     assert ratio_to_default(t, "t") == pytest.approx(0.7) and ratio_to_default(t, "other") is None
 
 
+def test_phi_outside_its_sweep_is_shown_as_a_bound():
+    from mobipi_pipeline.benchmark.report import phi_cell
+
+    # smoke's sweep (sigma 0 and 0.1, 1 of 2 each) fits a flat S: phi 2,953,396
+    assert phi_cell(2953396.4, [0.0, 0.1]) == "> 0.1 (S halves beyond the sweep)"
+    assert phi_cell(2e-5, [0.0, 0.05, 0.1]) == "< 0.05 (S halves before its first σ)"
+    assert phi_cell(0.0714, [0.0, 0.05, 0.1]) == "0.071" and phi_cell(None, [0.0, 0.1]) == "—"
+
+
 def test_drift_flags_ignore_noise():
     a = success_table(_records("t", "s", {"m": 0.5}, episodes=20, rng=np.random.default_rng(1)))
     b = success_table(_records("t", "s", {"m": 0.5}, episodes=20, rng=np.random.default_rng(2)))
@@ -146,6 +157,43 @@ def test_main_job_second_run_materialises_nothing(tmp_path, monkeypatch):
         assert len(runs) == 3
         # each run is named by what it built (not Dagster's "__ephemeral_asset_job__")
         assert sorted(r.job_name for r in runs) == ["materialize_kitchen_scenes"] * 2 + ["materialize_scene_scans"]
+        # a truncated artifact is not reused: its step runs again, and so does every step downstream of it
+        lake = tmp_path / "lake" / "jobtest"
+        scene_xml = next((lake / "kitchen_scenes" / "train-0").rglob("*.xml"))
+        size = scene_xml.stat().st_size
+        os.truncate(scene_xml, 1000)
+        lines = []
+        again = main_job.run_profile("jobtest", printer=lines.append, jobs=1)
+        assert again["materialised"] == 1 and again["up_to_date"] == 2, lines
+        assert any(f"{scene_xml.name} is 1,000 bytes, was {size:,} since it was made" in line for line in lines), lines
+        assert scene_xml.stat().st_size == size
+        frame = sorted((lake / "scene_scans" / "test-0").rglob("*.png"))[0]
+        data = bytearray(frame.read_bytes())
+        data[-20] ^= 0xFF  # the same size, other content
+        frame.write_bytes(bytes(data))
+        lines = []
+        again = main_job.run_profile("jobtest", printer=lines.append, jobs=1)
+        assert again["materialised"] == 1 and any("other content than it was made with" in line for line in lines)
+        (lake / "kitchen_scenes" / "test-0" / "notes.txt").write_text("a file the step did not make is not its own")
+        assert main_job.run_profile("jobtest", printer=lambda *_: None, jobs=1)["materialised"] == 0
+        # one run at a time on a lake: while another process holds it, a second run is refused and names it; once
+        # that process is killed (the kernel drops its lock), a run goes ahead
+        import signal
+        import subprocess
+        import sys
+
+        holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from pathlib import Path; "
+                                   "from mobipi_pipeline.io.run_lock import exclusive_run\n"
+                                   "with exclusive_run(Path(sys.argv[1]), 'x'):\n print('held', flush=True); "
+                                   "time.sleep(600)", str(lake / ".main_job")], stdout=subprocess.PIPE, text=True)
+        try:
+            assert holder.stdout.readline().strip() == "held"
+            with pytest.raises(InputError, match=rf"the jobtest lake .*: another mobipi run \(pid {holder.pid}, since "):
+                main_job.run_profile("jobtest", printer=lambda *_: None, jobs=1)
+        finally:
+            holder.send_signal(signal.SIGKILL)
+            holder.wait()
+        assert main_job.run_profile("jobtest", printer=lambda *_: None, jobs=1)["up_to_date"] == 3
         # a removed artifact is rebuilt, and so is everything downstream of it
         import shutil
 

@@ -76,6 +76,20 @@ def drift_flags(current: pd.DataFrame, previous: pd.DataFrame | None) -> list[di
     return flags
 
 
+def phi_cell(phi: float | None, sigmas=()) -> str:
+    """phi as far as its sweep can tell it: the fit's value where it falls inside the swept sigmas, else a bound
+    (smoke's two points of 2 episodes fit a flat S, phi in the millions; a policy that fails at the first sigma
+    fits phi ~ 0)."""
+    if phi is None:
+        return "—"
+    swept = [float(s) for s in sigmas if s > 0]
+    if swept and phi > max(swept):
+        return f"> {max(swept):g} (S halves beyond the sweep)"
+    if swept and phi < min(swept):
+        return f"< {min(swept):g} (S halves before its first σ)"
+    return f"{phi:.3f}"
+
+
 def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profile: str,
              horizons: tuple[int | str, int | str] | None = None, renderer: str = "splat") -> str:
     """The report's text. ``horizons``: the episodes' step limits (policy, BC w/ Nav), stated when given (a
@@ -108,7 +122,7 @@ def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profi
     lines += ["", "| task | φ (ours) | φ (paper) | S_v (ours) |", "|---|---|---|---|"]
     for task in sorted(table["task"].unique()):
         f = phi.get(task)
-        lines.append(f"| {task} | {'—' if f is None else f'{f:.3f}'} | {PAPER_PHI.get(task, float('nan')):.3f} | "
+        lines.append(f"| {task} | {f if isinstance(f, str) else phi_cell(f)} | {PAPER_PHI.get(task, float('nan')):.3f} | "
                      f"{'—' if s_v.get(task) is None else f'{s_v[task]:.3f}'} |")
     abl = table.groupby("method").agg(mean=("mean", "mean"), episodes=("episodes", "sum"))
     if any(m in abl.index for m in ABLATIONS):

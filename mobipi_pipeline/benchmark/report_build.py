@@ -12,7 +12,7 @@ import pandas as pd
 from mobipi_pipeline.benchmark.diagnosis import diagnosis_markdown
 from mobipi_pipeline.benchmark.evaluation import step_limits
 from mobipi_pipeline.benchmark.methods import MOBILE_METHODS, method_names
-from mobipi_pipeline.benchmark.report import bar_chart, drift_flags, markdown, reached_pose_map, success_table
+from mobipi_pipeline.benchmark.report import bar_chart, drift_flags, markdown, phi_cell, reached_pose_map, success_table
 from mobipi_pipeline.benchmark.report_html import report_page
 from mobipi_pipeline.errors import InputError
 
@@ -55,7 +55,8 @@ def build_report(lake, profile) -> dict:
     for task in profile.tasks:
         p = lake.path("manipulation_performance", task) / "summary.json"
         if p.is_file():
-            phi[task] = json.loads(p.read_text())["fit"]["phi"]
+            summary = json.loads(p.read_text())
+            phi[task] = phi_cell(summary["fit"]["phi"], [row["sigma"] for row in summary.get("sweep", [])])
     old = lake.path("benchmark_report") / "success_table.csv"
     previous = pd.read_csv(old) if old.is_file() else None
     flags = drift_flags(table, previous)
