@@ -363,10 +363,17 @@ def main(argv: list[str] | None = None) -> int:
     if argv is None:  # the command itself, not a call from Python: SIGTERM stops it as Ctrl-C does
         terminate_interrupts()
     try:
-        if args.profile:
-            from mobipi_pipeline.profiles import get_profile
+        from mobipi_pipeline.environment_check import check_environment
+        from mobipi_pipeline.profiles import get_profile
 
+        check_environment()
+        if args.profile:
             os.environ["MOBIPI_PROFILE"] = get_profile(args.profile).name
+        elif os.environ.get("MOBIPI_PROFILE"):  # every command refuses an unknown one, not only those that read it
+            try:
+                get_profile()
+            except InputError as e:
+                raise InputError(f"MOBIPI_PROFILE: {e}") from None
         _check_outputs(args)
         commands = {"scenes": _cmd_scenes, "scene": _cmd_scene, "demos": _cmd_demos, "scan": _cmd_scan,
                     "splat": _cmd_splat, "occupancy": _cmd_occupancy, "policy": _cmd_policy,
@@ -383,6 +390,14 @@ def main(argv: list[str] | None = None) -> int:
     except StepFailed as e:
         print(f"mobipi: {e}", file=sys.stderr)
         return 1
+    except Exception as e:  # Dagster's check of the home's dagster.yaml against its schema: one line, not 87
+        if type(e).__name__ != "DagsterInvalidConfigError":
+            raise
+        lines = [line.strip() for line in str(e).splitlines() if line.strip().startswith("Error 1:")]
+        first = (lines[0] if lines else str(e).splitlines()[0]).removeprefix("Error 1: ").split(" Expected:")[0]
+        home = os.environ.get("DAGSTER_HOME", "the Dagster home")
+        print(f"mobipi: error: {home}/dagster.yaml: {first}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         from mobipi_pipeline.process_control import stop_reason
 

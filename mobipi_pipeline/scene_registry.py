@@ -32,11 +32,19 @@ def extra_scenes() -> dict[str, tuple[int, int]]:
     path = scenes_file()
     if not path.exists():
         return {}
+    if not path.is_file():
+        raise InputError(f"scenes file {path} is not a file (MOBIPI_SCENES_FILE names the JSON file of extra scenes)")
     try:
         raw = json.loads(path.read_text())
-        return {k: (int(v["layout_seed"]), int(v["style_seed"])) for k, v in raw.items()}
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
+        scenes = {k: (int(v["layout_seed"]), int(v["style_seed"])) for k, v in raw.items()}
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError, OSError) as e:
         raise InputError(f"scenes file {path} is malformed ({e}); expected {{key: {{layout_seed, style_seed}}}}") from e
+    # a key becomes a partition and a folder of the lake: one written by hand must be a name, not a path
+    bad = [k for k in scenes if not _KEY.match(k)]
+    if bad:
+        raise InputError(f"scenes file {path}: scene key {bad[0]!r} must be lowercase letters, digits, '_' or '-' "
+                         "(at most 63)")
+    return scenes
 
 
 def scene_keys() -> list[str]:

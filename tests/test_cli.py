@@ -17,6 +17,13 @@ def test_scenes_list_console_script():
     assert keys[:10] == [f"train-{i}" for i in range(5)] + [f"test-{i}" for i in range(5)]
 
 
+def test_an_unknown_profile_in_the_environment_is_refused_by_every_command(monkeypatch, capsys):
+    monkeypatch.setenv("MOBIPI_PROFILE", "bogus")
+    assert main(["scenes", "list"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "mobipi: error: MOBIPI_PROFILE: unknown profile 'bogus'; valid choices: smoke, small, oracle, paper"
+
+
 def test_scene_render_drawer_visible(tmp_path, capsys):
     out = tmp_path / "x.png"
     rc = main(["scene", "render", "--scene", "test-2", "--task", "close_drawer", "--camera", "agentview_right",
@@ -105,3 +112,35 @@ def test_unreadable_inputs_and_unwritable_outputs_fail_in_one_line(tmp_path, cap
     assert "holds a JSON list, expected an object" in capsys.readouterr().err
     assert not (tmp_path / "occ").exists() and not (tmp_path / "splat").exists()
     assert not (ckpt / "eval").exists()
+
+
+def test_bad_configuration_is_one_line_naming_it(tmp_path, monkeypatch, capsys):
+    """Each bad setting is refused in one line naming the variable or file, exit 2, before any work."""
+    not_a_folder = tmp_path / "file"
+    not_a_folder.write_text("x")
+    broken = tmp_path / "broken_home"
+    broken.mkdir()
+    (broken / "dagster.yaml").write_text("storage:\n  sqlite: [\n")
+    unknown = tmp_path / "unknown_home"
+    unknown.mkdir()
+    (unknown / "dagster.yaml").write_text("storage:\n  nosuchstore:\n    base_dir: /tmp/x\n")
+    cases = [
+        ("DAGSTER_HOME", str(not_a_folder), rf"DAGSTER_HOME={not_a_folder}: not a folder"),
+        ("MOBIPI_DATA_LAKE", "/proc/lake", r"MOBIPI_DATA_LAKE=/proc/lake: the folder cannot be made \("),
+        ("MOBIPI_MLFLOW_URI", "bogus://x", r"MOBIPI_MLFLOW_URI=bogus://x: unsupported scheme 'bogus'; valid: file, "),
+        ("DAGSTER_HOME", str(broken), rf"{broken}/dagster.yaml: not valid YAML at line 3"),
+        ("DAGSTER_HOME", str(unknown), rf"{unknown}/dagster.yaml: Received unexpected config entry \"nosuchstore\" "
+                                       r"at path root:storage\.$"),
+        ("MOBIPI_SCENES_FILE", str(tmp_path), rf"scenes file {tmp_path} is not a file"),
+    ]
+    import re
+
+    for var, value, message in cases:
+        with monkeypatch.context() as m:
+            m.setenv("MOBIPI_DATA_LAKE", str(tmp_path / "lake"))
+            m.setenv("DAGSTER_HOME", str(tmp_path / "home"))
+            m.setenv(var, value)
+            command = ["scenes", "list"] if var == "MOBIPI_SCENES_FILE" else ["home"]
+            assert main(command) == 2, (var, value)
+            err = capsys.readouterr().err.strip()
+            assert len(err.splitlines()) == 1 and re.fullmatch(r"mobipi: error: " + message + r".*", err), err

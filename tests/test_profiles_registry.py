@@ -1,5 +1,6 @@
 import dataclasses
 import json
+import re
 
 import pytest
 
@@ -72,6 +73,14 @@ def test_extra_scenes_file(tmp_path, monkeypatch):
         scene_registry.add_scene(1, 2, key="train-0")
     f.write_text("[1, 2]")
     with pytest.raises(InputError, match="malformed"):
+        scene_registry.extra_scenes()
+    # keys written by hand become partitions and lake folders: a path is refused when the file is read
+    for key in ("../../x", "a/b", ".."):
+        f.write_text(json.dumps({key: {"layout_seed": 1, "style_seed": 2}}))
+        with pytest.raises(InputError, match=rf"scenes file .*: scene key '{re.escape(key)}' must be lowercase"):
+            scene_registry.scene_keys()
+    monkeypatch.setenv("MOBIPI_SCENES_FILE", str(tmp_path))
+    with pytest.raises(InputError, match=r"scenes file .* is not a file"):
         scene_registry.extra_scenes()
 
 
