@@ -366,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
         from mobipi_pipeline.environment_check import check_environment
         from mobipi_pipeline.profiles import get_profile
 
-        check_environment()
+        check_environment(servers=args.command in ("run", "materialize", "home"))
         if args.profile:
             os.environ["MOBIPI_PROFILE"] = get_profile(args.profile).name
         elif os.environ.get("MOBIPI_PROFILE"):  # every command refuses an unknown one, not only those that read it

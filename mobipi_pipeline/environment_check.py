@@ -1,12 +1,16 @@
 """The environment's configuration, checked before a command does any work: the folders named by
 ``MOBIPI_DATA_LAKE`` and ``DAGSTER_HOME`` (a folder that exists or can be made), the scheme of
-``MOBIPI_MLFLOW_URI`` and the syntax of the Dagster home's ``dagster.yaml``. Each problem is an ``InputError``
-naming the variable and what is wrong with it, instead of a traceback from the library that trips over it.
+``MOBIPI_MLFLOW_URI`` and the syntax of the Dagster home's ``dagster.yaml``; with ``servers``, that the MLflow
+server and the PostgreSQL of Dagster's storage answer (a TCP connect, then MLflow's ``/health``, within a few
+seconds: MLflow's client retries a dead server for minutes, Dagster's PostgreSQL storage for 20 s). Each problem
+is an ``InputError`` naming the variable or file and what is wrong with it, instead of a traceback from the
+library that trips over it.
 """
 
 from __future__ import annotations
 
 import os
+import socket
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -29,7 +33,49 @@ def _folder(var: str) -> Path | None:
     return path
 
 
-def check_environment() -> None:
+def _connect_error(host: str, port: int, timeout_s: float) -> str | None:
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            return None
+    except OSError as e:
+        return e.strerror or type(e).__name__
+
+
+def require_mlflow_server(uri: str, timeout_s: float = 5.0) -> None:
+    """For an http(s) tracking URI: an ``InputError`` unless an MLflow server answers its ``/health`` there."""
+    u = urlparse(uri)
+    if u.scheme not in ("http", "https"):
+        return
+    port = u.port or (443 if u.scheme == "https" else 80)
+    hint = "start the stack (`mobipi stack up`) or point MOBIPI_MLFLOW_URI at a running server"
+    err = _connect_error(u.hostname or "localhost", port, timeout_s)
+    if err is None:
+        import urllib.request
+
+        try:
+            with urllib.request.urlopen(f"{uri.rstrip('/')}/health", timeout=timeout_s) as r:
+                if r.status == 200:
+                    return
+                err = f"HTTP {r.status} from /health"
+        except Exception as e:  # (URLError, timeouts, a server that is not MLflow's)
+            err = f"{type(e).__name__} from /health"
+    raise InputError(f"MOBIPI_MLFLOW_URI={uri}: no MLflow server answers at {u.hostname}:{port} ({err}); {hint}")
+
+
+def _postgres_address(config: dict) -> tuple[str, int] | None:
+    pg = ((config or {}).get("storage") or {}).get("postgres") or {}
+    url = pg.get("postgres_url") if isinstance(pg, dict) else None
+    if isinstance(url, str):
+        u = urlparse(url)
+        return u.hostname or "localhost", u.port or 5432
+    db = pg.get("postgres_db") if isinstance(pg, dict) else None
+    if isinstance(db, dict) and isinstance(db.get("hostname"), str):
+        port = db.get("port", 5432)
+        return db["hostname"], int(port) if isinstance(port, (int, str)) and str(port).isdigit() else 5432
+    return None
+
+
+def check_environment(servers: bool = False) -> None:
     _folder("MOBIPI_DATA_LAKE")
     home = _folder("DAGSTER_HOME")
     uri = os.environ.get("MOBIPI_MLFLOW_URI")
@@ -50,3 +96,9 @@ def check_environment() -> None:
             raise InputError(f"{home / 'dagster.yaml'}: not valid YAML{where}") from None
         if config is not None and not isinstance(config, dict):
             raise InputError(f"{home / 'dagster.yaml'}: expected a mapping of settings, got {type(config).__name__}")
+        address = _postgres_address(config) if servers else None
+        if address is not None and (err := _connect_error(*address, timeout_s=5.0)) is not None:
+            raise InputError(f"{home / 'dagster.yaml'}: PostgreSQL at {address[0]}:{address[1]} (Dagster's storage) "
+                             f"does not answer ({err}); start the stack with `mobipi stack up`")
+    if servers and uri:
+        require_mlflow_server(uri)

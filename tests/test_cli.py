@@ -1,5 +1,6 @@
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -124,7 +125,19 @@ def test_bad_configuration_is_one_line_naming_it(tmp_path, monkeypatch, capsys):
     unknown = tmp_path / "unknown_home"
     unknown.mkdir()
     (unknown / "dagster.yaml").write_text("storage:\n  nosuchstore:\n    base_dir: /tmp/x\n")
+    import socket
+
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        dead = s.getsockname()[1]
+    pg_home = tmp_path / "pg_home"
+    pg_home.mkdir()
+    (pg_home / "dagster.yaml").write_text(f'storage:\n  postgres:\n    postgres_url: "postgresql://u:p@127.0.0.1:{dead}/d"\n')
     cases = [
+        ("MOBIPI_MLFLOW_URI", f"http://127.0.0.1:{dead}", rf"MOBIPI_MLFLOW_URI=http://127.0.0.1:{dead}: no MLflow "
+                                                          rf"server answers at 127.0.0.1:{dead} \("),
+        ("DAGSTER_HOME", str(pg_home), rf"{pg_home}/dagster.yaml: PostgreSQL at 127.0.0.1:{dead} \(Dagster's "
+                                       r"storage\) does not answer \("),
         ("DAGSTER_HOME", str(not_a_folder), rf"DAGSTER_HOME={not_a_folder}: not a folder"),
         ("MOBIPI_DATA_LAKE", "/proc/lake", r"MOBIPI_DATA_LAKE=/proc/lake: the folder cannot be made \("),
         ("MOBIPI_MLFLOW_URI", "bogus://x", r"MOBIPI_MLFLOW_URI=bogus://x: unsupported scheme 'bogus'; valid: file, "),
@@ -141,6 +154,8 @@ def test_bad_configuration_is_one_line_naming_it(tmp_path, monkeypatch, capsys):
             m.setenv("DAGSTER_HOME", str(tmp_path / "home"))
             m.setenv(var, value)
             command = ["scenes", "list"] if var == "MOBIPI_SCENES_FILE" else ["home"]
+            t0 = time.monotonic()
             assert main(command) == 2, (var, value)
+            assert time.monotonic() - t0 < 15, (var, value)
             err = capsys.readouterr().err.strip()
             assert len(err.splitlines()) == 1 and re.fullmatch(r"mobipi: error: " + message + r".*", err), err

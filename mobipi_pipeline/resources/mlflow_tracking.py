@@ -53,6 +53,9 @@ class MlflowTracking(dg.ConfigurableResource):
 
         uri = self.resolved_uri()
         if uri not in _SWEPT:  # first use in this process: a fresh store is created once, under a lock
+            from mobipi_pipeline.environment_check import require_mlflow_server
+
+            require_mlflow_server(uri)  # a dead server: one line now, not MLflow's minutes of retries
             prepare_mlflow_store(uri)
             sweep_mlflow_runs(uri)  # runs left RUNNING by a dead process
             _SWEPT.add(uri)
