@@ -225,3 +225,34 @@ def test_a_broker_that_does_not_answer_is_a_one_line_error(tmp_path):
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 2
     assert err.strip().count("\n") == 0 and "the Celery broker redis://127.0.0.1:" in err and "does not answer" in err, err
+
+
+def test_a_start_that_fails_stops_what_it_started(tmp_path):
+    """The MLflow server's port is taken: `stack up` fails in one line, after it had started PostgreSQL and
+    Redis, and stops both again (under load its MLflow wait once timed out and left all three running)."""
+    import socket
+
+    from mobipi_pipeline.cluster.services import port_open
+    from mobipi_pipeline.cluster.stack import Stack
+
+    state, lake = tmp_path / "state", tmp_path / "lake"
+    lake.mkdir()
+    pg_port, redis_port = free_port(), free_port()
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        try:
+            up = subprocess.run([MOBIPI, "stack", "up", "--state", str(state), "--workers", "1", "--lake", str(lake),
+                                 "--pg-port", str(pg_port), "--redis-port", str(redis_port),
+                                 "--mlflow-port", str(taken.getsockname()[1])], env=_base_env(tmp_path),
+                                capture_output=True, text=True, timeout=300)
+            assert up.returncode == 2, up.stdout + up.stderr
+            err = up.stderr.strip()
+            assert err.count("\n") == 0 and "is taken by another program" in err, err
+            assert err.endswith("(stopped what this start had started: PostgreSQL, Redis)"), err
+            assert not port_open("127.0.0.1", pg_port) and not port_open("127.0.0.1", redis_port)
+            assert read_pid(state / "redis" / "redis.pid") is None
+            assert read_pid(Stack(state).postgres_root / "data" / "postmaster.pid") is None
+        finally:
+            subprocess.run([MOBIPI, "stack", "down", "--state", str(state), "--purge"], env=_base_env(tmp_path),
+                           capture_output=True, text=True, timeout=300)

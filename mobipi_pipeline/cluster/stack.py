@@ -132,21 +132,46 @@ class Stack:
                 old = self.load()
                 cfg.pg_password, cfg.redis_password = old.pg_password, old.redis_password
             self.save(cfg)
-            pg = self.postgres(cfg)
-            log(f"PostgreSQL on {cfg.host}:{cfg.pg_port} ({pg.data})")
-            pg.start()
-            log(f"Redis on {cfg.host}:{cfg.redis_port}")
-            self.redis(cfg).start()
-            self._write_dagster_home(pg)
-            log(f"MLflow server on {self.mlflow(cfg).url} (backend PostgreSQL, artifacts under {cfg.lake})")
-            self.mlflow(cfg).start()
-        ws = self.workers(cfg)
-        for w in ws:
-            w.start()
-        self._wait_workers(ws)
+        started = []  # what this call started, stopped again (last first) if the start does not complete
+        try:
+            if not workers_only:
+                pg = self.postgres(cfg)
+                log(f"PostgreSQL on {cfg.host}:{cfg.pg_port} ({pg.data})")
+                self._start(pg, started)
+                log(f"Redis on {cfg.host}:{cfg.redis_port}")
+                self._start(self.redis(cfg), started)
+                self._write_dagster_home(pg)
+                log(f"MLflow server on {self.mlflow(cfg).url} (backend PostgreSQL, artifacts under {cfg.lake})")
+                self._start(self.mlflow(cfg), started)
+            ws = self.workers(cfg)
+            for w in ws:
+                self._start(w, started)
+            self._wait_workers(ws)
+        except BaseException as e:  # (a ServiceError, a timeout under load, Ctrl-C)
+            up = [x for x in started if x.running()]
+            for service in reversed(started):
+                try:
+                    service.stop()
+                except Exception:  # (stopping the rest matters more than why one would not stop)
+                    pass
+            if up and isinstance(e, ServiceError):
+                names = ", ".join(f"worker {x.name}" if isinstance(x, CeleryWorker) else
+                                  {"Postgres": "PostgreSQL", "MlflowServer": "MLflow server"}.get(type(x).__name__,
+                                                                                                  type(x).__name__)
+                                  for x in up)
+                raise ServiceError(f"{e} (stopped what this start had started: {names})") from None
+            raise
         log(f"{cfg.workers} CPU worker(s) on queue {queue_name('cpu', cfg.profile)}"
             + (f", {cfg.gpu_workers} GPU worker(s) on {queue_name('gpu', cfg.profile)}" if cfg.gpu_workers else ""))
         return cfg
+
+    @staticmethod
+    def _start(service, started: list) -> None:
+        """Start ``service`` (a no-op where it runs already); remember it in ``started`` if it was not running,
+        before asking it to start (a start that fails half-way may leave its process behind)."""
+        if not service.running():
+            started.append(service)
+        service.start()
 
     def _write_dagster_home(self, pg: Postgres) -> None:
         from mobipi_pipeline.resources.store_init import prepare_dagster_home
