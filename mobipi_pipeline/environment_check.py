@@ -1,5 +1,5 @@
 """The environment's configuration, checked before a command does any work: the folders named by
-``MOBIPI_DATA_LAKE`` and ``DAGSTER_HOME`` (a folder that exists or can be made), the scheme of
+``MOBIPI_DATA_LAKE`` and ``DAGSTER_HOME`` (a folder that exists or can be made; none is made here), the scheme of
 ``MOBIPI_MLFLOW_URI`` and the syntax of the Dagster home's ``dagster.yaml``; with ``servers``, that the MLflow
 server and the PostgreSQL of Dagster's storage answer (a TCP connect, then MLflow's ``/health``, within a few
 seconds: MLflow's client retries a dead server for minutes, Dagster's PostgreSQL storage for 20 s). Each problem
@@ -24,12 +24,23 @@ def _folder(var: str) -> Path | None:
     if not value:
         return None
     path = Path(value).expanduser()
-    if path.exists() and not path.is_dir():
-        raise InputError(f"{var}={value}: not a folder")
+    if path.exists():
+        if not path.is_dir():
+            raise InputError(f"{var}={value}: not a folder")
+        return path
+    # not there yet: it must be possible to make it where it would go (checked with a probe folder that is
+    # removed at once, so a command refused later for another reason leaves nothing behind)
+    ancestor = path.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise InputError(f"{var}={value}: {ancestor} is not a folder")
+    probe = ancestor / f".mobipi-probe-{os.getpid()}"
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        probe.mkdir()
+        probe.rmdir()
     except OSError as e:
-        raise InputError(f"{var}={value}: the folder cannot be made ({e.strerror})") from None
+        raise InputError(f"{var}={value}: the folder cannot be made in {ancestor} ({e.strerror})") from None
     return path
 
 

@@ -139,7 +139,7 @@ def test_bad_configuration_is_one_line_naming_it(tmp_path, monkeypatch, capsys):
         ("DAGSTER_HOME", str(pg_home), rf"{pg_home}/dagster.yaml: PostgreSQL at 127.0.0.1:{dead} \(Dagster's "
                                        r"storage\) does not answer \("),
         ("DAGSTER_HOME", str(not_a_folder), rf"DAGSTER_HOME={not_a_folder}: not a folder"),
-        ("MOBIPI_DATA_LAKE", "/proc/lake", r"MOBIPI_DATA_LAKE=/proc/lake: the folder cannot be made \("),
+        ("MOBIPI_DATA_LAKE", "/proc/lake", r"MOBIPI_DATA_LAKE=/proc/lake: the folder cannot be made in /proc \("),
         ("MOBIPI_MLFLOW_URI", "bogus://x", r"MOBIPI_MLFLOW_URI=bogus://x: unsupported scheme 'bogus'; valid: file, "),
         ("DAGSTER_HOME", str(broken), rf"{broken}/dagster.yaml: not valid YAML at line 3"),
         ("DAGSTER_HOME", str(unknown), rf"{unknown}/dagster.yaml: Received unexpected config entry \"nosuchstore\" "
@@ -159,3 +159,4 @@ def test_bad_configuration_is_one_line_naming_it(tmp_path, monkeypatch, capsys):
             assert time.monotonic() - t0 < 15, (var, value)
             err = capsys.readouterr().err.strip()
             assert len(err.splitlines()) == 1 and re.fullmatch(r"mobipi: error: " + message + r".*", err), err
+            assert not (tmp_path / "lake").exists() and not (tmp_path / "home").exists()  # refused before any work
