@@ -17,6 +17,7 @@ from urllib.parse import urlparse
 from mobipi_pipeline.errors import InputError
 
 MLFLOW_SCHEMES = ("file", "sqlite", "http", "https", "postgresql", "mysql", "mssql")
+_ANSWERED: set[str] = set()  # MLflow servers that answered in this process (the command's check, then first use)
 
 
 def _folder(var: str) -> Path | None:
@@ -55,7 +56,7 @@ def _connect_error(host: str, port: int, timeout_s: float) -> str | None:
 def require_mlflow_server(uri: str, timeout_s: float = 5.0) -> None:
     """For an http(s) tracking URI: an ``InputError`` unless an MLflow server answers its ``/health`` there."""
     u = urlparse(uri)
-    if u.scheme not in ("http", "https"):
+    if u.scheme not in ("http", "https") or uri in _ANSWERED:
         return
     port = u.port or (443 if u.scheme == "https" else 80)
     hint = "start the stack (`mobipi stack up`) or point MOBIPI_MLFLOW_URI at a running server"
@@ -66,6 +67,7 @@ def require_mlflow_server(uri: str, timeout_s: float = 5.0) -> None:
         try:
             with urllib.request.urlopen(f"{uri.rstrip('/')}/health", timeout=timeout_s) as r:
                 if r.status == 200:
+                    _ANSWERED.add(uri)
                     return
                 err = f"HTTP {r.status} from /health"
         except Exception as e:  # (URLError, timeouts, a server that is not MLflow's)

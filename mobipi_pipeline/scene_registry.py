@@ -21,6 +21,7 @@ from mobipi_pipeline.sim.layout import CANONICAL_SCENES, procedural_key, scene_f
 from mobipi_pipeline.sim.scene_spec import SceneSpec
 
 _KEY = re.compile(r"^[a-z0-9][a-z0-9_\-]{0,62}$")
+_KEY_RULE = "must be lowercase letters, digits, '_' or '-' (at most 63)"
 
 
 def scenes_file() -> Path:
@@ -42,8 +43,7 @@ def extra_scenes() -> dict[str, tuple[int, int]]:
     # a key becomes a partition and a folder of the lake: one written by hand must be a name, not a path
     bad = [k for k in scenes if not _KEY.match(k)]
     if bad:
-        raise InputError(f"scenes file {path}: scene key {bad[0]!r} must be lowercase letters, digits, '_' or '-' "
-                         "(at most 63)")
+        raise InputError(f"scenes file {path}: scene key {bad[0]!r} {_KEY_RULE}")
     return scenes
 
 
@@ -60,7 +60,7 @@ def add_scene(layout_seed: int, style_seed: int, key: str | None = None) -> str:
         raise InputError(f"seeds must be non-negative, got layout {layout_seed}, style {style_seed}")
     key = key or procedural_key(layout_seed, style_seed)
     if not _KEY.match(key):
-        raise InputError(f"scene key {key!r} must be lowercase letters, digits, '_' or '-' (at most 63)")
+        raise InputError(f"scene key {key!r} {_KEY_RULE}")
     if key in CANONICAL_SCENES:
         raise InputError(f"scene key {key!r} is a canonical scene")
     extra = extra_scenes()

@@ -142,6 +142,8 @@ class Postgres:
     """One PostgreSQL cluster in ``root`` (created on first start, password authentication), listening on
     ``host:port``, with one database per name in ``databases`` owned by ``user``."""
 
+    label = "PostgreSQL"
+
     def __init__(self, root: Path, host: str, port: int, user: str, password: str, databases: tuple[str, ...]):
         self.root, self.host, self.port = Path(root), host, int(port)
         self.user, self.password, self.databases = user, password, databases
@@ -240,6 +242,8 @@ class _Detached:
 class Redis(_Detached):
     """A Redis server for Celery's broker and results, in-memory (no snapshots), password-protected."""
 
+    label = "Redis"
+
     def __init__(self, root: Path, host: str, port: int, password: str):
         self.root, self.host, self.port, self.password = Path(root), host, int(port), password
         self.log, self.pidfile = self.root / "redis.log", self.root / "redis.pid"
@@ -270,6 +274,8 @@ class Redis(_Detached):
 class MlflowServer(_Detached):
     """``mlflow server`` on a PostgreSQL backend store; artifacts go to ``artifacts`` (a path every worker
     shares), which the server also serves."""
+
+    label = "MLflow server"
 
     def __init__(self, root: Path, host: str, port: int, backend_uri: str, artifacts: Path):
         self.root, self.host, self.port = Path(root), host, int(port)
@@ -303,6 +309,7 @@ class CeleryWorker(_Detached):
 
     def __init__(self, root: Path, name: str, queues: list[str], env: dict):
         self.root, self.name, self.queues, self.env = Path(root), name, list(queues), dict(env)
+        self.label = f"worker {name}"
         self.log, self.pidfile = self.root / f"worker-{name}.log", self.root / f"worker-{name}.pid"
 
     def start(self) -> None:

@@ -155,10 +155,7 @@ class Stack:
                 except Exception:  # (stopping the rest matters more than why one would not stop)
                     pass
             if up and isinstance(e, ServiceError):
-                names = ", ".join(f"worker {x.name}" if isinstance(x, CeleryWorker) else
-                                  {"Postgres": "PostgreSQL", "MlflowServer": "MLflow server"}.get(type(x).__name__,
-                                                                                                  type(x).__name__)
-                                  for x in up)
+                names = ", ".join(x.label for x in up)
                 raise ServiceError(f"{e} (stopped what this start had started: {names})") from None
             raise
         log(f"{cfg.workers} CPU worker(s) on queue {queue_name('cpu', cfg.profile)}"

@@ -39,8 +39,9 @@ def first_change(folder: Path, recorded: dict[str, list]) -> str | None:
         p = base / rel
         if not p.is_file():
             return f"{rel} is missing"
-        if p.stat().st_size != size:
-            return f"{rel} is {p.stat().st_size:,} bytes, was {size:,}"
+        now = p.stat().st_size
+        if now != size:
+            return f"{rel} is {now:,} bytes, was {size:,}"
     for rel, (_, digest) in recorded.items():
         if _digest(base / rel) != digest:
             return f"{rel} has other content than it was made with"
