@@ -184,9 +184,14 @@ class _Materializer:
             while err is not None:
                 chain.append(err)
                 err = err.cause
-            if not self.in_worker and any(e.cls_name == "DagsterExecutionInterruptedError" for e in chain):
-                # SIGTERM or Ctrl-C to this process while Dagster ran the step here (--jobs 1): Dagster has
-                # recorded the run's failure; the command stops as interrupted, not as a failed step
+            run_failures = [e.job_failure_data.error for e in res.all_events
+                            if e.is_run_failure and e.event_specific_data is not None]
+            interrupted = any(e is not None and e.cls_name == "DagsterExecutionInterruptedError"
+                              for e in chain + run_failures)
+            if not self.in_worker and interrupted:
+                # SIGTERM or Ctrl-C to this process while Dagster ran the step here (--jobs 1), or while it
+                # waited on a Celery worker (the executor then fails the run, not a step): Dagster has recorded
+                # the run's failure; the command stops as interrupted, not as a failed step
                 raise KeyboardInterrupt("the step's run was interrupted")
             err = chain[-1] if chain else None
             error = err.message.strip() if err is not None else "the run failed"

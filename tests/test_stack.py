@@ -1,7 +1,8 @@
 """The distributed stack with its real servers (`mobipi stack up`): PostgreSQL, Redis, an MLflow server and two
 Celery workers on loopback, started by the test. Steps sent through dagster-celery give the same artifacts as
-the embedded default; a worker killed mid-step hands its step to the other; concurrent runs on PostgreSQL all
-succeed; a queue without workers and a broker that does not answer are one-line errors."""
+the embedded default; a worker killed mid-step (its pool child, or the whole worker) hands its step to the
+other; a client waiting on a worker stops on SIGTERM / Ctrl-C; concurrent runs on PostgreSQL all succeed; a
+queue without workers and a broker that does not answer are one-line errors."""
 
 from __future__ import annotations
 
@@ -114,18 +115,43 @@ def test_concurrent_runs_on_postgres_through_two_workers_match_the_embedded_defa
     assert a and a == b
 
 
-def test_worker_killed_mid_step_hands_the_step_to_the_other_worker(stack):
-    env, logs = stack["env"], sorted((stack["state"] / "workers").glob("worker-*.log"))
+def _worker_receiving(logs: list[Path], proc: subprocess.Popen, timeout_s: float = 300) -> Path:
+    """The log of the worker that receives the next step (``proc`` has just sent it)."""
     seen = {log: log.read_text().count("received") for log in logs}
-    proc = _materialize(env, "test-0")
-    victim = None
-    deadline = time.monotonic() + 300
-    while victim is None and time.monotonic() < deadline:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
         for log in logs:
             if log.read_text().count("received") > seen[log]:
-                victim = log
+                return log
+        assert proc.poll() is None, proc.communicate()
         time.sleep(0.2)
-    assert victim is not None, "no worker received the step"
+    raise AssertionError("no worker received the step")
+
+
+def _step_processes(worker_pid: int) -> list[int]:
+    """The step processes (``dagster api execute_step``) under a worker's pool child."""
+    out = subprocess.run(["pgrep", "-f", "dagster api execute_step"], capture_output=True, text=True).stdout.split()
+    pgid = os.getpgid(worker_pid)
+    return [int(p) for p in out if pid_alive(int(p)) and os.getpgid(int(p)) == pgid]
+
+
+def _wait_step_process(worker_pid: int, timeout_s: float = 120) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not _step_processes(worker_pid):
+        assert time.monotonic() < deadline, "the step process never started on the worker"
+        time.sleep(0.2)
+    time.sleep(1.0)  # (inside the step)
+
+
+def _assert_no_temp_folders(lake: Path) -> None:
+    tmp = lake / "smoke" / ".tmp"
+    assert not tmp.exists() or not any(tmp.iterdir()), "a temp folder was left behind"
+
+
+def test_worker_killed_mid_step_hands_the_step_to_the_other_worker(stack):
+    env, logs = stack["env"], sorted((stack["state"] / "workers").glob("worker-*.log"))
+    proc = _materialize(env, "test-0")
+    victim = _worker_receiving(logs, proc)
     main = read_pid(victim.with_suffix(".pid"))
     time.sleep(2.0)  # inside the step (it takes ~15 s)
     children = subprocess.run(["pgrep", "-P", str(main)], capture_output=True, text=True).stdout.split()
@@ -138,8 +164,100 @@ def test_worker_killed_mid_step_hands_the_step_to_the_other_worker(stack):
     assert "WorkerLostError" in victim.read_text()
     part = stack["lake"] / "smoke" / "kitchen_scenes" / "test-0"
     assert (part / "manifest.json").is_file() and (part / "scene.xml").is_file()
-    tmp = stack["lake"] / "smoke" / ".tmp"
-    assert not tmp.exists() or not any(tmp.iterdir()), "a temp folder was left behind"
+    _assert_no_temp_folders(stack["lake"])
+
+
+def test_a_whole_worker_killed_mid_step_hands_the_step_to_the_other_worker(stack):
+    """kill -9 of a worker's whole process group (main process, pool child, step): nothing is left to hand the
+    message back, so it waits in Redis' unacked set until the visibility timeout (30 s; the live step's
+    heartbeat keeps it from expiring earlier), when the other worker's sweep requeues it and runs the step."""
+    from mobipi_pipeline.cluster.queues import RESTORE_SWEEP_S, VISIBILITY_S
+
+    env, logs = stack["env"], sorted((stack["state"] / "workers").glob("worker-*.log"))
+    proc = _materialize(env, "test-1")
+    victim = _worker_receiving(logs, proc)
+    (other,) = [log for log in logs if log != victim]
+    before = other.read_text().count("received")
+    main = read_pid(victim.with_suffix(".pid"))
+    _wait_step_process(main)
+    os.killpg(os.getpgid(main), signal.SIGKILL)
+    killed = time.monotonic()
+    try:
+        out, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err
+        assert "kitchen_scenes test-1: materialised" in out
+        run = next(r for r in _runs(env) if r[3] == "test-1")
+        assert run[2] == "SUCCESS"
+        taken_over = other.read_text().count("received") - before
+        assert taken_over >= 1, "the other worker never received the step"
+        assert time.monotonic() - killed > VISIBILITY_S - 5  # (not before the timeout: the heartbeat held it)
+        assert time.monotonic() - killed < VISIBILITY_S + RESTORE_SWEEP_S + 240
+        part = stack["lake"] / "smoke" / "kitchen_scenes" / "test-1"
+        assert (part / "manifest.json").is_file() and (part / "scene.xml").is_file()
+        _assert_no_temp_folders(stack["lake"])
+    finally:  # the killed worker back, for the tests after this one
+        up = subprocess.run([MOBIPI, "stack", "up", "--workers-only", "--state", str(stack["state"])],
+                            env=_base_env(stack["tmp"]), capture_output=True, text=True, timeout=300)
+        assert up.returncode == 0, up.stderr
+    assert sum(pid_alive(read_pid(log.with_suffix(".pid"))) for log in logs) == 2
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)], ids=["SIGTERM", "SIGINT"])
+def test_the_client_waiting_on_a_worker_stops_on_a_signal(stack, sig, code):
+    """SIGTERM / Ctrl-C while a worker runs the step: the client revokes its tasks and exits within 10 s with
+    the signal's code; the run ends failed (not STARTED) and the worker ends the step process."""
+    env, logs = stack["env"], sorted((stack["state"] / "workers").glob("worker-*.log"))
+    part = "test-2" if sig == signal.SIGTERM else "test-3"
+    proc = _materialize(env, part)
+    victim = _worker_receiving(logs, proc)
+    main = read_pid(victim.with_suffix(".pid"))
+    _wait_step_process(main)
+    proc.send_signal(sig)
+    sent = time.monotonic()
+    out, err = proc.communicate(timeout=60)
+    took = time.monotonic() - sent
+    assert proc.returncode == code, err
+    assert took < 10.0, f"the client took {took:.1f} s to stop"
+    assert f"stopped by {sig.name}" in err and err.strip().count("\n") == 0, err
+    run = next(r for r in _runs(env) if r[3] == part)
+    assert run[2] == "FAILURE", run
+    deadline = time.monotonic() + 30
+    while _step_processes(main) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert not _step_processes(main), "the worker left the stopped run's step running"
+
+
+def test_the_heartbeat_keeps_a_delivered_message_fresh_in_redis(stack):
+    """Against the stack's Redis through kombu's own transport (the layout the heartbeat relies on): a
+    delivered, unacknowledged message is found by its task id and its time renewed; once acknowledged the
+    heartbeat has nothing left to renew."""
+    import redis
+    from kombu import Connection, Exchange, Queue
+
+    from mobipi_pipeline.cluster.heartbeat import Heartbeat, find_delivery_tag
+    from mobipi_pipeline.cluster.queues import CELERY_SETTINGS, UNACKED_INDEX_KEY
+
+    url = stack["env"]["MOBIPI_CELERY_BROKER"]
+    queue = Queue("heartbeat-check", Exchange("heartbeat-check", type="direct"), routing_key="heartbeat-check")
+    with Connection(url, transport_options=CELERY_SETTINGS["broker_transport_options"]) as conn:
+        conn.Producer().publish({"x": 1}, exchange=queue.exchange, routing_key="heartbeat-check",
+                                declare=[queue], headers={"id": "task-hb-1"})
+        message = conn.SimpleQueue(queue).get(timeout=10)
+        client = redis.Redis.from_url(url)
+        tag = find_delivery_tag(client, "task-hb-1")
+        assert tag == message.delivery_tag
+        client.zadd(UNACKED_INDEX_KEY, {tag: 1000.0})  # as if last seen long ago
+        with Heartbeat(url, "task-hb-1", every_s=0.2) as hb:
+            deadline = time.monotonic() + 10
+            while hb.beats < 2 and time.monotonic() < deadline:
+                time.sleep(0.1)
+        assert hb.beats >= 2 and client.zscore(UNACKED_INDEX_KEY, tag) > time.time() - 10
+        message.ack()
+        assert client.zscore(UNACKED_INDEX_KEY, tag) is None
+        with Heartbeat(url, "task-hb-1", every_s=0.2) as hb:
+            time.sleep(0.5)
+        assert hb.beats == 0 and client.zscore(UNACKED_INDEX_KEY, tag) is None
+        client.close()
 
 
 def _seed_records(root: Path) -> None:
