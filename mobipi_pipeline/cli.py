@@ -391,6 +391,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mobipi: {e}", file=sys.stderr)
         return 1
     except Exception as e:  # Dagster's check of the home's dagster.yaml against its schema: one line, not 87
+        from mobipi_pipeline.io.storage_errors import storage_error_line
+
+        refused = storage_error_line(e)  # a write the storage refused where no place caught it
+        if refused is not None:
+            print(f"mobipi: error: {refused}", file=sys.stderr)
+            return 2
         if type(e).__name__ != "DagsterInvalidConfigError":
             raise
         lines = [line.strip() for line in str(e).splitlines() if line.strip().startswith("Error 1:")]

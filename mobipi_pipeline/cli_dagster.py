@@ -51,9 +51,12 @@ def prepare(printer=print):
 
 def cmd_run(args) -> int:
     profile = get_profile(args.run_profile or args.profile)
+    from mobipi_pipeline.main_job import check_subsets
+
+    check_subsets(profile, _split(args.tasks), _split(args.scenes))  # a bad --tasks / --scenes: first, and cheap
     from mobipi_pipeline.main_job import plan, run_profile
 
-    plan(profile, _split(args.tasks), _split(args.scenes))  # a bad --tasks / --scenes: before the home is touched
+    plan(profile, _split(args.tasks), _split(args.scenes))  # (a bad method): before the home is touched
     home, _ = prepare()
     from mobipi_pipeline.resources import MlflowTracking
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import time
 from dataclasses import dataclass
 
@@ -39,6 +40,13 @@ def _subset(kind: str, chosen, valid) -> list[str]:
     if bad:
         raise InputError(f"--{kind} {bad[0]!r}: not a {kind[:-1]} of this profile; valid: {', '.join(valid)}")
     return [v for v in valid if v in chosen]
+
+
+def check_subsets(profile, tasks=None, scenes=None) -> None:
+    """``--tasks`` / ``--scenes`` against the profile, before anything heavy is imported (plan's method table
+    imports torch: 3-4 s on an idle 2-core machine, far more under load)."""
+    _subset("tasks", tasks, profile.tasks)
+    _subset("scenes", scenes, profile.test_scenes)
 
 
 def plan(profile, tasks=None, scenes=None) -> list[Step]:
@@ -195,6 +203,7 @@ class _Materializer:
                 raise KeyboardInterrupt("the step's run was interrupted")
             err = chain[-1] if chain else None
             error = err.message.strip() if err is not None else "the run failed"
+            error = re.sub(r"^mobipi_pipeline\.[\w.]+\.(InputError|StepFailed): ", "", error)  # (our own: the line says it)
         return res.success, res.run_id, error
 
 

@@ -160,3 +160,17 @@ def test_bad_configuration_is_one_line_naming_it(tmp_path, monkeypatch, capsys):
             err = capsys.readouterr().err.strip()
             assert len(err.splitlines()) == 1 and re.fullmatch(r"mobipi: error: " + message + r".*", err), err
             assert not (tmp_path / "lake").exists() and not (tmp_path / "home").exists()  # refused before any work
+
+
+def test_cheap_arguments_are_refused_before_dagster_or_torch_is_imported():
+    """An unknown --tasks / --scenes / --profile costs a fraction of a second whatever the load: refused before
+    the graph (Dagster) or the method table (torch) is imported."""
+    code = ("import sys\nfrom mobipi_pipeline.cli import main\nrc = main(sys.argv[1:])\n"
+            "print(rc, 'torch' in sys.modules, 'dagster' in sys.modules)")
+    for args, message in ((["run", "--tasks", "bogus"], "--tasks 'bogus': not a task of this profile"),
+                          (["run", "--scenes", "test-9"], "--scenes 'test-9': not a scene of this profile"),
+                          (["run", "--profile", "nope"], "unknown profile 'nope'"),
+                          (["materialize", "kitchen_scenes", "--profile", "nope"], "unknown profile 'nope'")):
+        r = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120)
+        assert r.stdout.split() == ["2", "False", "False"], (args, r.stdout, r.stderr)
+        assert r.stderr.strip().count("\n") == 0 and message in r.stderr, (args, r.stderr)
