@@ -42,6 +42,14 @@ def _subset(kind: str, chosen, valid) -> list[str]:
     return [v for v in valid if v in chosen]
 
 
+# workspace.yaml's code location (location_name) holding the Definitions' one repository: runs carrying this
+# label in Dagster's ``.dagster/repository`` tag are listed under their job on the Jobs page and on the Overview
+# timeline, as runs launched from the UI are (Dagster sets it only for runs it launches itself)
+REPOSITORY_LABEL = ".dagster/repository"
+CODE_LOCATION = "mobipi_pipeline"
+CODE_LOCATION_LABEL = f"__repository__@{CODE_LOCATION}"
+
+
 def check_subsets(profile, tasks=None, scenes=None) -> None:
     """``--tasks`` / ``--scenes`` against the profile, before anything heavy is imported (plan's method table
     imports torch: 3-4 s on an idle 2-core machine, far more under load)."""
@@ -170,7 +178,9 @@ class _Materializer:
             key = dg.MultiPartitionKey({"scene": scene, "task": task})
         # the asset's own job (its checks included): the run is named by what it builds
         job = self.defs.resolve_job_def(self.job_name(asset))
-        tags = {"mobipi/profile": self.profile.name, "mobipi/main_job": "1", **self.tags, OWNER_TAG: owner()}
+        # the repository label the UI files a run under (its Jobs page and timeline): the code location's
+        tags = {"mobipi/profile": self.profile.name, "mobipi/main_job": "1", REPOSITORY_LABEL: CODE_LOCATION_LABEL,
+                **self.tags, OWNER_TAG: owner()}
         # a step's failure reaches the console as one line of the main job's (its cause); Dagster's ERROR blocks
         # with stack traces stay in the run's log
         run_config = {"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}}

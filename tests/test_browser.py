@@ -1,7 +1,8 @@
 """The Dagster and MLflow UIs as a user sees them: headless Debian chromium, driven by Playwright, against
 `dagster dev` and `mlflow ui` started here on loopback over a small lake whose benchmark report was materialised
 by `mobipi materialize` (a real Dagster run writing a real MLflow store). The evaluation records under the report
-are made here (16 episodes per method, two scenes), so no simulation runs.
+are made here (16 episodes per method, two scenes), so no simulation runs but one kitchen. The Dagster home the
+UI serves is a copy of the one the report was made in (a moved home), and the kitchen was built in the copy.
 
 Set ``MOBIPI_SCREENSHOTS=<folder>`` to keep the pages' screenshots (the README's come from here)."""
 
@@ -95,16 +96,24 @@ def _make_lake(root: Path) -> None:
 def ui(tmp_path_factory):
     """Servers on loopback over a lake with a materialised benchmark report; yields their addresses."""
     base = tmp_path_factory.mktemp("ui")
-    lake, home = base / "lake", base / "dagster_home"
-    home.mkdir()
+    lake, first_home, home = base / "lake", base / "first_home", base / "dagster_home"
+    first_home.mkdir()
     _make_lake(lake)
     d_port, m_port = _free_port(), _free_port()
     mlflow_ui = f"http://127.0.0.1:{m_port}"
-    env = {**os.environ, "MOBIPI_DATA_LAKE": str(lake), "DAGSTER_HOME": str(home), "MOBIPI_PROFILE": "smoke",
-           "MOBIPI_MLFLOW_UI": mlflow_ui, "PYTHONWARNINGS": "ignore"}
+    env = {**os.environ, "MOBIPI_DATA_LAKE": str(lake), "DAGSTER_HOME": str(first_home), "MOBIPI_PROFILE": "smoke",
+           "MOBIPI_MLFLOW_UI": mlflow_ui, "MOBIPI_DAGSTER_UI": f"http://127.0.0.1:{d_port}",
+           "PYTHONWARNINGS": "ignore", "MUJOCO_GL": "egl"}
     out = subprocess.run([str(BIN / "mobipi"), "materialize", "benchmark_report", "--profile", "smoke"], env=env,
                          cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
+    # the home moved (copied, then the first one left alone): what follows writes into the copy only
+    shutil.copytree(first_home, home)
+    first_runs = (first_home / "history" / "runs.db").read_bytes()
+    env["DAGSTER_HOME"] = str(home)
+    scene = subprocess.run([str(BIN / "mobipi"), "materialize", "kitchen_scenes", "--partition", "test-0"], env=env,
+                           cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert scene.returncode == 0, scene.stdout + scene.stderr
     procs, logs = [], {}
     try:
         for name, cmd in (("dagster", [str(BIN / "dagster"), "dev", "-h", "127.0.0.1", "-p", str(d_port)]),
@@ -117,7 +126,7 @@ def ui(tmp_path_factory):
         _wait_http(f"http://127.0.0.1:{d_port}/server_info", procs[0], logs["dagster"])
         _wait_http(mlflow_ui, procs[1], logs["mlflow"])
         yield {"dagster": f"http://127.0.0.1:{d_port}", "mlflow": mlflow_ui, "lake": lake, "env": env,
-               "materialize_output": out.stdout}
+               "materialize_output": out.stdout, "first_home": first_home, "first_runs": first_runs}
     finally:
         for p in procs:
             _stop(p)
@@ -251,3 +260,121 @@ def test_benchmark_runs_share_metric_param_and_artifact_names(ui):
     assert runs["close_door"].data.tags["mlflow.parentRunId"] == runs["benchmark smoke"].info.run_id
     top = {a.path for a in client.list_artifacts(runs["benchmark smoke"].info.run_id)}
     assert {"report.md", "report.html", "bar_chart.png", "success_table.csv"} <= top
+
+
+def test_a_moved_home_serves_its_runs_and_leaves_the_original_alone(ui, page):
+    page.goto(f"{ui['dagster']}/runs", wait_until="load")
+    _skip_dagster_welcome(page)
+    page.get_by_text("materialize_kitchen_scenes").first.wait_for()
+    page.get_by_text("materialize_benchmark_report").first.wait_for()
+    assert (ui["first_home"] / "history" / "runs.db").read_bytes() == ui["first_runs"]
+    assert str(ui["first_home"]) not in (Path(ui["env"]["DAGSTER_HOME"]) / "dagster.yaml").read_text()
+
+
+def test_the_kitchen_page_shows_its_floor_plan_with_fixtures(ui, page):
+    """The simulator's top-down render showed an empty floor; the plan draws every fixture (labelled by kind),
+    the targets and the training poses."""
+    page.goto(f"{ui['dagster']}/assets/kitchen_scenes?partition=test-0", wait_until="load")
+    _skip_dagster_welcome(page)
+    page.get_by_text("[Show Markdown]").first.click()
+    page.get_by_text("floor plan (fixtures, targets, training poses)").first.wait_for()
+    imgs = page.locator("img[src^='data:image/png;base64,']")
+    imgs.first.wait_for()
+    page.wait_for_function("img => img.complete && img.naturalWidth > 0", arg=imgs.first.element_handle())
+    assert imgs.first.evaluate("i => i.naturalWidth") >= 300
+    _shot(page, "dagster_kitchen_plan")
+    from mobipi_pipeline.scene_registry import load_scene
+    from mobipi_pipeline.sim.scene_plan import footprint
+
+    spec = load_scene("test-0")  # every fixture inside the room, those on the floor against a wall, as drawn
+    for f in spec.fixtures:
+        c = footprint(f)
+        assert c[:, 0].min() > -1e-6 and c[:, 0].max() < spec.width + 1e-6, f
+        assert c[:, 1].min() > -1e-6 and c[:, 1].max() < spec.depth + 1e-6, f
+        if f.z < 0.5:
+            gap = min(c[:, 0].min(), c[:, 1].min(), spec.width - c[:, 0].max(), spec.depth - c[:, 1].max())
+            assert gap < 1e-3, (f.name, gap)
+
+
+def test_the_report_asset_shows_owner_kinds_columns_and_opens_the_report_page(ui, page):
+    page.goto(f"{ui['dagster']}/assets/benchmark_report", wait_until="load")
+    _skip_dagster_welcome(page)
+    owners = page.get_by_text("Owners", exact=True).first
+    owners.wait_for()
+    side = page.inner_text("body")
+    section = side[side.index("Owners"):side.index("Owners") + 200]
+    assert "mobipi" in section and "Kinds" in section, section  # the team's name (the UI drops "team:")
+    kinds = section[section.index("Kinds"):]
+    for kind in ("mlflow", "matplotlib", "markdown"):
+        assert kind in kinds.lower().replace(" ", ""), kinds  # (shown as "ML Flow")
+    link = page.locator("a[href*='/artifacts/report.html']").first
+    link.wait_for()
+    href = link.get_attribute("href")
+    assert href.startswith(ui["mlflow"])
+    import dagster as dg
+
+    with dg.DagsterInstance.from_config(ui["env"]["DAGSTER_HOME"]) as instance:
+        ev = instance.get_latest_materialization_event(dg.AssetKey("benchmark_report"))
+    schema = ev.asset_materialization.metadata["dagster/column_schema"].value
+    names = {c.name for c in schema.columns}
+    assert {"task", "method", "episodes", "successes", "mean", "ci_low", "ci_high"} <= names
+    columns = side[side.index("Columns"):side.index("Metadata")]  # the Columns table of the asset's page
+    assert all(n in columns for n in ("task", "method", "episodes", "ci_low", "ci_high")), columns
+    # the report page opens from that link, in MLflow's artifact view
+    page.goto(href, wait_until="load")
+    frame = page.frame_locator("iframe").first
+    frame.get_by_text("How to read this report").first.wait_for()
+    _shot(page, "mlflow_report_page")
+
+
+def test_the_report_page_names_every_method_metric_and_sample(ui, page):
+    from mobipi_pipeline.benchmark.methods import METHOD_DEFINITIONS
+
+    path = ui["lake"] / "smoke" / "benchmark_report" / "report.html"
+    page.goto(path.as_uri(), wait_until="load")
+    page.get_by_text("How to read this report").wait_for()
+    text = page.inner_text("body")
+    for m in METHODS:  # every method in the table, defined
+        assert f"{m}: {METHOD_DEFINITIONS[m][:30]}" in text, m
+    assert "pools 16 episodes" in text and "smoke-sized sample" in text
+    assert "φ (spatial feasibility" in text and "S_v (visual feasibility)" in text
+    assert "the star the task's target, the ring the policy's training pose" in text
+
+
+def test_mlflow_parent_run_has_pooled_metrics_a_description_and_a_link_back(ui, page):
+    import mlflow
+
+    client = mlflow.MlflowClient(f"sqlite:///{ui['lake'] / 'mlflow' / 'mlflow.db'}")
+    exp = client.get_experiment_by_name("mobipi/benchmark-smoke")
+    runs = {r.info.run_name: r for r in client.search_runs([exp.experiment_id])}
+    parent = runs["benchmark smoke"]
+    m = parent.data.metrics
+    for method in METHODS:
+        assert m[f"success_ci_low/{method}"] <= m[f"success/{method}"] <= m[f"success_ci_high/{method}"]
+        assert m[f"episodes/{method}"] == 16
+    note = parent.data.tags["mlflow.note.content"]
+    dagster_run = parent.data.tags["dagster.run_id"]
+    assert f"{ui['dagster']}/runs/{dagster_run}" in note and "benchmark report" in note.lower()
+    page.goto(f"{ui['mlflow']}/#/experiments/{exp.experiment_id}/runs/{parent.info.run_id}", wait_until="load")
+    link = page.locator(f"a[href='{ui['dagster']}/runs/{dagster_run}']").first
+    link.wait_for()
+    page.goto(link.get_attribute("href"), wait_until="load")
+    _skip_dagster_welcome(page)
+    page.get_by_text("materialize_benchmark_report").first.wait_for()
+
+
+def test_mobipi_runs_are_listed_under_their_jobs(ui, page):
+    from dagster._core.storage.tags import REPOSITORY_LABEL_TAG
+
+    from mobipi_pipeline.main_job import CODE_LOCATION, REPOSITORY_LABEL
+
+    assert REPOSITORY_LABEL == REPOSITORY_LABEL_TAG
+    assert f"location_name: {CODE_LOCATION}" in (ROOT / "workspace.yaml").read_text()
+    page.goto(f"{ui['dagster']}/locations/{CODE_LOCATION}/jobs/materialize_benchmark_report/runs", wait_until="load")
+    _skip_dagster_welcome(page)
+    import dagster as dg
+
+    with dg.DagsterInstance.from_config(ui["env"]["DAGSTER_HOME"]) as instance:
+        (run,) = instance.get_runs(dg.RunsFilter(job_name="materialize_benchmark_report"))
+    page.get_by_text(run.run_id[:8]).first.wait_for()  # the run, under its job
+    _shot(page, "dagster_job_runs")

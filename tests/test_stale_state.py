@@ -79,7 +79,7 @@ def test_a_home_left_with_two_alembic_rows_is_repaired(tmp_path):
             "print(len(dg.DagsterInstance.get().get_runs()))")
     first = subprocess.run([sys.executable, "-c", code, str(home)], capture_output=True, text=True, timeout=300)
     assert first.returncode == 0 and first.stdout.strip() == "0", first.stderr[-2000:]
-    assert "LockedSqliteStorage" in (home / "dagster.yaml").read_text()
+    assert "MobipiInstance" in (home / "dagster.yaml").read_text()
     db = home / "history" / "runs.db"
     con = sqlite3.connect(db)
     con.execute("INSERT INTO alembic_version VALUES ('16e3655b4d9b')")  # an older revision, as the race leaves
@@ -94,6 +94,37 @@ def test_a_home_left_with_two_alembic_rows_is_repaired(tmp_path):
     con = sqlite3.connect(db)
     assert len(con.execute("SELECT * FROM alembic_version").fetchall()) == 1
     con.close()
+
+
+def test_a_copied_or_moved_home_writes_where_it_is(tmp_path):
+    """The home's dagster.yaml names no path: a copy opened from its new folder keeps its runs there and the
+    original is not touched; a home written with an absolute storage path (as before) is rewritten."""
+    from mobipi_pipeline.resources.store_init import prepare_dagster_home
+
+    code = ("import sys, os; from mobipi_pipeline.resources.store_init import prepare_dagster_home as p;"
+            "p(sys.argv[1]); os.environ['DAGSTER_HOME'] = sys.argv[1]; import dagster as dg;"
+            "i = dg.DagsterInstance.get(); i.add_run(dg.DagsterRun(job_name='j', run_id=sys.argv[2]));"
+            "print(len(i.get_runs()))")
+    a, b = tmp_path / "a", tmp_path / "b"
+    first = subprocess.run([sys.executable, "-c", code, str(a), "11111111-1111-1111-1111-111111111111"],
+                           capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0 and first.stdout.strip() == "1", first.stderr[-2000:]
+    import shutil
+
+    shutil.copytree(a, b)
+    before = (a / "history" / "runs.db").read_bytes()
+    second = subprocess.run([sys.executable, "-c", code, str(b), "22222222-2222-2222-2222-222222222222"],
+                            capture_output=True, text=True, timeout=300)
+    assert second.returncode == 0 and second.stdout.strip() == "2", second.stderr[-2000:]
+    assert (a / "history" / "runs.db").read_bytes() == before, "the copy wrote into the original"
+    assert str(a) not in (b / "dagster.yaml").read_text()
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "dagster.yaml").write_text("# Written by mobipi (resources/store_init.py). The storage is ...\n"
+                                      "storage:\n  custom:\n    module: mobipi_pipeline.resources.store_init\n"
+                                      "    class: LockedSqliteStorage\n    config:\n      base_dir: \"/elsewhere\"\n")
+    prepare_dagster_home(old)
+    assert "/elsewhere" not in (old / "dagster.yaml").read_text() and (old / "history" / "runs.db").is_file()
 
 
 def test_a_search_over_constant_scores_prints_no_botorch_warning():

@@ -6,7 +6,7 @@ import dagster as dg
 
 from mobipi_pipeline.assets.feature_banks import dino_feature_banks
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
-from mobipi_pipeline.assets.metadata import md_images
+from mobipi_pipeline.assets.metadata import catalogue, column_schema, md_images, parquet_column_schema
 from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos
 from mobipi_pipeline.assets.policies import POLICY_ASSETS, bc_with_nav_policy, manipulation_performance
 from mobipi_pipeline.assets.partitions import task_scene_partitions
@@ -20,7 +20,7 @@ from mobipi_pipeline.parallel import step_workers
 PROFILE = get_profile()
 
 
-@dg.asset(op_tags=step_tags("cpu"), partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v15-{PROFILE.name}",
+@dg.asset(**catalogue("mujoco", "pytorch", "parquet"), op_tags=step_tags("cpu"), partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v15-{PROFILE.name}",
           deps=[pose_optimisation_runs,  # the policy-free searches' chosen poses, same partition
                 dg.AssetDep(POLICY_ASSETS[PROFILE.policy_algo], partition_mapping=BY_TASK),
                 dg.AssetDep(bc_with_nav_policy, partition_mapping=BY_TASK),
@@ -45,21 +45,24 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
                                  workers=step_workers(16), log=context.log.info)
     table = "| method | success | episodes |\n|---|---|---|\n" + "\n".join(
         f"| {m} | {v:.2f} | {summary['episodes'][m]} |" for m, v in summary["success"].items())
+    out = lake.path("evaluation_runs", context.partition_key)
     return dg.MaterializeResult(metadata={
-        "path": dg.MetadataValue.path(str(lake.path("evaluation_runs", context.partition_key))),
+        "path": dg.MetadataValue.path(str(out)),
+        "dagster/column_schema": parquet_column_schema(out / "records.parquet"),
         "episodes": int(sum(summary["episodes"].values())), "success_by_method": dg.MetadataValue.md(table),
         "mobipi_success": float(summary["success"].get("mobipi", 0.0)),
         "visual_feasibility": float(summary["visual_feasibility"]), "unreachable": summary["unreachable"],
         "nav_collisions": summary["nav_collisions"]})
 
 
-@dg.asset(op_tags=step_tags("cpu"), group_name="benchmark", code_version=f"report-v7-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
+@dg.asset(**catalogue("mlflow", "matplotlib", "markdown"), op_tags=step_tags("cpu"), group_name="benchmark", code_version=f"report-v7-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
           description="The benchmark report: success table (successes / episodes, Wilson 95 % intervals), ablations, phi and S_v per task, "
                       "the paper's numbers, bar chart, reached-pose maps, drift flags against the previous report.")
 def benchmark_report(context: dg.AssetExecutionContext, data_lake: DataLakeResource,
                      mlflow: MlflowTracking) -> dg.MaterializeResult:
     import mlflow as mlf
 
+    from mobipi_pipeline.benchmark.report import pooled_over_tasks
     from mobipi_pipeline.benchmark.report_build import build_report
     from mobipi_pipeline.search.pipeline import SearchBudget
 
@@ -75,7 +78,7 @@ def benchmark_report(context: dg.AssetExecutionContext, data_lake: DataLakeResou
         tasks = sorted({t for t, _ in out["partitions"]})
         mlf.log_params({**params, "tasks": ",".join(tasks),
                         "scenes": ",".join(sorted({s for _, s in out["partitions"]}))})
-        mlf.log_metrics({f"success/{m}": v for m, v in _mean_over_tasks(out["table"]).items()})
+        mlf.log_metrics(_success_metrics(pooled_over_tasks(out["table"])))
         for name in ("report.md", "report.html", "bar_chart.png", "success_table.csv"):
             mlf.log_artifact(str(out["report_path"].parent / name))
         # one run per task (pooled over scenes), one per task x scene under it: the same metric, param and
@@ -94,8 +97,12 @@ def benchmark_report(context: dg.AssetExecutionContext, data_lake: DataLakeResou
                         mlflow.log_file_as(out["maps"][f"reached_{task}_{scene}.png"], "reached_poses.png")
         url = mlflow.run_link(parent)
     context.log.info(f"report: {out['html_path']}")
+    import pandas as pd
+
     return dg.MaterializeResult(metadata={
         "path": dg.MetadataValue.path(str(out["report_path"])), "report_html": dg.MetadataValue.path(str(out["html_path"])),
+        "report_page": dg.MetadataValue.url(mlflow.artifact_url(parent, "report.html")),
+        "dagster/column_schema": column_schema(pd.read_csv(out["report_path"].parent / "success_table.csv")),
         "report": dg.MetadataValue.md(out["markdown"]),
         "partitions": len(out["partitions"]), "drift_flags": len(out["flags"]), "mlflow_run": url,
         "bar_chart": md_images({"success by task and method": out["bar_chart"]}, 640)})
@@ -109,10 +116,3 @@ def _success_metrics(rows: list[dict]) -> dict[str, float]:
         out |= {f"success/{m}": float(r["mean"]), f"success_ci_low/{m}": float(r["ci_low"]),
                 f"success_ci_high/{m}": float(r["ci_high"]), f"episodes/{m}": float(r["episodes"])}
     return out
-
-
-def _mean_over_tasks(rows: list[dict]) -> dict[str, float]:
-    by: dict[str, list[float]] = {}
-    for r in rows:
-        by.setdefault(r["method"], []).append(float(r["mean"]))
-    return {m: sum(v) / len(v) for m, v in by.items()}

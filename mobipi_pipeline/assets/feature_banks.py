@@ -3,6 +3,7 @@ the target sits in each of them (for K_obj by placement)."""
 
 import dagster as dg
 
+from mobipi_pipeline.assets.metadata import catalogue
 from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos
 from mobipi_pipeline.assets.partitions import task_partitions
 from mobipi_pipeline.seeds import partition_seed
@@ -13,7 +14,7 @@ from mobipi_pipeline.assets.step_kinds import GPU_POOL, step_tags
 PCA_DIM = 128
 
 
-@dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=task_partitions, deps=[mimicgen_demos], group_name="score", code_version="bank-v3",
+@dg.asset(**catalogue("pytorch", "numpy"), op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=task_partitions, deps=[mimicgen_demos], group_name="score", code_version="bank-v3",
           description="Centred, PCA-reduced dense DINOv2 descriptors (and CLS vectors) of every demo's first frame, "
                       "and the target's coverage of a 16 x 16 grid of each (re-rendered from the demo's state).")
 def dino_feature_banks(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:

@@ -5,17 +5,18 @@ import json
 
 import dagster as dg
 
-from mobipi_pipeline.assets.metadata import md_images
+from mobipi_pipeline.assets.metadata import catalogue, md_images
 from mobipi_pipeline.assets.partitions import scene_partitions
 from mobipi_pipeline.resources.data_lake import DataLakeResource
 from mobipi_pipeline.scene_registry import load_scene
 from mobipi_pipeline.sim.scene_artifacts import CHECK_CAMERA, write_scene
+from mobipi_pipeline.sim.scene_plan import plan_png
 from mobipi_pipeline.assets.step_kinds import step_tags
 
 ASSET = "kitchen_scenes"
 
 
-@dg.asset(op_tags=step_tags("cpu"), partitions_def=scene_partitions, code_version="kitchen-v2", group_name="simulation",
+@dg.asset(**catalogue("mujoco", "json"), op_tags=step_tags("cpu"), partitions_def=scene_partitions, code_version="kitchen-v2", group_name="simulation",
           description="Procedural kitchen: scene spec JSON, MJCF, top-down image and a robot view per task.")
 def kitchen_scenes(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
     key = context.partition_key
@@ -24,7 +25,8 @@ def kitchen_scenes(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
     with lake.writing(ASSET, key) as tmp:
         manifest = write_scene(spec, tmp)
     out = lake.path(ASSET, key)
-    images = {"topdown": (out / "topdown.png").read_bytes()}
+    # the plan, not topdown.png: the simulator's top-down render shows the floor without its fixtures
+    images = {"floor plan (fixtures, targets, training poses)": plan_png(spec)}
     images.update({f"{t} ({CHECK_CAMERA})": (out / "views" / f"{t}.png").read_bytes() for t in manifest["checks"]})
     context.log.info(f"scene {key}: {manifest['shape']}, {manifest['fixtures']} fixtures -> {out}")
     return dg.MaterializeResult(metadata={

@@ -7,7 +7,7 @@ import dagster as dg
 import numpy as np
 
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
-from mobipi_pipeline.assets.metadata import md_images
+from mobipi_pipeline.assets.metadata import catalogue, md_images
 from mobipi_pipeline.assets.partitions import task_partitions
 from mobipi_pipeline.seeds import partition_seed
 from mobipi_pipeline.profiles import ALL_TASKS, get_profile
@@ -81,7 +81,7 @@ def materialize_demos(context, data_lake: DataLakeResource, asset: str, num: int
     })
 
 
-@dg.asset(op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-v7-{PROFILE.name}",
+@dg.asset(**catalogue("mujoco", "hdf5"), op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-v7-{PROFILE.name}",
           deps=[dg.AssetDep(kitchen_scenes, partition_mapping=TRAIN_SCENE_MAPPING)],
           description="MimicGen-style demos (robomimic HDF5) of one task in the profile's training scenes.")
 def mimicgen_demos(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:

@@ -4,6 +4,7 @@ controller), then manipulates as ``mimicgen_demos`` does; 10-D actions (arm + ba
 
 import dagster as dg
 
+from mobipi_pipeline.assets.metadata import catalogue
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
 from mobipi_pipeline.assets.mimicgen_demos import TRAIN_SCENE_MAPPING, materialize_demos
 from mobipi_pipeline.assets.partitions import task_partitions
@@ -16,7 +17,7 @@ ASSET = "mimicgen_nav_demos"
 PROFILE = get_profile()
 
 
-@dg.asset(op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-nav-v9-{PROFILE.name}",
+@dg.asset(**catalogue("mujoco", "hdf5"), op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-nav-v9-{PROFILE.name}",
           deps=[dg.AssetDep(kitchen_scenes, partition_mapping=TRAIN_SCENE_MAPPING),
                 dg.AssetDep(occupancy_maps, partition_mapping=TRAIN_SCENE_MAPPING)],
           description="Mobile demos (navigation from a seeded start pose + manipulation, 10-D actions) for bc_with_nav.")

@@ -6,7 +6,7 @@ import json
 import dagster as dg
 
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
-from mobipi_pipeline.assets.metadata import md_images
+from mobipi_pipeline.assets.metadata import catalogue, md_images
 from mobipi_pipeline.assets.mimicgen_demos import load_training_specs as load_scene_specs
 from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos
 from mobipi_pipeline.assets.nav_demos import mimicgen_nav_demos
@@ -45,7 +45,7 @@ def _policy_asset(algo: str, name: str | None = None, demos=mimicgen_demos, desc
     description = description or (f"{'Behavior Transformer' if algo == 'bet' else 'Diffusion Policy'} trained on the "
                                   "task's demos from the fixed training pose (self-describing checkpoint folder).")
 
-    @dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, name=name, partitions_def=task_partitions, deps=[demos], group_name="policies",
+    @dg.asset(**catalogue("pytorch"), op_tags=step_tags("gpu"), pool=GPU_POOL, name=name, partitions_def=task_partitions, deps=[demos], group_name="policies",
               code_version=f"{algo}-v4-{PROFILE.name}", description=description)
     def _asset(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
         import dataclasses
@@ -98,7 +98,7 @@ bc_with_nav_policy = _policy_asset(
     "start pose + manipulation), 10-D actions (arm + base), run from the start pose with horizon 800.")
 
 
-@dg.asset(op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="policies", code_version=f"performance-v4-{PROFILE.name}",
+@dg.asset(**catalogue("mujoco", "pytorch"), op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="policies", code_version=f"performance-v4-{PROFILE.name}",
           deps=[POLICY_ASSETS[PROFILE.policy_algo], dg.AssetDep(kitchen_scenes, partition_mapping=ALL_SCENE_MAPPING)],
           description="The profile's policy at its training pose, under N(0, sigma^2) base-pose noise (phi fit) "
                       "and at the training-relative pose of the test scenes; per-episode records as parquet.")

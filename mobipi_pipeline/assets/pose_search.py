@@ -8,7 +8,7 @@ import dagster as dg
 
 from mobipi_pipeline.assets.feature_banks import dino_feature_banks
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
-from mobipi_pipeline.assets.metadata import md_images
+from mobipi_pipeline.assets.metadata import catalogue, md_images
 from mobipi_pipeline.assets.partitions import SCENE_OF_TASK_SCENE, task_scene_partitions
 from mobipi_pipeline.assets.scene_models import occupancy_maps, scene_splats
 from mobipi_pipeline.profiles import get_profile
@@ -20,7 +20,7 @@ BY_TASK = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="ta
 BY_SCENE = SCENE_OF_TASK_SCENE
 
 
-@dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v15-{PROFILE.name}",
+@dg.asset(**catalogue("botorch", "pytorch", "parquet"), op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=task_scene_partitions, group_name="score", code_version=f"pose-search-v15-{PROFILE.name}",
           deps=[dg.AssetDep(dino_feature_banks, partition_mapping=BY_TASK),
                 dg.AssetDep(scene_splats, partition_mapping=BY_SCENE),
                 dg.AssetDep(occupancy_maps, partition_mapping=BY_SCENE),

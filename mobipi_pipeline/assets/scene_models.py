@@ -5,7 +5,7 @@ import json
 import dagster as dg
 
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
-from mobipi_pipeline.assets.metadata import md_images
+from mobipi_pipeline.assets.metadata import catalogue, md_images
 from mobipi_pipeline.assets.partitions import scene_partitions
 from mobipi_pipeline.seeds import partition_seed
 from mobipi_pipeline.profiles import get_profile
@@ -20,7 +20,7 @@ def _scan_dir(lake, key: str):
     return lake.require("scene_scans", key, "transforms.json").parent
 
 
-@dg.asset(op_tags=step_tags("cpu"), partitions_def=scene_partitions, deps=[kitchen_scenes], group_name="scene_models",
+@dg.asset(**catalogue("mujoco", "png"), op_tags=step_tags("cpu"), partitions_def=scene_partitions, deps=[kitchen_scenes], group_name="scene_models",
           code_version=f"scan-v4-{PROFILE.name}",
           description="Seeded RGB-D + label scan (reference pattern, robot invisible, the room as the profile's tasks "
                       "find it), nerfstudio format + point cloud.")
@@ -44,7 +44,7 @@ def scene_scans(context: dg.AssetExecutionContext, data_lake: DataLakeResource) 
                                           "points": manifest["points"], "views_strip": md_images({"first views": strip}, 640)})
 
 
-@dg.asset(op_tags=step_tags("cpu"), partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
+@dg.asset(**catalogue("numpy"), op_tags=step_tags("cpu"), partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
           code_version="occupancy-v3", description="2-D occupancy grid from the scan: 0.05-1.0 m obstacles (feet box up to 0.40 m, column above), arm band.")
 def occupancy_maps(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
     from mobipi_pipeline.scans.nerfstudio_format import read_scan
@@ -61,7 +61,7 @@ def occupancy_maps(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
                                           "occupancy_map": md_images({"occupancy (north up)": png}, 320)})
 
 
-@dg.asset(op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
+@dg.asset(**catalogue("gsplat", "pytorch"), op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
           code_version=f"splat-v4-{PROFILE.name}",
           description="Labelled 3D Gaussian splat (gsplat on CUDA, the torch rasteriser elsewhere), held-out quality.")
 def scene_splats(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:

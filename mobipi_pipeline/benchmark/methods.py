@@ -204,6 +204,25 @@ def bc_with_nav(ctx):
     return Placement(np.asarray(ctx.start_pose, float)[:3].copy(), {"mobile_policy": True})
 
 
+# what each method is, as the report and its readers name it
+METHOD_DEFINITIONS = {
+    "mobipi": "Mobi-π: Bayesian optimisation of the base pose on K(p) = K_id (the view looks like the demos' "
+              "first frames) × K_obj (the target is in view) × K_col (the base is collision-free), then "
+              "navigation there and the policy",
+    "policy_default": "the policy from its training pose in this room (the same base pose relative to the "
+                      "target as in its demos): what the policy does where it is in distribution",
+    "policy_perturb_5cm": "the training pose moved 5 cm in a seeded direction: how narrow the policy's basin is",
+    "nav_to_object": "navigation to the nearest free pose facing the target, then the policy",
+    "random_valid": "a random collision-free pose from which the target is in view, then the policy",
+    "bc_with_nav": "a mobile policy (BC w/ Nav) that drives the base itself from the start pose",
+    "mobipi_no_kid": "Mobi-π without K_id (the feature-bank term)",
+    "mobipi_no_kobj": "Mobi-π without K_obj (the target-visibility term)",
+    "mobipi_no_kcol": "Mobi-π without K_col (the collision term)",
+    "mobipi_cls": "Mobi-π with K_id on DINO's class token instead of its dense features",
+    "mobipi_policy_encoder": "Mobi-π with K_id on the policy's own image encoder instead of DINO",
+}
+
+
 def method_names(ablations: bool = True) -> list[str]:
     base = ["mobipi", "policy_default", "policy_perturb_5cm", "nav_to_object", "random_valid", "bc_with_nav"]
     return base + (list(ABLATIONS) if ablations else [])
@@ -222,5 +241,5 @@ def profile_methods(profile) -> list[str]:
     return list(profile.methods)
 
 
-__all__ = ["METHODS", "ABLATIONS", "SEARCH_METHODS", "POLICY_FREE_SEARCHES", "MOBILE_METHODS", "MethodContext", "Placement", "choose", "method_names", "profile_methods",
+__all__ = ["METHODS", "METHOD_DEFINITIONS", "ABLATIONS", "SEARCH_METHODS", "POLICY_FREE_SEARCHES", "MOBILE_METHODS", "MethodContext", "Placement", "choose", "method_names", "profile_methods",
            "register"]

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from mobipi_pipeline.benchmark.methods import ABLATIONS, BC_NAV_HORIZON, method_names
+from mobipi_pipeline.benchmark.methods import ABLATIONS, BC_NAV_HORIZON, METHOD_DEFINITIONS, method_names
 from mobipi_pipeline.plotting import figure_png, pyplot
 from mobipi_pipeline.sim.tasks import HORIZON
 
@@ -38,6 +38,24 @@ def success_table(records: pd.DataFrame) -> pd.DataFrame:
     lo, hi = binomial_interval(t["successes"].to_numpy(), t["episodes"].to_numpy(), z=CI_Z)
     t["ci_low"], t["ci_high"] = lo, hi
     return t
+
+
+def pooled_over_tasks(rows: list[dict]) -> list[dict]:
+    """One row per method from success-table rows: episodes and successes summed over the tasks, the rate and
+    its Wilson 95 % interval (the benchmark's parent run in MLflow, beside the per-task runs)."""
+    from mobipi_pipeline.evaluation.feasibility import binomial_interval
+
+    by: dict[str, list[int]] = {}
+    for r in rows:
+        n = by.setdefault(r["method"], [0, 0])
+        n[0] += int(r["successes"])
+        n[1] += int(r["episodes"])
+    out = []
+    for m, (k, n) in by.items():
+        lo, hi = binomial_interval(np.array([k]), np.array([n]), z=CI_Z)
+        out.append({"method": m, "mean": k / n, "ci_low": float(lo[0]), "ci_high": float(hi[0]), "episodes": n,
+                    "successes": k})
+    return out
 
 
 def ratio_to_default(table: pd.DataFrame, task: str, method: str = "mobipi") -> float | None:
@@ -133,6 +151,7 @@ def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profi
                 paper = PAPER_ABLATION_MEAN.get(m)
                 lines.append(f"| {m} | {abl.loc[m, 'mean']:.3f} | {int(abl.loc[m, 'episodes'])} | "
                              f"{'—' if paper is None else f'{paper:.3f}'} |")
+    lines += ["", *how_to_read(methods, table)]
     lines += ["", "Changes since the previous report beyond noise (two-proportion |z| > "
               f"{DRIFT_Z}): " + ("none" if not flags else ", ".join(
                   f"{f['task']}/{f['method']} {f['previous']:.2f} → {f['current']:.2f} (z = {f['z']:.1f})" for f in flags))]
@@ -161,8 +180,37 @@ def bar_chart(table: pd.DataFrame) -> bytes:
     return figure_png(fig)
 
 
-def reached_pose_map(records: pd.DataFrame, occupancy, title: str) -> bytes:
-    """Reached poses of every method on one scene's map: opaque = success, faint = failure; x = start poses."""
+SMALL_SAMPLE = 40  # episodes per cell below which the report calls its sample smoke-sized
+
+
+def how_to_read(methods: list[str], table: pd.DataFrame) -> list[str]:
+    """The report's glossary: every method in it, φ and S_v, the sample behind each cell, what the maps show."""
+    n = sorted({int(e) for e in table["episodes"]})
+    sample = f"{n[0]}" if len(n) == 1 else f"{n[0]}-{n[-1]}"
+    small = n[0] < SMALL_SAMPLE
+    out = ["## How to read this report", "",
+           f"**Sample.** Each success cell pools {sample} episodes (test scenes × evaluation seeds × episodes per "
+           "seed); the interval beside each rate is its Wilson 95 % interval."
+           + (f" Fewer than {SMALL_SAMPLE} episodes a cell is a smoke-sized sample: it shows the pipeline works "
+              "end to end, and intervals this wide cannot rank the methods." if small else ""), "",
+           "**Methods.** Every method places the robot's base, then runs the same manipulation policy:", ""]
+    out += [f"- `{m}`: {METHOD_DEFINITIONS.get(m, 'a method registered by a user')}." for m in methods]
+    out += ["", "**φ** (spatial feasibility, the paper's Table III): the policy's success at its training pose "
+            "under Gaussian noise N(0, σ²) on the base pose (x, y in m, yaw in rad) is fitted as S(σ) = C0 exp(-γσ); "
+            "φ = ln 2 / γ is the σ at which success halves. A larger φ is a policy that tolerates a less exact "
+            "base pose; a bound (< or >) where the fall-off lies outside the swept σ.",
+            "", "**S_v** (visual feasibility): the mean fraction of the base cameras' images covered by the task's "
+            "target over poses sampled near the training pose: how prominent the target is in the policy's view.",
+            "", "**Maps** (one per task and test scene): the room seen from above, walls and fixtures dark, "
+            "metres on both axes. Each arrow is the base pose one episode reached (its heading is the arrow's "
+            "direction), coloured by method, opaque for a success and faint for a failure; × marks the episodes' "
+            "start poses, the star the task's target, the ring the policy's training pose in this room."]
+    return out
+
+
+def reached_pose_map(records: pd.DataFrame, occupancy, title: str, target_xy=None, training_pose=None) -> bytes:
+    """Reached poses of every method on one scene's map: opaque = success, faint = failure; x = start poses;
+    the task's target (star) and the policy's training pose in this room (ring and heading) where given."""
     plt = pyplot()
 
     from mobipi_pipeline.search.plots import draw_occupancy
@@ -182,6 +230,16 @@ def reached_pose_map(records: pd.DataFrame, occupancy, title: str) -> bytes:
                           label=f"{m} ({int(ok.sum())}/{len(ok)})" if alpha == 1.0 or not ok.any() else None)
     if "start_x" in records:
         ax.plot(records["start_x"], records["start_y"], "kx", ms=5, label="start poses")
+    if target_xy is not None:
+        ax.plot([target_xy[0]], [target_xy[1]], marker="*", ms=13, color="gold", mec="black", ls="none",
+                label="target")
+    if training_pose is not None:
+        tx, ty, tyaw = (float(v) for v in training_pose)
+        ax.plot([tx], [ty], marker="o", ms=12, mfc="none", mec="black", mew=1.5, ls="none", label="training pose")
+        ax.annotate("", (tx + 0.25 * np.cos(tyaw), ty + 0.25 * np.sin(tyaw)), (tx, ty),
+                    arrowprops={"arrowstyle": "->", "color": "black", "lw": 1.2})
+    ax.set_xlabel("x (m)", fontsize=8)
+    ax.set_ylabel("y (m)", fontsize=8)
     fx0, fy0, fx1, fy1 = occupancy.floor
     ax.set_xlim(fx0 - 0.2, fx1 + 0.2)
     ax.set_ylim(fy0 - 0.2, fy1 + 0.2)

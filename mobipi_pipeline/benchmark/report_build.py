@@ -76,7 +76,9 @@ def build_report(lake, profile) -> dict:
             sub = records[(records.task == task) & (records.scene == scene)]
             occ = OccupancyGrid.from_npz(lake.require("occupancy_maps", scene, "occupancy.npz"))
             name = f"reached_{task}_{scene}.png"
-            maps[name] = reached_pose_map(sub, occ, f"{task} in {scene}: reached poses (opaque = success)")
+            target, pose = _target_and_training_pose(scene, task)
+            maps[name] = reached_pose_map(sub, occ, f"{task} in {scene}: reached poses (opaque = success)",
+                                          target_xy=target, training_pose=pose)
             (tmp / name).write_bytes(maps[name])
             per_part[f"{task}|{scene}"] = success_table(sub).to_dict("records")
         captions = {f"{t} in {s}": maps[f"reached_{t}_{s}.png"] for t, s in parts}
@@ -85,3 +87,18 @@ def build_report(lake, profile) -> dict:
     return {"markdown": md, "table": table.to_dict("records"), "flags": flags, "partitions": parts,
             "partition_tables": per_part, "maps": {k: root / k for k in maps}, "bar_chart": chart,
             "report_path": root / "report.md", "html_path": root / "report.html"}
+
+
+def _target_and_training_pose(scene: str, task: str):
+    """The task's target fixture (front centre, x y) and the training base pose in ``scene``; (None, None)
+    for a scene the registry does not know (a lake made elsewhere)."""
+    from mobipi_pipeline.errors import InputError
+    from mobipi_pipeline.scene_registry import load_scene
+    from mobipi_pipeline.sim.tasks import training_base_pose
+
+    try:
+        spec = load_scene(scene)
+        f = spec.fixture(spec.targets[task])
+        return (f.x, f.y), training_base_pose(spec, task)
+    except (InputError, KeyError, ValueError):
+        return None, None

@@ -15,8 +15,9 @@ color:#555}img{max-width:100%;height:auto}code{background:#f3f3f3;padding:0 3px}
 
 
 def _inline(text: str) -> str:
-    """Escape ``text`` and turn its `code` spans into <code>."""
-    return re.sub(r"`([^`]+)`", r"<code>\1</code>", html.escape(text, quote=False))
+    """Escape ``text`` and turn its `code` spans into <code>, its **bold** into <strong>."""
+    out = re.sub(r"`([^`]+)`", r"<code>\1</code>", html.escape(text, quote=False))
+    return re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", out)
 
 
 def _cells(line: str) -> list[str]:
@@ -24,7 +25,7 @@ def _cells(line: str) -> list[str]:
 
 
 def markdown_to_html(md: str) -> str:
-    """The subset of markdown the report writes: ``#`` headings, paragraphs and pipe tables."""
+    """The subset of markdown the report writes: ``#`` headings, paragraphs, ``- `` lists and pipe tables."""
     out, lines, i = [], md.splitlines(), 0
     while i < len(lines):
         line = lines[i]
@@ -43,9 +44,15 @@ def markdown_to_html(md: str) -> str:
             head = "".join(f"<th>{_inline(c)}</th>" for c in _cells(rows[0]))
             trs = "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in _cells(r)) + "</tr>" for r in body)
             out.append(f"<table><thead><tr>{head}</tr></thead><tbody>{trs}</tbody></table>")
+        elif line.startswith("- "):
+            items = []
+            while i < len(lines) and lines[i].startswith("- "):
+                items.append(f"<li>{_inline(lines[i][2:].strip())}</li>")
+                i += 1
+            out.append(f"<ul>{''.join(items)}</ul>")
         else:
             para = []
-            while i < len(lines) and lines[i].strip() and not lines[i].startswith(("#", "|")):
+            while i < len(lines) and lines[i].strip() and not lines[i].startswith(("#", "|", "- ")):
                 para.append(lines[i].strip())
                 i += 1
             out.append(f"<p>{_inline(' '.join(para))}</p>")

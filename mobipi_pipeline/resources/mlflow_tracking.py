@@ -21,6 +21,7 @@ from mobipi_pipeline.io.data_lake import DataLake
 
 
 _SWEPT: set[str] = set()
+DEFAULT_DAGSTER_UI = "http://127.0.0.1:3000"
 DEFAULT_UI = "http://127.0.0.1:5000"
 # MLflow 3's UI opens an experiment on its GenAI (traces) page unless told the experiment holds model runs:
 # the experiment's kind tag, and (MLflow 3.18 prefers the browser's workflow setting, GenAI by default) the
@@ -95,6 +96,13 @@ class MlflowTracking(dg.ConfigurableResource):
             all_tags["dagster.asset"] = context.asset_key.to_user_string()
             if context.has_partition_key:
                 all_tags["dagster.partition"] = context.partition_key
+            all_tags["dagster.run_url"] = dagster_run_url(context.run.run_id)
+            if "mlflow.note.content" not in all_tags:  # the run's description in MLflow: what made it, a link back
+                what = context.assets_def.descriptions_by_key.get(context.asset_key) or ""
+                part = f", partition `{context.partition_key}`" if context.has_partition_key else ""
+                all_tags["mlflow.note.content"] = (
+                    f"{what}\n\nMade by Dagster run [{context.run.run_id[:8]}]({all_tags['dagster.run_url']}) "
+                    f"of asset `{all_tags['dagster.asset']}`{part}.").strip()
         exp_id = self.experiment_id(experiment)
         for attempt in range(5):
             try:
@@ -137,6 +145,11 @@ class MlflowTracking(dg.ConfigurableResource):
         """The run's page in the MLflow UI."""
         return f"{self.ui_base()}/#/experiments/{run.info.experiment_id}/runs/{run.info.run_id}?{UI_WORKFLOW}"
 
+    def artifact_url(self, run, path: str) -> str:
+        """The run's artifact ``path`` opened in the MLflow UI's artifact view (it renders HTML and images)."""
+        return (f"{self.ui_base()}/#/experiments/{run.info.experiment_id}/runs/{run.info.run_id}/artifacts/{path}"
+                f"?{UI_WORKFLOW}")
+
     def experiment_url(self, name: str) -> str:
         """The runs table of experiment ``name`` (without the prefix) in the MLflow UI."""
         return f"{self.ui_base()}/#/experiments/{self.experiment_id(name)}/runs?{UI_WORKFLOW}"
@@ -169,3 +182,8 @@ class StepMetricLogger:
         while self.buffer:  # MLflow caps a batch at 1,000 metrics
             chunk, self.buffer = self.buffer[:1000], self.buffer[1000:]
             self.client.log_batch(self.run_id, metrics=chunk)
+
+
+def dagster_run_url(run_id: str) -> str:
+    """A Dagster run's page: ``$MOBIPI_DAGSTER_UI`` or the ``dagster dev`` address ``mobipi run`` prints."""
+    return f"{(os.environ.get('MOBIPI_DAGSTER_UI') or DEFAULT_DAGSTER_UI).rstrip('/')}/runs/{run_id}"

@@ -6,8 +6,10 @@ failed: alembic_version.version_num``), or leaves the store with two alembic row
 fails on. Here the first use happens once, under an exclusive file lock next to the store:
 
 - :func:`prepare_dagster_home` writes the home's ``dagster.yaml`` where it has none (telemetry off, and
-  :class:`LockedSqliteStorage` as its storage, so the ``dagster`` command line and ``dagster dev`` take the
-  same lock), repairs a store left with several alembic rows, and opens the instance once.
+  :class:`MobipiInstance` as the instance class, whose storage is :class:`LockedSqliteStorage`, so the
+  ``dagster`` command line and ``dagster dev`` take the same lock), repairs a store left with several alembic
+  rows, and opens the instance once. The file names no path: the storage lives in whatever folder the home is
+  opened from, so a home copied or moved elsewhere writes there, not into the original.
 - :func:`prepare_mlflow_store` opens an MLflow sqlite store once under its lock, so its migration runs once.
 
 ``mobipi`` commands and the code location call these before they touch either store.
@@ -29,21 +31,20 @@ from dagster._core.storage.sqlite_storage import DagsterSqliteStorage
 LOCK_NAME = ".mobipi-init.lock"
 _OLD_DEFAULT_YAML = "telemetry:\n  enabled: false\n"  # what setup.sh wrote before the lock existed
 DAGSTER_YAML = """\
-# Written by mobipi (resources/store_init.py). The storage is Dagster's sqlite storage, opened under a file lock
-# so that concurrent first uses of this home cannot race on its schema.
+# Written by mobipi (resources/store_init.py). The instance keeps Dagster's sqlite storage in this folder,
+# wherever it is (no path here: a copied or moved home writes where it is), opened under a file lock so that
+# concurrent first uses of this home cannot race on its schema.
 telemetry:
   enabled: false
-storage:
-  custom:
-    module: mobipi_pipeline.resources.store_init
-    class: LockedSqliteStorage
-    config:
-      base_dir: {home}
+instance_class:
+  module: mobipi_pipeline.resources.store_init
+  class: MobipiInstance
 run_monitoring:
   enabled: true
   start_timeout_seconds: 180
   poll_interval_seconds: 30
 """
+_HEADER = "# Written by mobipi (resources/store_init.py)."
 _prepared: set[str] = set()
 
 
@@ -71,6 +72,26 @@ class LockedSqliteStorage(DagsterSqliteStorage):
     def __init__(self, base_dir: str, inst_data=None):
         with file_lock(Path(base_dir) / LOCK_NAME):
             super().__init__(base_dir, inst_data=inst_data)
+
+
+class MobipiInstance(dg.DagsterInstance):
+    """Dagster's instance, its storage by default :class:`LockedSqliteStorage` in the home it is opened from
+    (Dagster hands an instance class's ``config_defaults`` the home's folder; a ``storage`` key in the file
+    would have to name a fixed path)."""
+
+    @classmethod
+    def config_schema(cls):  # noqa: D102 (Dagster's custom instance class hook: no settings of its own)
+        return {}
+
+    @staticmethod
+    def config_defaults(base_dir):  # noqa: D102
+        from dagster._core.instance.ref import InstanceRef
+        from dagster._serdes import ConfigurableClassData
+
+        defaults = dict(InstanceRef.config_defaults(base_dir))
+        defaults["storage"] = ConfigurableClassData(__name__, "LockedSqliteStorage",
+                                                    f"base_dir: {json.dumps(str(base_dir))}\n")
+        return defaults
 
 
 def _store_dbs(home: Path) -> list[Path]:
@@ -129,13 +150,15 @@ def _prepare_dagster_home(home: Path) -> Path:
     home.mkdir(parents=True, exist_ok=True)
     yaml = home / "dagster.yaml"
     with file_lock(home / LOCK_NAME):
-        if not yaml.is_file() or yaml.read_text() in ("", _OLD_DEFAULT_YAML):
+        text = yaml.read_text() if yaml.is_file() else ""
+        if text in ("", _OLD_DEFAULT_YAML) or (text.startswith(_HEADER) and "MobipiInstance" not in text):
+            # (a home of ours written with its storage's absolute path: it wrote into the original once moved)
             tmp = yaml.with_name(f".dagster.yaml.tmp-{os.getpid()}")
-            tmp.write_text(DAGSTER_YAML.format(home=json.dumps(str(home))))
+            tmp.write_text(DAGSTER_YAML)
             os.replace(tmp, yaml)
         for db in _store_dbs(home):
             _repair_alembic(db)
-        ours = "LockedSqliteStorage" in yaml.read_text()
+        ours = "MobipiInstance" in yaml.read_text()
         if not ours:  # a home configured by hand: open it once under this lock
             _open_instance(home)
     if ours:  # the storage takes the lock itself (a second flock of this process would wait on the first)
