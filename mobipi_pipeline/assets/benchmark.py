@@ -55,7 +55,7 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
         "nav_collisions": summary["nav_collisions"]})
 
 
-@dg.asset(**catalogue("mlflow", "matplotlib", "markdown"), op_tags=step_tags("cpu"), group_name="benchmark", code_version=f"report-v7-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
+@dg.asset(**catalogue("mlflow", "matplotlib", "markdown"), op_tags=step_tags("cpu"), group_name="benchmark", code_version=f"report-v8-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
           description="The benchmark report: success table (successes / episodes, Wilson 95 % intervals), ablations, phi and S_v per task, "
                       "the paper's numbers, bar chart, reached-pose maps, drift flags against the previous report.")
 def benchmark_report(context: dg.AssetExecutionContext, data_lake: DataLakeResource,
