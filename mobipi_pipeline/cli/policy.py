@@ -7,7 +7,7 @@ from pathlib import Path
 from mobipi_pipeline.errors import InputError, unknown_choice
 
 
-def add_policy_parser(sub, parser_class) -> None:
+def add_parsers(sub, parser_class) -> None:
     pol = sub.add_parser("policy", help="train or evaluate a manipulation policy")
     psub = pol.add_subparsers(dest="action", parser_class=parser_class)
     t = psub.add_parser("train", help="train a policy from a demo dataset; logs losses to MLflow")
@@ -127,3 +127,6 @@ def _eval(args) -> int:
     k = sum(r["success"] for r in recs)
     print(f"{args.task} in {spec.key}, sigma {args.perturb:g}: success {k}/{len(recs)} = {k / len(recs):.0%} -> {out}")
     return 0
+
+
+COMMANDS = {"policy": cmd_policy}

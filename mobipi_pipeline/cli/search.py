@@ -7,7 +7,7 @@ from pathlib import Path
 from mobipi_pipeline.errors import InputError, unknown_choice
 
 
-def add_search_parsers(sub, parser_class) -> None:
+def add_parsers(sub, parser_class) -> None:
     bank = sub.add_parser("bank", help="build DINO feature banks")
     bsub = bank.add_subparsers(dest="action", parser_class=parser_class)
     b = bsub.add_parser("build", help="dense + CLS bank of a demo file's first frames")
@@ -136,3 +136,6 @@ def cmd_search(args) -> int:
           f"{s['distance_cm']:.1f} cm / {s['yaw_error_deg']:.1f} deg from the training-relative pose; "
           f"{s['evaluations']} evaluations in {s['seconds']:.1f} s -> {map_path}")
     return 0
+
+
+COMMANDS = {"bank": cmd_bank, "search": cmd_search}

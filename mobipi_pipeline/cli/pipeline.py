@@ -12,7 +12,7 @@ from mobipi_pipeline.errors import InputError, StepFailed, unknown_choice
 from mobipi_pipeline.profiles import get_profile, profile_choices
 
 
-def add_dagster_parsers(sub, parser_class) -> None:
+def add_parsers(sub, parser_class) -> None:
     rn = sub.add_parser("run", help="the main job: materialise every asset of a profile through Dagster")
     rn.add_argument("--profile", dest="run_profile", default=None, help=profile_choices())
     rn.add_argument("--jobs", type=int, default=None,
@@ -120,3 +120,6 @@ def cmd_home(args) -> int:
     print(f"Dagster home {home}: runs {counts}")
     print(f"MLflow store {MlflowTracking().resolved_uri()}: ready")
     return 0
+
+
+COMMANDS = {"run": cmd_run, "materialize": cmd_materialize, "home": cmd_home}

@@ -8,7 +8,7 @@ import shlex
 from mobipi_pipeline.errors import InputError
 
 
-def add_stack_parser(sub, parser_class) -> None:
+def add_parsers(sub, parser_class) -> None:
     st = sub.add_parser("stack", help="bring the distributed stack (PostgreSQL, Redis, MLflow server, Celery "
                                       "workers) up or down")
     ssub = st.add_subparsers(dest="action", parser_class=parser_class)
@@ -71,3 +71,6 @@ def cmd_stack(args) -> int:
     except ServiceError as e:
         raise InputError(str(e)) from None
     return 0
+
+
+COMMANDS = {"stack": cmd_stack}
