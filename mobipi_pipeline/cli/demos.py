@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mobipi_pipeline.errors import InputError, unknown_choice
+from mobipi_pipeline.cli import checks
+from mobipi_pipeline.errors import InputError
 
 
 def add_parsers(sub, parser_class) -> None:
@@ -34,17 +35,11 @@ def cmd_demos(args) -> int:
     if args.action == "generate":
         from mobipi_pipeline import scene_registry
 
-        if args.task not in TASKS:
-            raise unknown_choice("task", args.task, TASKS)
-        if args.num < 1:
-            raise InputError(f"--num must be at least 1, got {args.num}")
-        if not (0.0 <= args.noise <= 0.5):
-            raise InputError(f"--noise must be in [0, 0.5], got {args.noise}")
-        if args.workers < 1:
-            raise InputError(f"--workers must be at least 1, got {args.workers}")
-        out = Path(args.out)
-        if out.suffix.lower() not in (".hdf5", ".h5"):
-            raise InputError(f"--out {args.out!r} must end in .hdf5")
+        checks.choice("task", args.task, TASKS)
+        checks.at_least("--num", args.num, 1)
+        checks.within("--noise", args.noise, 0.0, 0.5)
+        checks.at_least("--workers", args.workers, 1)
+        out = checks.suffix("--out", args.out, ".hdf5", ".h5")
         spec = scene_registry.load_scene(args.scene)
         from mobipi_pipeline.demos.dataset import write_dataset
         from mobipi_pipeline.demos.mimicgen import generate_demos

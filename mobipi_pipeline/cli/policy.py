@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mobipi_pipeline.cli import checks
 from mobipi_pipeline.errors import InputError, unknown_choice
 
 
@@ -101,14 +102,10 @@ def _eval(args) -> int:
     from mobipi_pipeline.policies.checkpoint import read_policy_meta
     from mobipi_pipeline.sim.tasks import TASKS, training_base_pose
 
-    if args.task not in TASKS:
-        raise unknown_choice("task", args.task, TASKS)
-    if args.episodes < 1:
-        raise InputError(f"--episodes must be at least 1, got {args.episodes}")
-    if not (0.0 <= args.perturb <= 1.0):
-        raise InputError(f"--perturb must be in [0, 1], got {args.perturb}")
-    if args.workers < 1:
-        raise InputError(f"--workers must be at least 1, got {args.workers}")
+    checks.choice("task", args.task, TASKS)
+    checks.at_least("--episodes", args.episodes, 1)
+    checks.within("--perturb", args.perturb, 0.0, 1.0)
+    checks.at_least("--workers", args.workers, 1)
     meta = read_policy_meta(args.checkpoint)
     if meta["task"] != args.task:
         raise InputError(f"checkpoint {args.checkpoint} is a {meta['task']!r} policy, not {args.task!r}")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mobipi_pipeline.cli import checks
 from mobipi_pipeline.errors import InputError, unknown_choice
 
 
@@ -55,8 +56,7 @@ def cmd_scan(args) -> int:
             raise unknown_choice("--tasks", t, ALL_TASKS)
     if args.views < 4 or args.views % 4:
         raise InputError(f"--views must be a positive multiple of 4 (4 cameras per position), got {args.views}")
-    if not (16 <= args.size <= 2048):
-        raise InputError(f"--size must be between 16 and 2048 pixels, got {args.size}")
+    checks.within("--size", args.size, 16, 2048, "pixels")
     spec = scene_registry.load_scene(args.scene)
     with atomic_output_dir(args.out) as tmp:
         m = capture_scan(spec, tmp, args.views // 4, args.size, args.seed, progress=True, heading=args.heading,
@@ -72,8 +72,7 @@ def cmd_splat(args) -> int:
         from mobipi_pipeline.scans.nerfstudio_format import read_scan
         from mobipi_pipeline.splats.pipeline import train_from_scan
 
-        if args.steps < 1:
-            raise InputError(f"--steps must be at least 1, got {args.steps}")
+        checks.at_least("--steps", args.steps, 1)
         if args.backend not in ("auto", "gsplat", "torch"):
             raise unknown_choice("backend", args.backend, ("auto", "gsplat", "torch"))
         read_scan(args.scan)  # validate before anything is written

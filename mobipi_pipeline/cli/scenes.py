@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mobipi_pipeline.cli import checks
 from mobipi_pipeline.errors import InputError, unknown_choice
 
 
@@ -58,8 +59,7 @@ def cmd_scene(args) -> int:
             raise unknown_choice("task", args.task, TASKS)
         if args.camera not in CAMERAS:
             raise unknown_choice("camera", args.camera, CAMERAS)
-        if not (16 <= args.size <= 2048):
-            raise InputError(f"--size must be between 16 and 2048 pixels, got {args.size}")
+        checks.within("--size", args.size, 16, 2048, "pixels")
         if Path(args.out).suffix.lower() != ".png":
             raise InputError(f"--out {args.out!r} must be a .png file")
     spec = scene_registry.load_scene(args.scene)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mobipi_pipeline.cli import checks
 from mobipi_pipeline.errors import InputError, unknown_choice
 
 
@@ -57,11 +58,8 @@ def cmd_bank(args) -> int:
     from mobipi_pipeline.features.dino_weights import load_dinov2
     from mobipi_pipeline.features.view_offsets import view_offsets
 
-    if not (8 <= args.dim <= 1024):
-        raise InputError(f"--dim must be between 8 and 1024, got {args.dim}")
-    out = Path(args.out)
-    if out.suffix != ".pt":
-        raise InputError(f"--out {args.out!r} must end in .pt")
+    checks.within("--dim", args.dim, 8, 1024)
+    out = checks.suffix("--out", args.out, ".pt")
     try:
         check_input_size(args.dino_size, "--dino-size")
     except ValueError as e:
@@ -92,10 +90,8 @@ def cmd_search(args) -> int:
     from mobipi_pipeline.sim.start_poses import sample_start_pose
     from mobipi_pipeline.sim.tasks import TASKS
 
-    if args.task not in TASKS:
-        raise unknown_choice("task", args.task, TASKS)
-    if args.method not in METHODS:
-        raise unknown_choice("search method", args.method, METHODS)
+    checks.choice("task", args.task, TASKS)
+    checks.choice("search method", args.method, METHODS)
     if args.acquisition is not None and args.acquisition not in ACQUISITIONS:
         raise unknown_choice("--acquisition", args.acquisition, ACQUISITIONS)
     if args.refinement is not None and args.refinement not in REFINEMENTS:
