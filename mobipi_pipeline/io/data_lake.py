@@ -72,16 +72,11 @@ class DataLake:
         return path
 
     def _tmp(self) -> Path:
-        from mobipi_pipeline.io.storage_errors import refused_write, refused_write_error
+        from mobipi_pipeline.io.storage_errors import naming_refused_writes
 
         tmp = self.root / ".tmp" / temp_name()
-        try:
+        with naming_refused_writes("data lake", self.root):
             tmp.mkdir(parents=True)
-        except OSError as e:
-            reason = refused_write(e)
-            if reason is None:
-                raise
-            raise refused_write_error("data lake", self.root, reason) from None
         return tmp
 
     @contextlib.contextmanager
@@ -190,14 +185,12 @@ def atomic_output_dir(dest: str | Path) -> Iterator[Path]:
 @contextlib.contextmanager
 def _staged(tmp: Path, dest: Path) -> Iterator[Path]:
     """Yield ``tmp``; if the body succeeds it replaces ``dest``, if it fails it is removed."""
-    from mobipi_pipeline.io.storage_errors import refused_write, refused_write_error
+    from mobipi_pipeline.io.storage_errors import naming_refused_writes
 
-    try:
-        yield tmp
-    except BaseException as e:
+    try:  # (the OSError of a refused write names no file, or the temp file: the line names the partition)
+        with naming_refused_writes("data lake: writing", dest):
+            yield tmp
+    except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
-        reason = refused_write(e) if isinstance(e, Exception) else None
-        if reason is not None:  # (the OSError of a write names no file, or the temp file)
-            raise refused_write_error("data lake: writing", dest, reason) from None
         raise
     replace_dir(tmp, dest)

@@ -5,10 +5,12 @@ full", without the path or the cause)."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import shutil
 from pathlib import Path
+from typing import Callable, Iterator
 
 from mobipi_pipeline.errors import InputError
 
@@ -68,6 +70,21 @@ def storage_state(path: str | Path) -> str:
 def refused_write_error(what: str, path: str | Path, reason: str) -> InputError:
     state = storage_state(path)
     return InputError(f"{what} {path}: a write was refused ({reason}{'; ' + state if state else ''})")
+
+
+@contextlib.contextmanager
+def naming_refused_writes(what: str, path: str | Path, on_refused: Callable[[], None] | None = None) -> Iterator[None]:
+    """The body's refused write (full disk, file size limit, …) raised again as one line naming ``what`` at
+    ``path``; ``on_refused`` first undoes what the body half-made. Any other error passes unchanged."""
+    try:
+        yield
+    except Exception as e:
+        reason = refused_write(e)
+        if reason is None:
+            raise
+        if on_refused is not None:
+            on_refused()
+        raise refused_write_error(what, path, reason) from None
 
 
 def storage_error_line(exc: BaseException) -> str | None:

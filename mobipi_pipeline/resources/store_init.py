@@ -132,18 +132,13 @@ def _newest_revision(revisions: list[str]) -> str:
 def prepare_dagster_home(home: str | Path | None = None) -> Path:
     """Make ``home`` (default ``$DAGSTER_HOME``) ready for concurrent use; idempotent, once per process. A write
     the storage refuses (full disk, file size limit) is one line naming the home."""
-    from mobipi_pipeline.io.storage_errors import refused_write, refused_write_error
+    from mobipi_pipeline.io.storage_errors import naming_refused_writes
 
     home = Path(home or os.environ["DAGSTER_HOME"]).expanduser().resolve()
     if str(home) in _prepared:
         return home
-    try:
+    with naming_refused_writes("Dagster home", home):
         return _prepare_dagster_home(home)
-    except Exception as e:
-        reason = refused_write(e)
-        if reason is None:
-            raise
-        raise refused_write_error("Dagster home", home, reason) from None
 
 
 def _prepare_dagster_home(home: Path) -> Path:
@@ -197,21 +192,16 @@ def prepare_mlflow_store(uri: str) -> None:
     for name in ("mlflow.store.db.utils", "alembic.runtime.migration"):  # "Creating initial MLflow database tables"
         logging.getLogger(name).setLevel(logging.WARNING)
     if uri.startswith("sqlite:///"):
-        from mobipi_pipeline.io.storage_errors import refused_write, refused_write_error
+        from mobipi_pipeline.io.storage_errors import naming_refused_writes
 
         db = Path(uri[len("sqlite:///"):])
         with file_lock(db.with_name(db.name + ".init.lock")):
             from mlflow.tracking import MlflowClient
 
-            fresh = not db.exists()
-            try:
+            def remove_begun_store():  # a store this call began: half its schema would fail every later start
+                for f in (db, db.with_name(db.name + "-journal")):
+                    f.unlink(missing_ok=True)
+
+            with naming_refused_writes("MLflow store", db, None if db.exists() else remove_begun_store):
                 MlflowClient(tracking_uri=uri).search_experiments(max_results=1)
-            except Exception as e:
-                reason = refused_write(e)
-                if reason is None:
-                    raise
-                if fresh:  # a store this call began: half its schema would fail every later start
-                    for f in (db, db.with_name(db.name + "-journal")):
-                        f.unlink(missing_ok=True)
-                raise refused_write_error("MLflow store", db, reason) from None
     _prepared.add(uri)
