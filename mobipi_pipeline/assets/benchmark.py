@@ -102,7 +102,7 @@ def benchmark_report(context: dg.AssetExecutionContext, data_lake: DataLakeResou
     return dg.MaterializeResult(metadata={
         "path": dg.MetadataValue.path(str(out["report_path"])), "report_html": dg.MetadataValue.path(str(out["html_path"])),
         "report_page": dg.MetadataValue.url(mlflow.artifact_url(parent, "report.html")),
-        "dagster/column_schema": column_schema(pd.read_csv(out["report_path"].parent / "success_table.csv")),
+        "dagster/column_schema": column_schema(pd.DataFrame(out["table"])),  # (success_table.csv's rows)
         "report": dg.MetadataValue.md(out["markdown"]),
         "partitions": len(out["partitions"]), "drift_flags": len(out["flags"]), "mlflow_run": url,
         "bar_chart": md_images({"success by task and method": out["bar_chart"]}, 640)})

@@ -141,14 +141,14 @@ class MlflowTracking(dg.ConfigurableResource):
             return uri.rstrip("/")
         return (self.ui_url or os.environ.get("MOBIPI_MLFLOW_UI") or DEFAULT_UI).rstrip("/")
 
-    def run_url(self, run) -> str:
-        """The run's page in the MLflow UI."""
-        return f"{self.ui_base()}/#/experiments/{run.info.experiment_id}/runs/{run.info.run_id}?{UI_WORKFLOW}"
+    def run_url(self, run, tab: str = "") -> str:
+        """The run's page in the MLflow UI (``tab``: a path under it, e.g. ``artifacts/report.html``)."""
+        return (f"{self.ui_base()}/#/experiments/{run.info.experiment_id}/runs/{run.info.run_id}"
+                f"{'/' + tab if tab else ''}?{UI_WORKFLOW}")
 
     def artifact_url(self, run, path: str) -> str:
         """The run's artifact ``path`` opened in the MLflow UI's artifact view (it renders HTML and images)."""
-        return (f"{self.ui_base()}/#/experiments/{run.info.experiment_id}/runs/{run.info.run_id}/artifacts/{path}"
-                f"?{UI_WORKFLOW}")
+        return self.run_url(run, f"artifacts/{path}")
 
     def experiment_url(self, name: str) -> str:
         """The runs table of experiment ``name`` (without the prefix) in the MLflow UI."""
