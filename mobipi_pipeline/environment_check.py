@@ -1,10 +1,10 @@
 """The environment's configuration, checked before a command does any work: the folders named by
 ``MOBIPI_DATA_LAKE`` and ``DAGSTER_HOME`` (a folder that exists or can be made; none is made here), the scheme of
 ``MOBIPI_MLFLOW_URI`` and the syntax of the Dagster home's ``dagster.yaml``; with ``servers``, that the MLflow
-server and the PostgreSQL of Dagster's storage answer (a TCP connect, then MLflow's ``/health``, within a few
-seconds: MLflow's client retries a dead server for minutes, Dagster's PostgreSQL storage for 20 s). Each problem
-is an ``InputError`` naming the variable or file and what is wrong with it, instead of a traceback from the
-library that trips over it.
+server and the PostgreSQL of Dagster's storage answer (a TCP connect, then MLflow's ``/health``: nothing
+listening fails within a few seconds, a server that accepts but is busy is given 90 s; MLflow's client retries a
+dead server for minutes, Dagster's PostgreSQL storage for 20 s). Each problem is an ``InputError`` naming the
+variable or file and what is wrong with it, instead of a traceback from the library that trips over it.
 """
 
 from __future__ import annotations
@@ -53,8 +53,13 @@ def _connect_error(host: str, port: int, timeout_s: float) -> str | None:
         return e.strerror or type(e).__name__
 
 
-def require_mlflow_server(uri: str, timeout_s: float = 5.0) -> None:
-    """For an http(s) tracking URI: an ``InputError`` unless an MLflow server answers its ``/health`` there."""
+def require_mlflow_server(uri: str, timeout_s: float = 5.0, busy_s: float = 90.0) -> None:
+    """For an http(s) tracking URI: an ``InputError`` unless an MLflow server answers its ``/health`` there.
+
+    Nothing listening fails within ``timeout_s``; a port that accepts is given ``busy_s`` to answer, since a
+    server busy with other runs' logging on a loaded machine is there and will answer."""
+    import urllib.request
+
     u = urlparse(uri)
     if u.scheme not in ("http", "https") or uri in _ANSWERED:
         return
@@ -62,15 +67,15 @@ def require_mlflow_server(uri: str, timeout_s: float = 5.0) -> None:
     hint = "start the stack (`mobipi stack up`) or point MOBIPI_MLFLOW_URI at a running server"
     err = _connect_error(u.hostname or "localhost", port, timeout_s)
     if err is None:
-        import urllib.request
-
         try:
-            with urllib.request.urlopen(f"{uri.rstrip('/')}/health", timeout=timeout_s) as r:
+            with urllib.request.urlopen(f"{uri.rstrip('/')}/health", timeout=busy_s) as r:
                 if r.status == 200:
                     _ANSWERED.add(uri)
                     return
                 err = f"HTTP {r.status} from /health"
-        except Exception as e:  # (URLError, timeouts, a server that is not MLflow's)
+        except TimeoutError:
+            err = f"no answer from /health within {busy_s:.0f} s"
+        except Exception as e:  # (URLError, a server that is not MLflow's)
             err = f"{type(e).__name__} from /health"
     raise InputError(f"MOBIPI_MLFLOW_URI={uri}: no MLflow server answers at {u.hostname}:{port} ({err}); {hint}")
 

@@ -39,3 +39,53 @@ def test_runs_are_tagged(tmp_path):
 def test_default_store_is_sqlite_under_the_lake(tmp_path):
     res = MlflowTracking(data_lake_root=str(tmp_path))
     assert res.resolved_uri() == f"sqlite:///{tmp_path.resolve() / 'mlflow' / 'mlflow.db'}"
+
+
+def _serve(delay_s: float | None):
+    """A real HTTP server on 127.0.0.1 whose /health answers 200 after ``delay_s`` (None: never answers)."""
+    import http.server
+    import threading
+    import time
+
+    release = threading.Event()
+
+    class Health(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):
+            if delay_s is None:
+                release.wait(30)
+                return
+            time.sleep(delay_s)
+            self.send_response(200)
+            self.end_headers()
+            self.wfile.write(b"OK")
+
+        def log_message(self, *args):
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Health)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server, release
+
+
+def test_a_busy_mlflow_server_is_waited_for_and_a_silent_one_named():
+    import time
+
+    import pytest
+
+    from mobipi_pipeline.environment_check import require_mlflow_server
+    from mobipi_pipeline.errors import InputError
+
+    slow, _ = _serve(1.5)  # answers, but slower than one request's timeout
+    try:
+        require_mlflow_server(f"http://127.0.0.1:{slow.server_port}", timeout_s=0.5, busy_s=10)
+    finally:
+        slow.shutdown()
+    silent, release = _serve(None)  # accepts connections, never answers
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(InputError, match=rf"127.0.0.1:{silent.server_port} \(no answer from /health within 2 s\)"):
+            require_mlflow_server(f"http://127.0.0.1:{silent.server_port}", timeout_s=0.5, busy_s=2)
+        assert time.monotonic() - t0 < 4
+    finally:
+        release.set()
+        silent.shutdown()
