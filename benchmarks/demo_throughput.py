@@ -28,7 +28,7 @@ def main() -> None:
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    from env_timing import env_step_seconds
+    from harness import env_step_seconds
     from mobipi_pipeline.demos.mimicgen import generate_demos
     from mobipi_pipeline.sim.layout import scene_for_key
 

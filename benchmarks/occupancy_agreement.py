@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from inputs import fail, scenes_or_exit
+from harness import fail, scenes_or_exit, table_header, table_row
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -41,8 +41,8 @@ def main(argv=None) -> None:
     if a.poses < 1:
         fail(f"--poses: must be >= 1, got {a.poses}")
     specs = scenes_or_exit(a.scenes)  # every key checked before the first scan
-    lines = ["| scene | poses free in MuJoCo | now: agree | now: free on grid, colliding | before: agree | "
-             "before: free on grid, colliding |", "|---|---|---|---|---|---|"]
+    lines = table_header(["scene", "poses free in MuJoCo", "now: agree", "now: free on grid, colliding",
+                          "before: agree", "before: free on grid, colliding"])
     tot = np.zeros(5)
     for key, spec in zip(a.scenes, specs):
         with tempfile.TemporaryDirectory() as d:
@@ -64,10 +64,11 @@ def main(argv=None) -> None:
             free = g.is_free(poses[:, 0], poses[:, 1], poses[:, 2])
             row += [float((free == truth).mean()), int((free & ~truth).sum())]
         tot += [truth.sum(), row[0] * a.poses, row[1], row[2] * a.poses, row[3]]
-        lines.append(f"| {key} | {int(truth.sum())} | {row[0]:.1%} | {row[1]} | {row[2]:.1%} | {row[3]} |")
+        lines.append(table_row([key, int(truth.sum()), f"{row[0]:.1%}", row[1], f"{row[2]:.1%}", row[3]]))
         print(lines[-1], flush=True)
     n = a.poses * len(a.scenes)
-    lines.append(f"| all | {int(tot[0])} of {n:,} | {tot[1] / n:.2%} | {int(tot[2])} | {tot[3] / n:.2%} | {int(tot[4])} |")
+    lines.append(table_row(["all", f"{int(tot[0])} of {n:,}", f"{tot[1] / n:.2%}", int(tot[2]), f"{tot[3] / n:.2%}",
+                            int(tot[4])]))
     text = "\n".join(lines) + "\n"
     print(lines[-1])
     if a.out:

@@ -101,7 +101,7 @@ def main() -> None:
 
     spec = load_scene("train-0")
     pose = training_base_pose(spec, "close_drawer")
-    from env_timing import env_step_seconds
+    from harness import env_step_seconds
     from mobipi_pipeline.sim.observations import robot_observation
 
     # the rollout's observation (``robot_observation`` of both base cameras at 128^2, as ``evaluation.rollout``

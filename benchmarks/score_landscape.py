@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from inputs import fail, bank_or_exit, scenes_or_exit
+from harness import bank_or_exit, fail, markdown_table, scenes_or_exit
 
 
 def grid_offsets(half: int, step_cm: float, step_deg: float) -> np.ndarray:
@@ -138,10 +138,10 @@ def main(argv=None):
     med = np.median([100 * np.hypot(r[3][0], r[3][1]) for r in rows])
     med_sm = np.median([100 * np.hypot(r[4][0], r[4][1]) for r in rows])
     md = [f"{a.task}: K on a {n}^3 grid around the training-relative pose (steps {a.step_cm:g} cm, {a.step_deg:g} "
-          f"deg; forward / left / yaw), {('splat + robot layer' if a.robot else 'splat') if a.splats else 'simulator'} renders {a.render_size} px, K_obj {cfg.kobj}, cone and K_col off\n",
-          "| scene | K at the pose | max K | max at (fwd / left, yaw) | smoothed max at | poses within 0.01 |",
-          "|---|---|---|---|---|---|"]
-    md += [f"| {r[0]} | {r[1]:.3f} | {r[2]:.3f} | {describe(r[3])} | {describe(r[4])} | {r[5]} |" for r in rows]
+          f"deg; forward / left / yaw), {('splat + robot layer' if a.robot else 'splat') if a.splats else 'simulator'} renders {a.render_size} px, K_obj {cfg.kobj}, cone and K_col off\n"]
+    md += markdown_table(["scene", "K at the pose", "max K", "max at (fwd / left, yaw)", "smoothed max at",
+                          "poses within 0.01"],
+                         ([r[0], f"{r[1]:.3f}", f"{r[2]:.3f}", describe(r[3]), describe(r[4]), r[5]] for r in rows))
     md.append(f"\nmedian distance of the max from the pose: {med:.1f} cm; of the smoothed max: {med_sm:.1f} cm\n")
     print("\n".join(md))
     if a.out:

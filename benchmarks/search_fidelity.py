@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from inputs import bank_or_exit, fail, scenes_or_exit
+from harness import bank_or_exit, fail, scenes_or_exit, table_header, table_row
 
 REACH_TARGET = 0.9  # issue 30: at least 90 % of searches reach K(training pose) - 0.01
 
@@ -54,10 +54,9 @@ def med(rows, key, digits: int = 1):
 
 
 def table(by_task: dict[str, list[dict]]) -> str:
-    lines = ["| task | searches (scenes x seeds) | chosen: median cm | chosen: median deg | random valid: median cm "
-             "| random valid: median deg | median best K | best K below K(training pose) "
-             "| reaches K(training pose) - 0.01 |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = table_header(["task", "searches (scenes x seeds)", "chosen: median cm", "chosen: median deg",
+                          "random valid: median cm", "random valid: median deg", "median best K",
+                          "best K below K(training pose)", "reaches K(training pose) - 0.01"])
     for task, rows in sorted(by_task.items()):
         scenes = sorted({r["scene"] for r in rows})
         cm, n = med(rows, "distance_cm")
@@ -69,19 +68,20 @@ def table(by_task: dict[str, list[dict]]) -> str:
         below = sum(r["best_score"] < r["training_pose_score"] for r in known)
         flags = [reaches(r) for r in rows]
         judged = [f for f in flags if f is not None]
-        lines.append(f"| {task} | {n} ({len(scenes)} x {n // max(len(scenes), 1)}) | {cm} | {deg} | {rcm} | {rdeg} "
-                     f"| {k} | {f'{below} of {len(known)}' if known else '—'} "
-                     f"| {f'{sum(judged)} of {len(judged)} ({sum(judged) / len(judged):.0%}; target {REACH_TARGET:.0%})' if judged else '—'} |")
+        lines.append(table_row([
+            task, f"{n} ({len(scenes)} x {n // max(len(scenes), 1)})", cm, deg, rcm, rdeg, k,
+            f"{below} of {len(known)}" if known else "—",
+            f"{sum(judged)} of {len(judged)} ({sum(judged) / len(judged):.0%}; target {REACH_TARGET:.0%})"
+            if judged else "—"]))
     lines += ["", "A search whose best K is below K at the training pose missed a better pose (the search's shortfall);",
-              "one at or above it found the score's optimum elsewhere (the score's shortfall).", "",
-              "| task | scene | seed | chosen cm | chosen deg | random valid median cm | best K | K(training pose) "
-              "| reaches it | evals | s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "one at or above it found the score's optimum elsewhere (the score's shortfall).", ""]
+    lines += table_header(["task", "scene", "seed", "chosen cm", "chosen deg", "random valid median cm", "best K",
+                           "K(training pose)", "reaches it", "evals", "s"])
     for task, rows in sorted(by_task.items()):
         for r in sorted(rows, key=lambda r: (r["scene"], r["seed"])):
-            lines.append(f"| {task} | {r['scene']} | {r['seed']} | {r['distance_cm']} | {r['yaw_error_deg']} "
-                         f"| {r.get('random_valid_median_cm')} | {round(r['best_score'], 3)} "
-                         f"| {_train_k(r)} | {_yes_no(reaches(r))} | {r['evaluations']} "
-                         f"| {r['seconds']} |")
+            lines.append(table_row([task, r["scene"], r["seed"], r["distance_cm"], r["yaw_error_deg"],
+                                    r.get("random_valid_median_cm"), round(r["best_score"], 3), _train_k(r),
+                                    _yes_no(reaches(r)), r["evaluations"], r["seconds"]]))
     return "\n".join(lines) + "\n"
 
 

@@ -20,6 +20,8 @@ import os
 import platform
 import time
 
+from harness import table_header, table_row
+
 BUDGETS = ("small", "paper")
 
 
@@ -87,22 +89,21 @@ def main(argv=None) -> int:
         total = b.init + (b.iterations + b.refine) * b.batch
         print(f"\n{name} budget: {b.init} + {b.iterations} x {b.batch} BO ({b.acquisition}) + {b.refine} x "
               f"{b.batch} {b.refinement} = {total} evaluations")
-        print("| seed | ours | ours s | reference | reference s | ours >= reference |")
-        print("|---|---|---|---|---|---|")
+        print("\n".join(table_header(["seed", "ours", "ours s", "reference", "reference s", "ours >= reference"])))
         for seed in a.seeds:
             t = time.perf_counter()
             r = ours(b, seed)
             t_ours = time.perf_counter() - t
             if a.no_reference:
-                print(f"| {seed} | {r.best_score:.4f} | {t_ours:.1f} | — | — | — |", flush=True)
+                print(table_row([seed, f"{r.best_score:.4f}", f"{t_ours:.1f}", "—", "—", "—"]), flush=True)
                 continue
             t = time.perf_counter()
             ref = reference(b.init, total, b.batch, seed)
             t_ref = time.perf_counter() - t
             ok = r.best_score >= ref
             failed += not ok
-            print(f"| {seed} | {r.best_score:.4f} | {t_ours:.1f} | {ref:.4f} | {t_ref:.1f} | "
-                  f"{'yes' if ok else 'NO'} |", flush=True)
+            print(table_row([seed, f"{r.best_score:.4f}", f"{t_ours:.1f}", f"{ref:.4f}", f"{t_ref:.1f}",
+                             "yes" if ok else "NO"]), flush=True)
     if not a.no_reference:
         print(f"\ntarget (ours >= the reference on every seed and budget): {'met' if not failed else f'{failed} short'}")
     return 1 if failed else 0

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from inputs import bank_or_exit, fail, scenes_or_exit
+from harness import bank_or_exit, fail, markdown_table, scenes_or_exit
 from score_landscape import grid_offsets, peak, poses_from_offsets
 
 LIMIT = 0.9
@@ -135,11 +135,12 @@ def main(argv=None):
               flush=True)
     n = 2 * a.half + 1
     md = [f"{a.task}, {profile.name} splats against simulator renders ({size} px, the same bank; a {n}^3 grid of "
-          f"{a.step_cm:g} cm / {a.step_deg:g} deg around the training-relative pose; limit: K ratio >= {LIMIT})\n",
-          "| scene | held-out PSNR (init) | SSIM | K splat | K simulator | ratio | splat's max at | simulator's max at |",
-          "|---|---|---|---|---|---|---|---|"]
-    md += [f"| {r['scene']} | {r['psnr']:.1f} dB ({r['init_psnr']:.1f}) | {r['ssim']:.3f} | {r['k_splat']:.3f} | "
-           f"{r['k_sim']:.3f} | {r['ratio']:.2f} | {r['max_splat']} | {r['max_sim']} |" for r in rows]
+          f"{a.step_cm:g} cm / {a.step_deg:g} deg around the training-relative pose; limit: K ratio >= {LIMIT})\n"]
+    md += markdown_table(
+        ["scene", "held-out PSNR (init)", "SSIM", "K splat", "K simulator", "ratio", "splat's max at",
+         "simulator's max at"],
+        ([r["scene"], f"{r['psnr']:.1f} dB ({r['init_psnr']:.1f})", f"{r['ssim']:.3f}", f"{r['k_splat']:.3f}",
+          f"{r['k_sim']:.3f}", f"{r['ratio']:.2f}", r["max_splat"], r["max_sim"]] for r in rows))
     ok = sum(r["ratio"] >= LIMIT for r in rows)
     md.append(f"\n{ok} of {len(rows)} scenes at or above the limit\n")
     print("\n".join(md))

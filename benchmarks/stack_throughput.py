@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from inputs import fail
+from harness import fail
 
 MOBIPI = str(Path(sys.executable).with_name("mobipi"))
 TASKS = ("close_door", "turn_on_stove", "close_drawer", "turn_on_faucet")

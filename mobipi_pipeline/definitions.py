@@ -16,5 +16,12 @@ prepare_dagster_home()  # its dagster.yaml names the locked storage: later proce
 from mobipi_pipeline.assets.graph import ASSET_CHECKS, ASSET_JOBS, ASSETS, resources  # noqa: E402
 from mobipi_pipeline.schedules import benchmark_rerun, nightly_smoke, weekly_small  # noqa: E402
 
+if os.environ.get("DAGSTER_IS_DEV_CLI"):  # `dagster dev`: the assets' MLflow links open the MLflow UI of its env
+    from mobipi_pipeline.resources import MlflowTracking
+    from mobipi_pipeline.resources.ui_links import relink_mlflow
+
+    with dg.DagsterInstance.get() as _instance:
+        relink_mlflow(_instance, MlflowTracking().ui_base())
+
 defs = dg.Definitions(assets=ASSETS, asset_checks=ASSET_CHECKS, jobs=[benchmark_rerun, *ASSET_JOBS],
                       schedules=[nightly_smoke, weekly_small], resources=resources())

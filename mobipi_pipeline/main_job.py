@@ -24,6 +24,7 @@ from mobipi_pipeline.io.manifest import first_change, manifest
 from mobipi_pipeline.io.run_lock import exclusive_run
 from mobipi_pipeline.process_control import OWNER_TAG, owner
 from mobipi_pipeline.profiles import get_profile
+from mobipi_pipeline.resources.job_runs import CODE_LOCATION, REPOSITORY, execute_job_run
 
 
 @dataclass(frozen=True)
@@ -42,12 +43,10 @@ def _subset(kind: str, chosen, valid) -> list[str]:
     return [v for v in valid if v in chosen]
 
 
-# workspace.yaml's code location (location_name) holding the Definitions' one repository: runs carrying this
-# label in Dagster's ``.dagster/repository`` tag are listed under their job on the Jobs page and on the Overview
-# timeline, as runs launched from the UI are (Dagster sets it only for runs it launches itself)
+# the repository label Dagster's own launches put in a run's ``.dagster/repository`` tag (the Jobs page files
+# runs by it); runs also carry the code location's origin (resources/job_runs.py) for the Overview timeline
 REPOSITORY_LABEL = ".dagster/repository"
-CODE_LOCATION = "mobipi_pipeline"
-CODE_LOCATION_LABEL = f"__repository__@{CODE_LOCATION}"
+CODE_LOCATION_LABEL = f"{REPOSITORY}@{CODE_LOCATION}"
 
 
 def check_subsets(profile, tasks=None, scenes=None) -> None:
@@ -151,13 +150,6 @@ class _Materializer:
         self.remote = executor_name() != "default"
         self.in_worker = False  # (a worker of the main job's pool: its interrupts are the main process's to report)
 
-    @staticmethod
-    def _reconstructable(job: str):
-        """The job as the workers load it: by name from the code location's module."""
-        from dagster._core.definitions.reconstruct import ReconstructableRepository
-
-        return ReconstructableRepository.for_module("mobipi_pipeline.definitions", "defs").get_reconstructable_job(job)
-
     def step_kind(self, asset: str) -> str:
         """``gpu`` for the steps of the GPU pool (policies, splats, banks, searches), else ``cpu``."""
         from mobipi_pipeline.assets.step_kinds import KIND_TAG
@@ -189,11 +181,9 @@ class _Materializer:
             from mobipi_pipeline.cluster.preflight import require_workers
 
             require_workers(os.environ["MOBIPI_CELERY_BROKER"], job_queues(job))
-            res = dg.execute_job(self._reconstructable(self.job_name(asset)), self.instance, run_config=run_config,
-                                 tags={**tags, **(job.get_tags_for_partition_key(str(key), None) if key else {})})
-        else:
-            res = job.execute_in_process(partition_key=key, instance=self.instance, tags=tags,
-                                         run_config=run_config, raise_on_error=False)
+        # created with the code location's origin (the UI files it under its job and draws it on the timeline)
+        res = execute_job_run(self.instance, self.job_name(asset), tags=tags, run_config=run_config,
+                              partition_key=key, in_process=not self.remote)
         error = ""
         if not res.success:
             failures = [e for e in res.all_events if e.is_step_failure]

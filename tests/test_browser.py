@@ -101,9 +101,11 @@ def ui(tmp_path_factory):
     _make_lake(lake)
     d_port, m_port = _free_port(), _free_port()
     mlflow_ui = f"http://127.0.0.1:{m_port}"
-    env = {**os.environ, "MOBIPI_DATA_LAKE": str(lake), "DAGSTER_HOME": str(first_home), "MOBIPI_PROFILE": "smoke",
-           "MOBIPI_MLFLOW_UI": mlflow_ui, "MOBIPI_DAGSTER_UI": f"http://127.0.0.1:{d_port}",
-           "PYTHONWARNINGS": "ignore", "MUJOCO_GL": "egl"}
+    # the report is made as a user's first run makes it, with no MLflow address set (its links then name
+    # MLflow's default port); the UI below is started with the address MLflow really listens on
+    env = {**{k: v for k, v in os.environ.items() if k != "MOBIPI_MLFLOW_UI"}, "MOBIPI_DATA_LAKE": str(lake),
+           "DAGSTER_HOME": str(first_home), "MOBIPI_PROFILE": "smoke",
+           "MOBIPI_DAGSTER_UI": f"http://127.0.0.1:{d_port}", "PYTHONWARNINGS": "ignore", "MUJOCO_GL": "egl"}
     out = subprocess.run([str(BIN / "mobipi"), "materialize", "benchmark_report", "--profile", "smoke"], env=env,
                          cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
@@ -114,6 +116,7 @@ def ui(tmp_path_factory):
     scene = subprocess.run([str(BIN / "mobipi"), "materialize", "kitchen_scenes", "--partition", "test-0"], env=env,
                            cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert scene.returncode == 0, scene.stdout + scene.stderr
+    env["MOBIPI_MLFLOW_UI"] = mlflow_ui  # `dagster dev` started with it: the stored links follow (ui_links.py)
     procs, logs = [], {}
     try:
         for name, cmd in (("dagster", [str(BIN / "dagster"), "dev", "-h", "127.0.0.1", "-p", str(d_port)]),
@@ -195,6 +198,8 @@ def test_the_lineage_lists_every_asset(ui, page):
 def test_the_report_plot_renders_as_an_image_and_links_its_mlflow_run(ui, page):
     page.goto(f"{ui['dagster']}/assets/benchmark_report", wait_until="load")
     _skip_dagster_welcome(page)
+    # written for MLflow's default port, the link opens the MLflow that `dagster dev` was told of
+    assert not ui["mlflow"].endswith(":5000")
     link = page.locator(f"a[href^='{ui['mlflow']}/#/experiments/']").first
     link.wait_for()
     href = link.get_attribute("href")
@@ -363,18 +368,23 @@ def test_mlflow_parent_run_has_pooled_metrics_a_description_and_a_link_back(ui, 
     page.get_by_text("materialize_benchmark_report").first.wait_for()
 
 
-def test_mobipi_runs_are_listed_under_their_jobs(ui, page):
+def test_mobipi_runs_are_listed_under_their_jobs_and_on_the_timeline(ui, page):
+    import dagster as dg
     from dagster._core.storage.tags import REPOSITORY_LABEL_TAG
 
     from mobipi_pipeline.main_job import CODE_LOCATION, REPOSITORY_LABEL
 
     assert REPOSITORY_LABEL == REPOSITORY_LABEL_TAG
     assert f"location_name: {CODE_LOCATION}" in (ROOT / "workspace.yaml").read_text()
-    page.goto(f"{ui['dagster']}/locations/{CODE_LOCATION}/jobs/materialize_benchmark_report/runs", wait_until="load")
-    _skip_dagster_welcome(page)
-    import dagster as dg
-
     with dg.DagsterInstance.from_config(ui["env"]["DAGSTER_HOME"]) as instance:
         (run,) = instance.get_runs(dg.RunsFilter(job_name="materialize_benchmark_report"))
+    assert run.remote_job_origin is not None and run.remote_job_origin.location_name == CODE_LOCATION
+    page.goto(f"{ui['dagster']}/locations/{CODE_LOCATION}/jobs/materialize_benchmark_report/runs", wait_until="load")
+    _skip_dagster_welcome(page)
     page.get_by_text(run.run_id[:8]).first.wait_for()  # the run, under its job
     _shot(page, "dagster_job_runs")
+    # the Overview timeline draws a row per job with runs in its window: both of this home's jobs
+    page.goto(f"{ui['dagster']}/overview/activity/timeline", wait_until="load")
+    for job in ("materialize_benchmark_report", "materialize_kitchen_scenes"):
+        page.get_by_text(job, exact=True).first.wait_for()
+    _shot(page, "dagster_timeline")

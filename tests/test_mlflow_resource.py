@@ -89,3 +89,44 @@ def test_a_busy_mlflow_server_is_waited_for_and_a_silent_one_named():
     finally:
         release.set()
         silent.shutdown()
+
+
+@dg.asset(partitions_def=parts)
+def linked_asset(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -> dg.MaterializeResult:
+    with mlflow.start_run("unit", run_name="linked", context=context) as run:
+        pass
+    return dg.MaterializeResult(metadata={"mlflow_run": mlflow.run_link(run),
+                                          "report_page": dg.MetadataValue.url(mlflow.artifact_url(run, "r.html")),
+                                          "elsewhere": dg.MetadataValue.url("https://example.org/#/experiments/1")})
+
+
+def test_stored_mlflow_links_follow_the_ui_address(tmp_path):
+    """Links written for the default address, then the UI moves: the event log, the asset's latest-materialisation
+    copy and the run's own events all open the new address; other links and the path part stay as written."""
+    from mobipi_pipeline.resources.ui_links import relink_mlflow
+
+    res = MlflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}", data_lake_root=str(tmp_path),
+                         ui_url="http://127.0.0.1:5000")
+    (tmp_path / "home").mkdir()
+    with dg.instance_for_test(temp_dir=str(tmp_path / "home")) as instance:
+        runs = [dg.materialize([linked_asset], partition_key=p, resources={"mlflow": res}, instance=instance)
+                for p in ("p1", "p2")]
+
+        def links():
+            latest = instance.get_latest_materialization_event(linked_asset.key).asset_materialization.metadata
+            stored = [r.asset_materialization.metadata for r in instance.fetch_materializations(
+                linked_asset.key, limit=10).records]
+            own = [e.asset_materialization.metadata for r in runs for e in instance.all_logs(r.run_id)
+                   if e.is_dagster_event and e.dagster_event.is_step_materialization]
+            return [(k, v.value) for md in [latest, *stored, *own] for k, v in md.items() if k != "elsewhere"], \
+                [md["elsewhere"].value for md in [latest, *stored, *own]]
+
+        before, _ = links()
+        assert all(url.startswith("http://127.0.0.1:5000/#/experiments/") for _, url in before)
+        assert relink_mlflow(instance, "http://127.0.0.1:5123/") == 2
+        after, elsewhere = links()
+        assert [(k, u.replace(":5123/", ":5000/")) for k, u in after] == before
+        assert all(u.startswith("http://127.0.0.1:5123/#/experiments/") for _, u in after)
+        assert set(elsewhere) == {"https://example.org/#/experiments/1"}
+        assert relink_mlflow(instance, "http://127.0.0.1:5123") == 0  # nothing new since
+        assert relink_mlflow(instance, "http://127.0.0.1:5000") == 2  # and back

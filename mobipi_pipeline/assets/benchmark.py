@@ -1,6 +1,7 @@
 """Assets ``evaluation_runs`` (task x scene: every placement method, navigation + the policy) and
 ``benchmark_report`` (the success table, phi and S_v, the paper's numbers, plots, drift flags; MLflow)."""
 
+from datetime import timedelta
 
 import dagster as dg
 
@@ -18,6 +19,13 @@ from mobipi_pipeline.assets.step_kinds import step_tags
 from mobipi_pipeline.parallel import step_workers
 
 PROFILE = get_profile()
+# the report of a scheduled profile (schedules.py: smoke nightly at 02:00 UTC, small on Saturdays at 03:00 UTC)
+# warns once one rerun is missed and fails after two; the other profiles' reports are made by hand
+_DAY = timedelta(days=1)
+REPORT_FRESHNESS = {"smoke": dg.FreshnessPolicy.time_window(warn_window=_DAY + timedelta(hours=2),
+                                                             fail_window=2 * _DAY + timedelta(hours=2)),
+                    "small": dg.FreshnessPolicy.time_window(warn_window=7 * _DAY + timedelta(hours=4),
+                                                             fail_window=14 * _DAY + timedelta(hours=4))}
 
 
 @dg.asset(**catalogue("mujoco", "pytorch", "parquet"), op_tags=step_tags("cpu"), partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v15-{PROFILE.name}",
@@ -56,6 +64,7 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
 
 
 @dg.asset(**catalogue("mlflow", "matplotlib", "markdown"), op_tags=step_tags("cpu"), group_name="benchmark", code_version=f"report-v8-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
+          freshness_policy=REPORT_FRESHNESS.get(PROFILE.name),
           description="The benchmark report: success table (successes / episodes, Wilson 95 % intervals), ablations, phi and S_v per task, "
                       "the paper's numbers, bar chart, reached-pose maps, drift flags against the previous report.")
 def benchmark_report(context: dg.AssetExecutionContext, data_lake: DataLakeResource,

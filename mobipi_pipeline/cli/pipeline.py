@@ -45,7 +45,12 @@ def prepare(printer=print):
 
     instance = dg.DagsterInstance.get()
     repair_stale_state(instance, DataLake().root, log=printer)
-    MlflowTracking()._client()  # creates the store once, under its lock; marks dead processes' runs FAILED
+    tracking = MlflowTracking()
+    tracking._client()  # creates the store once, under its lock; marks dead processes' runs FAILED
+    from mobipi_pipeline.resources.ui_links import relink_mlflow
+
+    if relinked := relink_mlflow(instance, tracking.ui_base(), home):  # the links follow today's MLflow address
+        printer(f"MLflow links of {relinked} materialisations now open {tracking.ui_base()}")
     return home, instance
 
 

@@ -35,6 +35,8 @@ run_monitoring:
   enabled: true
   start_timeout_seconds: 180
   poll_interval_seconds: 30
+freshness:
+  enabled: true
 """
 
 

@@ -33,7 +33,8 @@ _OLD_DEFAULT_YAML = "telemetry:\n  enabled: false\n"  # what setup.sh wrote befo
 DAGSTER_YAML = """\
 # Written by mobipi (resources/store_init.py). The instance keeps Dagster's sqlite storage in this folder,
 # wherever it is (no path here: a copied or moved home writes where it is), opened under a file lock so that
-# concurrent first uses of this home cannot race on its schema.
+# concurrent first uses of this home cannot race on its schema. The freshness daemon (which `dagster dev`
+# runs) judges the scheduled benchmark report's freshness policy.
 telemetry:
   enabled: false
 instance_class:
@@ -43,6 +44,8 @@ run_monitoring:
   enabled: true
   start_timeout_seconds: 180
   poll_interval_seconds: 30
+freshness:
+  enabled: true
 """
 _HEADER = "# Written by mobipi (resources/store_init.py)."
 _prepared: set[str] = set()
@@ -146,8 +149,9 @@ def _prepare_dagster_home(home: Path) -> Path:
     yaml = home / "dagster.yaml"
     with file_lock(home / LOCK_NAME):
         text = yaml.read_text() if yaml.is_file() else ""
-        if text in ("", _OLD_DEFAULT_YAML) or (text.startswith(_HEADER) and "MobipiInstance" not in text):
-            # (a home of ours written with its storage's absolute path: it wrote into the original once moved)
+        if text in ("", _OLD_DEFAULT_YAML) or (text.startswith(_HEADER) and text != DAGSTER_YAML):
+            # (a home of ours from an earlier release: written with its storage's absolute path, it wrote into
+            # the original once moved; or without the settings of today's file)
             tmp = yaml.with_name(f".dagster.yaml.tmp-{os.getpid()}")
             tmp.write_text(DAGSTER_YAML)
             os.replace(tmp, yaml)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from inputs import fail, scenes_or_exit
+from harness import fail, scenes_or_exit
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from inputs import fail, scenes_or_exit
+from harness import fail, scenes_or_exit
 
 
 def main(argv=None):
