@@ -332,6 +332,15 @@ def test_the_report_asset_shows_owner_kinds_columns_and_opens_the_report_page(ui
     _shot(page, "mlflow_report_page")
 
 
+def test_the_scheduled_report_shows_its_freshness(ui, page):
+    """The smoke report is rerun nightly: its page states the freshness policy and the daemon's verdict."""
+    page.goto(f"{ui['dagster']}/assets/benchmark_report", wait_until="load")
+    _skip_dagster_welcome(page)
+    page.get_by_text("Fails if more than 2 days since last materialization").first.wait_for()
+    page.get_by_text("Warns if more than 26 hours since last materialization").first.wait_for()
+    page.get_by_text("Passing").first.wait_for()  # materialised minutes ago (the freshness daemon's verdict)
+
+
 def test_the_report_page_names_every_method_metric_and_sample(ui, page):
     from mobipi_pipeline.benchmark.methods import METHOD_DEFINITIONS
 

@@ -40,12 +40,12 @@ def execute_job_run(instance, job_name: str, *, tags: Mapping[str, str], run_con
     executor set to its in-process mode); otherwise the job's own executor runs them (dagster-celery's
     workers)."""
     from dagster._core.execution.api import create_execution_plan, execute_run
+    from dagster._core.execution.execute_in_process import merge_run_tags
 
     recon = reconstructable_job(job_name)
     job_def = recon.get_definition()
-    run_tags = {**job_def.run_tags, **tags}
-    if partition_key is not None:
-        run_tags.update(job_def.get_tags_for_partition_key(partition_key))
+    # the job's own tags, then ours, then the partition's, as ``execute_in_process`` merges them
+    run_tags = dict(merge_run_tags(job_def, partition_key, tags, None, instance, run_config))
     config = dict(run_config)
     if in_process:
         config["execution"] = {"config": {"in_process": {}}}
