@@ -24,7 +24,7 @@ from mobipi_pipeline.io.manifest import first_change, manifest
 from mobipi_pipeline.io.run_lock import exclusive_run
 from mobipi_pipeline.process_control import OWNER_TAG, owner
 from mobipi_pipeline.profiles import get_profile
-from mobipi_pipeline.resources.job_runs import CODE_LOCATION, REPOSITORY, execute_job_run
+from mobipi_pipeline.code_location import CODE_LOCATION, REPOSITORY
 
 
 @dataclass(frozen=True)
@@ -182,6 +182,8 @@ class _Materializer:
 
             require_workers(os.environ["MOBIPI_CELERY_BROKER"], job_queues(job))
         # created with the code location's origin (the UI files it under its job and draws it on the timeline)
+        from mobipi_pipeline.resources.job_runs import execute_job_run
+
         res = execute_job_run(self.instance, self.job_name(asset), tags=tags, run_config=run_config,
                               partition_key=key, in_process=not self.remote)
         error = ""

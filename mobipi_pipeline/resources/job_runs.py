@@ -10,9 +10,7 @@ from __future__ import annotations
 from functools import lru_cache
 from typing import Mapping
 
-CODE_LOCATION = "mobipi_pipeline"
-DEFINITIONS_MODULE = "mobipi_pipeline.definitions"
-REPOSITORY = "__repository__"  # the one repository a Definitions object holds
+from mobipi_pipeline.code_location import CODE_LOCATION, DEFINITIONS_MODULE, REPOSITORY
 
 
 @lru_cache(maxsize=1)
