@@ -129,6 +129,28 @@ def test_cli_bank_build_and_search(ctx, tmp_path, capsys):
     capsys.readouterr()
     assert main(old) == 2 and "has no target masks, which --kobj placement needs" in capsys.readouterr().err
     assert main([*old, "--kobj", "visible"]) == 0
+    # a standard 3DGS .ply, as another tool writes it (the splat's own, its label channel left out): searched on
+    # K_id x K_col, which the printout says; one in another frame is refused in one line
+    import torch
+
+    from mobipi_pipeline.splats.model import load_splat
+    from mobipi_pipeline.splats.ply import write_ply
+
+    params, meta = load_splat(ctx.splat_dir)
+    write_ply({**params, "labels": torch.zeros(len(params["means"]), 0)}, tmp_path / "foreign.ply",
+              background=meta.get("background", 1.0))
+    ply = list(args)
+    ply[ply.index("--splat") + 1] = str(tmp_path / "foreign.ply")
+    capsys.readouterr()
+    assert main(ply) == 0
+    out = capsys.readouterr().out
+    assert "foreign.ply: no label channel, so no target mask: K = K_id x K_col (no K_obj)" in out
+    assert "12 evaluations" in out
+    write_ply({**params, "means": params["means"] * 10 + 50, "labels": torch.zeros(len(params["means"]), 0)},
+              tmp_path / "scaled.ply")
+    ply[ply.index("--splat") + 1] = str(tmp_path / "scaled.ply")
+    assert main(ply) == 2
+    assert "scaled.ply: 0% of its Gaussians lie in scene test-0's room" in capsys.readouterr().err
 
 
 def test_target_centre_from_the_splat_matches_the_simulator(ctx):

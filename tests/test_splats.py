@@ -7,7 +7,7 @@ import torch
 from mobipi_pipeline.features.target_masks import coverage_grid
 from mobipi_pipeline.scans.nerfstudio_format import read_scan
 from mobipi_pipeline.scans.scan import capture_scan
-from mobipi_pipeline.splats.model import export_ply, get_rasterizer, gl_c2w_to_viewmat, render
+from mobipi_pipeline.splats.model import get_rasterizer, gl_c2w_to_viewmat, render
 from mobipi_pipeline.splats.rasterizer_torch import rasterization
 from mobipi_pipeline.splats.trainer import heldout_indices, train_splat
 
@@ -119,13 +119,96 @@ def test_rendered_depth_and_labels_match_the_simulator(trained, scenes):
     assert total > 20 and hits / total > 0.7, (hits, total)
 
 
-def test_ply_export(trained, tmp_path):
-    _, res, _ = trained
-    export_ply(res.params, tmp_path / "s.ply")
-    head = (tmp_path / "s.ply").read_bytes()[:2000].split(b"end_header\n")[0].decode()
-    assert f"element vertex {res.n_gaussians}" in head and "property float f_dc_0" in head and "rot_3" in head
-    size = (tmp_path / "s.ply").stat().st_size
-    assert size == len(head) + len("end_header\n") + res.n_gaussians * 18 * 4
+def test_ply_export_is_standard_3dgs_and_reads_back(trained, tmp_path):
+    """The .ply of a trained splat: the reference 3DGS fields in their order (SH to degree 3, f_rest zero), the
+    label channel as one extra property with its names in a header comment; read back, the same Gaussians,
+    the same labels and the same renders."""
+    import torch
+
+    from mobipi_pipeline.splats.model import load_splat
+    from mobipi_pipeline.splats.ply import write_ply
+
+    scan, res, _ = trained
+    write_ply(res.params, tmp_path / "s.ply", scan.label_names, background=0.25)
+    head = (tmp_path / "s.ply").read_bytes()[:4000].split(b"end_header\n")[0].decode()
+    names = [ln.split()[-1] for ln in head.splitlines() if ln.startswith("property")]
+    assert names == (["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"]
+                     + [f"f_rest_{i}" for i in range(45)]
+                     + ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3", "label"])
+    assert f"element vertex {res.n_gaussians}" in head and "format binary_little_endian 1.0" in head
+    assert (tmp_path / "s.ply").stat().st_size == len(head) + len("end_header\n") + res.n_gaussians * 63 * 4
+    params, meta = load_splat(tmp_path / "s.ply")
+    assert meta["labels"] == list(scan.label_names) and meta["background"] == 0.25 and meta["sh_degree"] == 3
+    src = {k: v.detach() for k, v in res.params.items()}
+    for k in ("means", "scales", "opacities"):
+        torch.testing.assert_close(params[k], src[k], rtol=0, atol=0)
+    torch.testing.assert_close(params["quats"], src["quats"] / src["quats"].norm(dim=1, keepdim=True))
+    torch.testing.assert_close(torch.sigmoid(params["colors"]), torch.sigmoid(src["colors"]), rtol=0, atol=1e-6)
+    assert torch.equal(params["labels"].argmax(1), src["labels"].argmax(1))
+    rasterize, _ = get_rasterizer("torch")
+    vm = torch.tensor(gl_c2w_to_viewmat(scan.c2w[:1]), dtype=torch.float32)
+    K = torch.tensor(scan.K[None], dtype=torch.float32)
+    w, h = scan.size
+    with torch.no_grad():
+        a = render(src, vm, K, w, h, rasterize)
+        b = render(params, vm, K, w, h, rasterize)
+    torch.testing.assert_close(b[0], a[0], rtol=0, atol=1e-5)
+    # the label channel travels as each Gaussian's argmax: the blended label maps agree but at a few edges
+    assert (b[2].argmax(-1) == a[2].argmax(-1)).float().mean() > 0.9
+
+
+def _foreign_ply(path, n=50, degree=1, nan=0, fields=None, fmt="binary_little_endian"):
+    """A .ply as the reference 3DGS code writes one: float32, no normals here, f_rest to ``degree``."""
+    rng = np.random.default_rng(0)
+    rest = {0: 0, 1: 9, 2: 24, 3: 45}[degree]
+    names = fields or (["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2"] + [f"f_rest_{i}" for i in range(rest)]
+                       + ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"])
+    data = rng.normal(0, 0.3, (n, len(names))).astype("<f4")
+    data[:, :3] = rng.uniform([0.5, 0.5, 0.2], [2.5, 2.5, 1.5], (n, 3))
+    data[:nan, 0] = np.nan
+    head = f"ply\nformat {fmt} 1.0\nelement vertex {n}\n" + "".join(f"property float {m}\n" for m in names)
+    path.write_bytes((head + "end_header\n").encode() + data.tobytes())
+    return path, data, names
+
+
+def test_a_foreign_3dgs_ply_reads_without_labels_and_bad_ones_are_named(tmp_path, scenes):
+    import torch
+
+    from mobipi_pipeline.errors import InputError
+    from mobipi_pipeline.splats.model import load_splat
+    from mobipi_pipeline.splats.ply import SH_C0, check_frame
+
+    path, data, names = _foreign_ply(tmp_path / "ref.ply", degree=1)
+    params, meta = load_splat(path)
+    assert meta["labels"] == [] and meta["sh_degree"] == 1 and params["labels"].shape == (50, 0)
+    np.testing.assert_array_equal(params["means"].numpy(), data[:, :3])
+    rgb = np.clip(0.5 + SH_C0 * data[:, 3:6].astype(np.float64), 1e-6, 1 - 1e-6)
+    np.testing.assert_allclose(torch.sigmoid(params["colors"]).numpy(), rgb, atol=1e-6)
+    np.testing.assert_allclose(params["quats"].norm(dim=1).numpy(), 1, atol=1e-6)
+    check_frame(params, scenes("test-0"), path)  # inside the room
+    shifted = {**params, "means": params["means"] + torch.tensor([40.0, 0, 0])}
+    with pytest.raises(InputError, match=r"ref.ply: 0% of its Gaussians lie in scene test-0's room .* not in the "
+                                         r"scan's world frame"):
+        check_frame(shifted, scenes("test-0"), path)
+    bad = {
+        "nan": (_foreign_ply(tmp_path / "nan.ply", nan=3)[0], r"nan.ply: 3 of 50 Gaussians have non-finite positions"),
+        "fields": (_foreign_ply(tmp_path / "pts.ply", fields=["x", "y", "z", "red"])[0],
+                   r"pts.ply: not a 3D Gaussian splat: no f_dc_0, f_dc_1, f_dc_2, opacity"),
+        "ascii": (_foreign_ply(tmp_path / "asc.ply", fmt="ascii")[0], r"asc.ply: PLY format 'ascii'; this reads "
+                                                                       r"binary_little_endian"),
+        "rest": (_foreign_ply(tmp_path / "rest.ply", fields=["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "f_rest_0",
+                                                             "opacity", "scale_0", "scale_1", "scale_2", "rot_0",
+                                                             "rot_1", "rot_2", "rot_3"])[0],
+                 r"rest.ply: 1 f_rest_\* properties; SH degrees 0-3 have 0, 9, 24 or 45"),
+    }
+    trunc = tmp_path / "trunc.ply"
+    trunc.write_bytes(path.read_bytes()[:-40])
+    bad["trunc"] = (trunc, r"trunc.ply: truncated")
+    (tmp_path / "text.ply").write_text("not a ply")
+    bad["text"] = (tmp_path / "text.ply", r"text.ply: not a PLY file")
+    for p, msg in bad.values():
+        with pytest.raises(InputError, match=msg):
+            load_splat(p)
 
 
 def test_heldout_split():

@@ -62,7 +62,7 @@ def occupancy_maps(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
 
 
 @dg.asset(**catalogue("gsplat", "pytorch"), op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
-          code_version=f"splat-v4-{PROFILE.name}",
+          code_version=f"splat-v5-{PROFILE.name}",
           description="Labelled 3D Gaussian splat (gsplat on CUDA, the torch rasteriser elsewhere), held-out quality.")
 def scene_splats(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
     import mlflow as mlf

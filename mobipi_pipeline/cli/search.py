@@ -26,7 +26,10 @@ def add_parsers(sub, parser_class) -> None:
     s = sub.add_parser("search", help="search a base pose for a task in a scene (prints pose, score, distance)")
     s.add_argument("--task", required=True)
     s.add_argument("--scene", required=True)
-    s.add_argument("--splat", required=True, help="splat folder (scene_splats)")
+    s.add_argument("--splat", required=True,
+                   help="splat folder (scene_splats, mobipi splat train) or a standard 3DGS .ply in the scene's "
+                        "world frame (the scan's transforms.json frame); a .ply without the label channel is "
+                        "scored K_id x K_col"),
     s.add_argument("--occupancy", required=True, help="occupancy folder (occupancy_maps)")
     s.add_argument("--bank", required=True, help="feature bank file (bank.pt)")
     s.add_argument("--seed", type=int, required=True, help="search seed; also picks the start pose")
@@ -104,7 +107,10 @@ def cmd_search(args) -> int:
         raise InputError(f"--init must be >= 2, --iters >= 0, --batch >= 1 and --refine >= 0 "
                          f"(got {n_init}, {iters}, {batch}, {refine})")
     for flag, path, name in (("--splat", args.splat, "splat.json"), ("--occupancy", args.occupancy, "occupancy.npz")):
-        if not (Path(path) / name).is_file():
+        if flag == "--splat" and Path(path).suffix.lower() == ".ply":
+            if not Path(path).is_file():
+                raise InputError(f"--splat {path!r}: no such file")
+        elif not (Path(path) / name).is_file():
             raise InputError(f"{flag} {path!r} has no {name}")
     map_path = Path(args.map or f"search_{args.task}_{args.scene}_seed{args.seed}.png")
     if map_path.suffix.lower() != ".png":
@@ -127,6 +133,8 @@ def cmd_search(args) -> int:
                      refinement=args.refinement or prof.search_refinement)
     atomic_write_bytes(map_path.resolve(), run.plots["topdown"])
     s = run.summary()
+    if not scorer.cfg.use_kobj:
+        print(f"--splat {args.splat}: no label channel, so no target mask: K = K_id x K_col (no K_obj)")
     x, y, yaw = s["chosen_pose"][:3]
     print(f"chosen pose x={x:.3f} y={y:.3f} yaw={yaw:.3f} rad, score {s['best_score']:.4f}; "
           f"{s['distance_cm']:.1f} cm / {s['yaw_error_deg']:.1f} deg from the training-relative pose; "

@@ -69,7 +69,8 @@ class PoseScorer:
         self.bank = bank.to(dino.device)  # projections and similarities where the descriptors are
         self.start = np.asarray(start_pose, dtype=float)
         self.cfg = config or ScoreConfig()
-        self.target = renderer.label_names.index(target_label)
+        # (a splat without labels scores K_id x K_col alone: no target channel to render)
+        self.target = renderer.label_names.index(target_label) if self.cfg.use_kobj else -1
         self.floor = np.asarray(floor_rect if floor_rect is not None else occupancy.seen_floor, dtype=float)
         self.evaluations = 0
         if self.cfg.kobj not in KOBJ_MODES:

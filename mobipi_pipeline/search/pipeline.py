@@ -4,6 +4,7 @@ pose, the scorer, the search (BO, random or CMA-ES), the chosen pose's distance 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -122,8 +123,10 @@ class SearchRun:
 
 def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=None, render_size: int = 224,
                 backend: str = "auto", config: ScoreConfig | None = None, robot: bool = False) -> PoseScorer:
-    """The score of ``task`` in ``spec`` on the splat in ``splat_dir``; ``robot``: the arm composited onto
-    its renders (``score.robot_layer``)."""
+    """The score of ``task`` in ``spec`` on the splat in ``splat_dir`` (a folder of ``mobipi splat train``, or a
+    standard 3DGS ``.ply``); ``robot``: the arm composited onto its renders (``score.robot_layer``). A splat
+    without a label channel (a .ply of another tool) has no target mask: the score is then K_id x K_col
+    (``scorer.cfg.use_kobj`` False), and its Gaussians must lie in the scene's room."""
     from mobipi_pipeline.features.dense import DenseDino
     from mobipi_pipeline.features.dino_weights import load_dinov2
     from mobipi_pipeline.score.renderers import SplatRenderer
@@ -137,7 +140,13 @@ def make_scorer(spec, task: str, splat_dir, occupancy, bank, start_pose, dino=No
         layer = robot_layer(task, render_size)
     renderer = SplatRenderer.from_folder(Path(splat_dir), size=render_size, backend=backend, robot_layer=layer)
     target = spec.targets[task]
-    if target not in renderer.label_names:
+    if Path(splat_dir).suffix.lower() == ".ply":
+        from mobipi_pipeline.splats.ply import check_frame
+
+        check_frame(renderer.params, spec, splat_dir)
+    if not renderer.label_names:  # no target mask to see the target by: K_obj cannot be scored
+        config = dataclasses.replace(config or ScoreConfig(), use_kobj=False)
+    elif target not in renderer.label_names:
         raise InputError(f"splat {splat_dir} has no label {target!r} (the target of {task} in {spec.key})")
     dino = dino or DenseDino(load_dinov2(), device=renderer.device)
     return PoseScorer(bank, renderer, dino, occupancy, start_pose, target, config=config, floor_rect=occupancy.seen_floor)

@@ -1,4 +1,5 @@
-"""Gaussian splat parameters, camera conversions, rendering through either backend, and .ply export."""
+"""Gaussian splat parameters, camera conversions, rendering through either backend, saving and loading (the
+standard 3DGS .ply beside the project's own files: ``splats/ply.py``)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-SH_C0 = 0.28209479177387814
 # splat.json's "format": 2 added the background colour the splat was trained against (before it, white)
 SPLAT_FORMAT = 2
 
@@ -81,15 +81,23 @@ def save_splat(params: dict, out_dir: Path, label_names: list[str], meta: dict) 
     torch.save({k: v.detach().cpu() for k, v in params.items()}, out_dir / "splat.pt")
     (out_dir / "splat.json").write_text(json.dumps({**meta, "format": SPLAT_FORMAT, "labels": label_names}, indent=2)
                                          + "\n")
-    export_ply(params, out_dir / "splat.ply")
+    from mobipi_pipeline.splats.ply import write_ply
+
+    write_ply(params, out_dir / "splat.ply", label_names, meta.get("background", 1.0))
 
 
 def load_splat(folder: Path, device="cpu") -> tuple[dict, dict]:
-    """(parameters, splat.json) of a folder written by ``save_splat``; a folder that is not one, or that an older
-    version wrote, is an ``InputError`` naming it."""
+    """(parameters, splat.json) of a folder written by ``save_splat``, or of a standard 3DGS ``.ply`` file
+    (``splats/ply.py``: its meta says ``labels``, ``background`` and ``sh_degree``); a folder that is not one, or
+    that an older version wrote, is an ``InputError`` naming it."""
     from mobipi_pipeline.errors import InputError
 
     folder = Path(folder)
+    if folder.suffix.lower() == ".ply":
+        from mobipi_pipeline.splats.ply import read_ply
+
+        params, meta = read_ply(folder)
+        return {k: v.to(device) for k, v in params.items()}, meta
     for name in ("splat.pt", "splat.json"):
         if not (folder / name).is_file():
             raise InputError(f"splat folder {folder} has no {name}")
@@ -105,20 +113,3 @@ def load_splat(folder: Path, device="cpu") -> tuple[dict, dict]:
     return {k: v.to(device) for k, v in raw.items()}, meta
 
 
-def export_ply(params: dict, path: Path) -> None:
-    """Standard 3DGS binary .ply (x y z nx ny nz f_dc_* opacity scale_* rot_*), plus the argmax label."""
-    p = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in params.items()}
-    n = len(p["means"])
-    rgb = 1 / (1 + np.exp(-p["colors"]))
-    f_dc = (rgb - 0.5) / SH_C0
-    q = p["quats"] / np.linalg.norm(p["quats"], axis=1, keepdims=True)
-    cols = [p["means"], np.zeros((n, 3), np.float32), f_dc, p["opacities"][:, None], p["scales"], q,
-            p["labels"].argmax(1)[:, None].astype(np.float32)]
-    names = ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2", "opacity", "scale_0", "scale_1", "scale_2",
-             "rot_0", "rot_1", "rot_2", "rot_3", "label"]
-    data = np.concatenate(cols, 1).astype("<f4")
-    header = "ply\nformat binary_little_endian 1.0\nelement vertex %d\n" % n
-    header += "".join(f"property float {nm}\n" for nm in names) + "end_header\n"
-    with open(path, "wb") as f:
-        f.write(header.encode())
-        f.write(data.tobytes())
