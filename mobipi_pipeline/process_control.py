@@ -118,15 +118,27 @@ def term_interrupts_work() -> None:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
+    _redeliver_dropped_interrupts()
+
+
+def _redeliver_dropped_interrupts() -> None:
+    """An interrupt raised inside a garbage-collector callback or a finaliser (Python prints it as "Exception
+    ignored" and drops it, and the run goes on as if no signal had come) is sent again 50 ms later, as SIGINT:
+    the handler then in place (ours, Python's, or Dagster's while it executes a run) raises it where it can be
+    handled. SIGINT, not SIGTERM: a main process's SIGTERM handler has put SIGTERM back to its default (kill)
+    by then; which signal it was stays known (``stop_reason``)."""
     default_hook = sys.unraisablehook
+    if getattr(default_hook, "_mobipi_redeliver", False):
+        return
 
     def _redeliver(unraisable):
         exc = unraisable.exc_value
         if isinstance(exc, KeyboardInterrupt) or type(exc).__name__ == "DagsterExecutionInterruptedError":
-            threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGTERM)).start()
+            threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()
             return
         default_hook(unraisable)
 
+    _redeliver._mobipi_redeliver = True
     sys.unraisablehook = _redeliver
 
 
@@ -147,6 +159,7 @@ def terminate_interrupts() -> None:
         raise KeyboardInterrupt("SIGTERM")
 
     signal.signal(signal.SIGTERM, _term)
+    _redeliver_dropped_interrupts()  # (``--jobs 1``: Dagster's handler raises inside the step, wherever it is)
     if not _WAKEUP:
         r, w = os.pipe()
         os.set_blocking(r, False)

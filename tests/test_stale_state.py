@@ -142,3 +142,20 @@ def test_a_search_over_constant_scores_prints_no_botorch_warning():
         warnings.filterwarnings("ignore", category=DeprecationWarning)  # torch.jit's, shown only under -W
         res = bayes_opt_search(zero, bounds, 20, 2, 3, seed=0)
     assert res.best_score == 0.0
+
+
+def test_an_interrupt_dropped_in_a_finaliser_is_delivered_again():
+    """A SIGTERM / Ctrl-C that lands while a finaliser or garbage-collector callback runs is dropped by Python
+    ("Exception ignored"); the command's handlers send it again, so the command still stops (real process)."""
+    import subprocess
+    import sys
+    import time
+
+    code = ("import time\nfrom mobipi_pipeline.process_control import terminate_interrupts\nterminate_interrupts()\n"
+            "class Finaliser:\n    def __del__(self):\n        raise KeyboardInterrupt('dropped')\n"
+            "t0 = time.monotonic()\ntry:\n    Finaliser()\n    time.sleep(10)\n    print('went on')\n"
+            "except KeyboardInterrupt:\n    print(f'stopped after {time.monotonic() - t0:.2f} s')\n")
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.stdout.startswith("stopped after"), (r.stdout, r.stderr)
+    assert float(r.stdout.split()[2]) < 2 and time.monotonic() - t0 < 30
