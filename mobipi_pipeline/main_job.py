@@ -18,13 +18,13 @@ import time
 from dataclasses import dataclass
 
 from mobipi_pipeline.cluster.executor import executor_name
+from mobipi_pipeline.code_location import CODE_LOCATION, REPOSITORY
 from mobipi_pipeline.errors import InputError, StepFailed
 from mobipi_pipeline.io.data_lake import atomic_write_bytes
 from mobipi_pipeline.io.manifest import first_change, manifest
 from mobipi_pipeline.io.run_lock import exclusive_run
 from mobipi_pipeline.process_control import OWNER_TAG, owner
 from mobipi_pipeline.profiles import get_profile
-from mobipi_pipeline.code_location import CODE_LOCATION, REPOSITORY
 
 
 @dataclass(frozen=True)
@@ -143,10 +143,7 @@ class _Materializer:
         self.tags = dict(tags or {})
         self.instance = dg.DagsterInstance.from_ref(instance_ref) if instance_ref is not None else dg.DagsterInstance.get()
         self.assets = {a.key.to_user_string(): a for a in graph.ASSETS}
-        self.resources = graph.resources()
         self.job_name = graph.job_name
-        self.defs = dg.Definitions(assets=graph.ASSETS, asset_checks=graph.ASSET_CHECKS, jobs=graph.ASSET_JOBS,
-                                   resources=self.resources)
         self.remote = executor_name() != "default"
         self.in_worker = False  # (a worker of the main job's pool: its interrupts are the main process's to report)
 
@@ -168,21 +165,22 @@ class _Materializer:
         if key is not None and "|" in key:
             scene, task = key.split("|")
             key = dg.MultiPartitionKey({"scene": scene, "task": task})
-        # the asset's own job (its checks included): the run is named by what it builds
-        job = self.defs.resolve_job_def(self.job_name(asset))
         # the repository label the UI files a run under (its Jobs page and timeline): the code location's
         tags = {"mobipi/profile": self.profile.name, "mobipi/main_job": "1", REPOSITORY_LABEL: CODE_LOCATION_LABEL,
                 **self.tags, OWNER_TAG: owner()}
         # a step's failure reaches the console as one line of the main job's (its cause); Dagster's ERROR blocks
         # with stack traces stay in the run's log
         run_config = {"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}}
+        from mobipi_pipeline.resources.job_runs import execute_job_run, reconstructable_job
+
         if self.remote:  # the job's own executor (dagster-celery) sends the step to a worker
             from mobipi_pipeline.cluster.executor import job_queues
             from mobipi_pipeline.cluster.preflight import require_workers
 
+            job = reconstructable_job(self.job_name(asset)).get_definition()
             require_workers(os.environ["MOBIPI_CELERY_BROKER"], job_queues(job))
-        # created with the code location's origin (the UI files it under its job and draws it on the timeline)
-        from mobipi_pipeline.resources.job_runs import execute_job_run
+        # the asset's own job (its checks included), so the run is named by what it builds; created with the code
+        # location's origin (the UI files it under its job and draws it on the timeline)
 
         res = execute_job_run(self.instance, self.job_name(asset), tags=tags, run_config=run_config,
                               partition_key=key, in_process=not self.remote)

@@ -49,8 +49,9 @@ def prepare(printer=print):
     tracking._client()  # creates the store once, under its lock; marks dead processes' runs FAILED
     from mobipi_pipeline.resources.ui_links import relink_mlflow
 
-    if relinked := relink_mlflow(instance, tracking.ui_base(), home):  # the links follow today's MLflow address
-        printer(f"MLflow links of {relinked} materialisations now open {tracking.ui_base()}")
+    ui = tracking.ui_base()
+    if relinked := relink_mlflow(instance, ui, home):  # the links follow today's MLflow address
+        printer(f"MLflow links of {relinked} materialisations now open {ui}")
     return home, instance
 
 

@@ -29,7 +29,7 @@ def add_parsers(sub, parser_class) -> None:
     s.add_argument("--splat", required=True,
                    help="splat folder (scene_splats, mobipi splat train) or a standard 3DGS .ply in the scene's "
                         "world frame (the scan's transforms.json frame); a .ply without the label channel is "
-                        "scored K_id x K_col"),
+                        "scored K_id x K_col")
     s.add_argument("--occupancy", required=True, help="occupancy folder (occupancy_maps)")
     s.add_argument("--bank", required=True, help="feature bank file (bank.pt)")
     s.add_argument("--seed", type=int, required=True, help="search seed; also picks the start pose")
@@ -106,12 +106,13 @@ def cmd_search(args) -> int:
     if n_init < 2 or iters < 0 or batch < 1 or refine < 0:
         raise InputError(f"--init must be >= 2, --iters >= 0, --batch >= 1 and --refine >= 0 "
                          f"(got {n_init}, {iters}, {batch}, {refine})")
-    for flag, path, name in (("--splat", args.splat, "splat.json"), ("--occupancy", args.occupancy, "occupancy.npz")):
-        if flag == "--splat" and Path(path).suffix.lower() == ".ply":
-            if not Path(path).is_file():
-                raise InputError(f"--splat {path!r}: no such file")
-        elif not (Path(path) / name).is_file():
-            raise InputError(f"{flag} {path!r} has no {name}")
+    if Path(args.splat).suffix.lower() == ".ply":
+        if not Path(args.splat).is_file():
+            raise InputError(f"--splat {args.splat!r}: no such file")
+    elif not (Path(args.splat) / "splat.json").is_file():
+        raise InputError(f"--splat {args.splat!r} has no splat.json")
+    if not (Path(args.occupancy) / "occupancy.npz").is_file():
+        raise InputError(f"--occupancy {args.occupancy!r} has no occupancy.npz")
     map_path = Path(args.map or f"search_{args.task}_{args.scene}_seed{args.seed}.png")
     if map_path.suffix.lower() != ".png":
         raise InputError(f"--map {str(map_path)!r} must be a .png file")
