@@ -138,6 +138,13 @@ class _Materializer:
 
         os.environ["MOBIPI_PROFILE"] = profile.name
         from mobipi_pipeline.assets import graph  # after MOBIPI_PROFILE: code versions and deps follow the profile
+        from mobipi_pipeline.assets.partitions import PROFILE as loaded, SCENES, TASKS
+
+        # a graph imported before at another profile keeps that profile's partitions (and code versions)
+        if not ({*profile.train_scenes, *profile.test_scenes} <= set(SCENES) and set(profile.tasks) <= set(TASKS)):
+            raise InputError(f"profile {profile.name}: this process loaded the asset graph at profile "
+                             f"{loaded.name}, whose partitions lack it; run it in a fresh process "
+                             "(main_job.run_profile_fresh)")
 
         self.profile = profile
         self.tags = dict(tags or {})
@@ -355,6 +362,67 @@ def run_profile(profile_name: str | None = None, printer=print, jobs: int | None
     ledger = Ledger(lake.root / ".main_job")
     with exclusive_run(ledger.root, f"the {profile.name} lake {lake.root}"):
         return _run_steps(steps, profile, local, lake, ledger, jobs, gpu, printer)
+
+
+def _fresh_run(profile, queue) -> None:
+    """A spawned process's run of the main job: its lines and its outcome go back through ``queue``."""
+    from mobipi_pipeline import profiles
+    from mobipi_pipeline.process_control import follow_parent, terminate_interrupts
+
+    follow_parent()
+    terminate_interrupts()  # the parent's SIGTERM stops the run as Ctrl-C does: runs failed, pools stopped
+    profiles.PROFILES.setdefault(profile.name, profile)
+    try:
+        out = run_profile(profile.name, printer=lambda line: queue.put(("line", str(line))))
+        queue.put(("done", {k: str(v) for k, v in out.items()}))
+    except BaseException as e:  # (a one-line account: the parent raises it as its own)
+        queue.put(("error", f"{type(e).__name__}: {e}"))
+
+
+def run_profile_fresh(profile_name: str, printer=print) -> dict:
+    """``run_profile`` in a spawned process whose asset graph loads at the profile (a process that imported the
+    graph at another one, as a Dagster step of the scheduled reruns has, cannot reload it); its progress lines
+    come to ``printer``, its failure is raised here, and an interrupt here stops it first."""
+    import multiprocessing as mp
+    import queue as queue_mod
+
+    profile = get_profile(profile_name)
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    before = os.environ.get("MOBIPI_PROFILE")
+    os.environ["MOBIPI_PROFILE"] = profile.name  # the child's environment: its graph loads at the profile
+    try:
+        child = ctx.Process(target=_fresh_run, args=(profile, queue), name=f"mobipi-run-{profile.name}")
+        child.start()
+    finally:
+        if before is None:
+            os.environ.pop("MOBIPI_PROFILE", None)
+        else:
+            os.environ["MOBIPI_PROFILE"] = before
+    try:
+        while True:
+            try:
+                kind, value = queue.get(timeout=1.0)
+            except queue_mod.Empty:
+                if not child.is_alive():
+                    raise StepFailed(f"the main job's process for profile {profile.name} exited with "
+                                     f"{child.exitcode} before it finished") from None
+                continue
+            if kind == "line":
+                printer(value)
+            elif kind == "error":
+                raise StepFailed(f"profile {profile.name}: {value}")
+            else:
+                child.join(60)
+                return value
+    except BaseException:
+        if child.is_alive():
+            child.terminate()  # SIGTERM: the child fails its runs and stops its pool
+            child.join(120)
+            if child.is_alive():
+                child.kill()
+                child.join(10)
+        raise
 
 
 def _run_steps(steps, profile, local, lake, ledger, jobs, gpu, printer) -> dict:

@@ -51,6 +51,21 @@ def scene_keys() -> list[str]:
     return list(CANONICAL_SCENES) + sorted(k for k in extra_scenes() if k not in CANONICAL_SCENES)
 
 
+def profile_scene_keys(profile) -> list[str]:
+    """A profile's kitchens (its training and test layouts, in canonical order), then every added scene: the
+    scene partitions of a code location loaded at that profile."""
+    own = {*profile.train_scenes, *profile.test_scenes}
+    return [k for k in scene_keys() if k in own or k not in CANONICAL_SCENES]
+
+
+def profiles_with(scene: str | None = None, task: str | None = None) -> list[str]:
+    """The profiles whose partitions include ``scene`` and ``task`` (either may be left out)."""
+    from mobipi_pipeline.profiles import PROFILES
+
+    return [n for n, p in PROFILES.items() if (scene is None or scene in profile_scene_keys(p))
+            and (task is None or task in p.tasks)]
+
+
 def load_scene(key: str) -> SceneSpec:
     return scene_for_key(key, extra_scenes())
 

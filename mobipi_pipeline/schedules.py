@@ -11,10 +11,10 @@ class RerunConfig(dg.Config):
 
 @dg.op(description="Materialise every asset of a profile that is not up to date (the `mobipi run` main job).")
 def rerun_profile(context: dg.OpExecutionContext, config: RerunConfig) -> dict:
-    from mobipi_pipeline.main_job import run_profile
+    from mobipi_pipeline.main_job import run_profile_fresh
 
-    out = run_profile(config.profile, printer=context.log.info)
-    return {k: str(v) for k, v in out.items()}
+    # in a fresh process: this one loaded the asset graph (partitions, code versions) at the UI's profile
+    return run_profile_fresh(config.profile, printer=context.log.info)
 
 
 @dg.job(description="Rerun the benchmark for one profile (see the nightly and weekly schedules).")

@@ -1,7 +1,8 @@
 """The Dagster and MLflow UIs as a user sees them: headless Debian chromium, driven by Playwright, against
 `dagster dev` and `mlflow ui` started here on loopback over a small lake whose benchmark report was materialised
 by `mobipi materialize` (a real Dagster run writing a real MLflow store). The evaluation records under the report
-are made here (16 episodes per method, two scenes), so no simulation runs but one kitchen. The Dagster home the
+are made here (16 episodes per method, two scenes), and so is close_door's feature bank (from renders at the
+training pose: no demos); test-0's kitchen, scan, splat and searches are materialised for real. The Dagster home the
 UI serves is a copy of the one the report was made in (a moved home), and the kitchen was built in the copy.
 
 Set ``MOBIPI_SCREENSHOTS=<folder>`` to keep the pages' screenshots (the README's come from here)."""
@@ -92,6 +93,45 @@ def _make_lake(root: Path) -> None:
             occ.to_npz(tmp / "occupancy.npz")
 
 
+def _make_bank(root: Path) -> None:
+    """close_door's feature bank as its demos' first frames would give it: the base cameras at the training pose
+    of train-0 and train-1 (real renders, real DINO at smoke's 112 px), with the door's pixel coverage."""
+    from mobipi_pipeline.features.bank import build_bank
+    from mobipi_pipeline.features.cameras import CAMERA_KEYS
+    from mobipi_pipeline.features.dense import DenseDino
+    from mobipi_pipeline.features.dino_weights import load_dinov2
+    from mobipi_pipeline.features.target_masks import PLACEMENT_GRID, coverage_grid
+    from mobipi_pipeline.io.data_lake import DataLake
+    from mobipi_pipeline.scene_registry import load_scene
+    from mobipi_pipeline.sim.kitchen_env import KitchenTaskEnv
+    from mobipi_pipeline.sim.tasks import get_task, training_base_pose
+
+    task, cams = "close_door", [k.removesuffix("_image") for k in CAMERA_KEYS]
+    frames, masks = {k: [] for k in CAMERA_KEYS}, []
+    for scene in ("train-0", "train-1"):
+        spec = load_scene(scene)
+        env = KitchenTaskEnv(spec, task, camera_names=[])
+        env.reset_episode(0)
+        env.set_base_pose(training_base_pose(spec, task))
+        views = env.render_views(cams, 128, depth=False, segmentation=True)
+        for k, c in zip(CAMERA_KEYS, cams):
+            frames[k].append(views[c].rgb)
+        masks.append(np.stack([views[c].labels == env.target_label() for c in cams]))
+        env.close()
+    bank = build_bank({k: np.stack(v) for k, v in frames.items()}, DenseDino(load_dinov2(), input_size=112), task,
+                      get_task(task).object_phrase, dim=128, demo_names=["demo_0", "demo_1"],
+                      target_masks=coverage_grid(np.stack(masks), PLACEMENT_GRID))
+    with DataLake(root / "smoke").writing("dino_feature_banks", task) as tmp:
+        bank.save(tmp / "bank.pt")
+
+
+def _materialize(env: dict, asset: str, partition: str | None = None) -> str:
+    cmd = [str(BIN / "mobipi"), "materialize", asset] + (["--partition", partition] if partition else [])
+    out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout + out.stderr
+    return out.stdout
+
+
 @pytest.fixture(scope="module")
 def ui(tmp_path_factory):
     """Servers on loopback over a lake with a materialised benchmark report; yields their addresses."""
@@ -113,9 +153,12 @@ def ui(tmp_path_factory):
     shutil.copytree(first_home, home)
     first_runs = (first_home / "history" / "runs.db").read_bytes()
     env["DAGSTER_HOME"] = str(home)
-    scene = subprocess.run([str(BIN / "mobipi"), "materialize", "kitchen_scenes", "--partition", "test-0"], env=env,
-                           cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert scene.returncode == 0, scene.stdout + scene.stderr
+    # test-0's kitchen, scan, occupancy grid and splat, then close_door's searches there (smoke's four, on a bank
+    # made here): the pose search's page as a user's run leaves it
+    for asset in ("kitchen_scenes", "scene_scans", "occupancy_maps", "scene_splats"):
+        _materialize(env, asset, "test-0")
+    _make_bank(lake)
+    _materialize(env, "pose_optimisation_runs", "test-0|close_door")
     env["MOBIPI_MLFLOW_UI"] = mlflow_ui  # `dagster dev` started with it: the stored links follow (ui_links.py)
     procs, logs = [], {}
     try:
@@ -299,6 +342,51 @@ def test_the_kitchen_page_shows_its_floor_plan_with_fixtures(ui, page):
         if f.z < 0.5:
             gap = min(c[:, 0].min(), c[:, 1].min(), spec.width - c[:, 0].max(), spec.depth - c[:, 1].max())
             assert gap < 1e-3, (f.name, gap)
+
+
+def test_the_pose_search_page_shows_its_summary_and_plots(ui, page):
+    """Mobi-pi's searches' summary (distance to the training-relative pose, best K, training K reached) and their
+    three plots on the asset's page (the summary's own "method" key once hid them all)."""
+    searches = json.loads((ui["lake"] / "smoke" / "pose_optimisation_runs" / "test-0" / "close_door"
+                           / "searches.json").read_text())
+    ours = [s for s in searches if s["method"] == "mobipi"]
+    assert len(ours) == 4  # smoke: 2 seeds x 2 start poses
+    page.goto(f"{ui['dagster']}/assets/pose_optimisation_runs?partition=test-0%7Cclose_door", wait_until="load")
+    _skip_dagster_welcome(page)
+    page.get_by_text("median_distance_cm", exact=True).first.wait_for()
+    text = page.inner_text("body")
+    for key in ("median_yaw_error_deg", "best_score", "reaches_training_k", "chosen_poses", "plots"):
+        assert key in text, key
+    reached = [s["reaches_training_k"] for s in ours if s["reaches_training_k"] is not None]
+    assert f"{sum(reached)}/{len(reached)}" in text
+    shown = text[text.index("median_distance_cm"):].split("\n")
+    value = next(float(v) for v in shown[1:] if v.strip().replace(".", "", 1).isdigit())  # (after its date)
+    assert value == pytest.approx(np.median([s["distance_cm"] for s in ours]))
+    page.get_by_text("[Show Markdown]").last.click()  # the plots: the asset's one markdown entry
+    for caption in ("top-down map (first search)", "best so far", "best (top) and worst renders"):
+        page.get_by_text(caption).first.wait_for()
+    imgs = page.locator("img[src^='data:image/png;base64,']")
+    imgs.nth(2).wait_for()
+    for i in range(3):
+        page.wait_for_function("img => img.complete && img.naturalWidth > 0", arg=imgs.nth(i).element_handle())
+    assert min(imgs.nth(i).evaluate("i => i.naturalWidth") for i in range(3)) >= 300
+    _shot(page, "dagster_pose_search")
+
+
+def test_partitions_are_the_profiles_scenes_and_tasks(ui, page):
+    """smoke's UI offers smoke's 4 kitchens and its 2 test-scene searches of close_door, not 10 and 25 (most of
+    them missing for good in a smoke lake)."""
+    for asset, n, shown, absent in (("kitchen_scenes", 4, ("train-0", "train-1", "test-0", "test-1"), ("test-2",)),
+                                    ("pose_optimisation_runs", 2, ("test-0", "test-1", "close_door"),
+                                     ("test-2", "train-0", "close_drawer", "turn_on_stove"))):
+        page.goto(f"{ui['dagster']}/assets/{asset}?view=partitions", wait_until="load")
+        _skip_dagster_welcome(page)
+        page.get_by_text(f"{n} Partitions Selected").first.wait_for()
+        text = page.inner_text("body")
+        assert all(k in text for k in shown) and not any(k in text for k in absent), (asset, text[:1500])
+    page.get_by_text("Materialized (1)").first.wait_for()  # the searches of test-0, made by the fixture
+    page.get_by_text("Missing (1)").first.wait_for()
+    _shot(page, "dagster_search_partitions")
 
 
 def test_the_report_asset_shows_owner_kinds_columns_and_opens_the_report_page(ui, page):

@@ -30,9 +30,9 @@ def test_policy_and_performance_assets(tmp_path, tiny_profile):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     res = {"data_lake": DataLakeResource(root=str(tmp_path), profile="tiny"),
            "mlflow": MlflowTracking(tracking_uri=uri, data_lake_root=str(tmp_path))}
-    task = "close_drawer"
+    task = "close_door"
     with dg.instance_for_test() as instance:
-        with pytest.raises(InputError, match="mimicgen_demos partition close_drawer is not materialised"):
+        with pytest.raises(InputError, match="mimicgen_demos partition close_door is not materialised"):
             dg.materialize([diffusion_policy], partition_key=task, resources=res, instance=instance)
         for s in ("train-0", "test-0"):
             assert dg.materialize([kitchen_scenes], partition_key=s, resources=res, instance=instance).success

@@ -8,18 +8,16 @@ import numpy as np
 
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
 from mobipi_pipeline.assets.metadata import catalogue, md_images
-from mobipi_pipeline.assets.partitions import task_partitions
+from mobipi_pipeline.assets.partitions import TRAIN_SCENE_MAPPING, task_partitions
 from mobipi_pipeline.seeds import partition_seed
-from mobipi_pipeline.profiles import ALL_TASKS, get_profile
+from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources.data_lake import DataLakeResource
-from mobipi_pipeline.sim.layout import TRAIN_SCENES
 from mobipi_pipeline.sim.scene_spec import SceneSpec
 from mobipi_pipeline.assets.step_kinds import step_tags
 from mobipi_pipeline.parallel import step_workers
 
 ASSET = "mimicgen_demos"
 PROFILE = get_profile()
-TRAIN_SCENE_MAPPING = dg.StaticPartitionMapping({s: list(ALL_TASKS) for s in TRAIN_SCENES})
 
 
 def load_training_specs(lake, scenes) -> list[SceneSpec]:

@@ -6,8 +6,8 @@ import dagster as dg
 
 from mobipi_pipeline.assets.metadata import catalogue
 from mobipi_pipeline.assets.kitchen_scenes import kitchen_scenes
-from mobipi_pipeline.assets.mimicgen_demos import TRAIN_SCENE_MAPPING, materialize_demos
-from mobipi_pipeline.assets.partitions import task_partitions
+from mobipi_pipeline.assets.mimicgen_demos import materialize_demos
+from mobipi_pipeline.assets.partitions import TRAIN_SCENE_MAPPING, task_partitions
 from mobipi_pipeline.assets.scene_models import occupancy_maps
 from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources.data_lake import DataLakeResource

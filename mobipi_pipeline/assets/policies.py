@@ -10,16 +10,14 @@ from mobipi_pipeline.assets.metadata import catalogue, md_images
 from mobipi_pipeline.assets.mimicgen_demos import load_training_specs as load_scene_specs
 from mobipi_pipeline.assets.mimicgen_demos import mimicgen_demos
 from mobipi_pipeline.assets.nav_demos import mimicgen_nav_demos
-from mobipi_pipeline.assets.partitions import task_partitions
+from mobipi_pipeline.assets.partitions import ALL_SCENE_MAPPING, task_partitions
 from mobipi_pipeline.seeds import partition_seed
-from mobipi_pipeline.profiles import ALL_TASKS, get_profile
+from mobipi_pipeline.profiles import get_profile
 from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
-from mobipi_pipeline.sim.layout import TEST_SCENES, TRAIN_SCENES
 from mobipi_pipeline.assets.step_kinds import GPU_POOL, step_tags
 from mobipi_pipeline.parallel import step_workers
 
 PROFILE = get_profile()
-ALL_SCENE_MAPPING = dg.StaticPartitionMapping({s: list(ALL_TASKS) for s in (*TRAIN_SCENES, *TEST_SCENES)})
 
 
 def _workers() -> int:

@@ -31,6 +31,20 @@ def add_parsers(sub, parser_class) -> None:
     sub.add_parser("home", help="prepare the Dagster home and MLflow store, repair stale runs, print their state")
 
 
+def _profiles_with_partition(key: str, current: str) -> list[str]:
+    """The other profiles whose partitions include ``key`` (a scene, a task or scene|task)."""
+    from mobipi_pipeline.profiles import PROFILES
+    from mobipi_pipeline.scene_registry import profiles_with
+
+    scene, _, task = key.partition("|")
+    if not task and scene in {t for p in PROFILES.values() for t in p.tasks}:
+        scene, task = "", scene
+    names = [n for n in profiles_with(scene or None, task or None) if n != current]
+    if scene and task:  # a scene x task partition is an evaluation room: never a training layout
+        names = [n for n in names if scene not in PROFILES[n].train_scenes]
+    return names
+
+
 def prepare(printer=print):
     """The Dagster home (``$DAGSTER_HOME``, default ``<project>/.dagster_home``) ready, stale state repaired;
     returns the home's path."""
@@ -105,6 +119,11 @@ def cmd_materialize(args) -> int:
             raise InputError(f"--partition: asset {args.asset} needs one; valid: {', '.join(keys[:12])}"
                              + (" ..." if len(keys) > 12 else ""))
         if args.partition not in keys:
+            others = _profiles_with_partition(args.partition, profile.name)
+            if others:
+                raise InputError(f"--partition {args.partition!r}: not one of profile {profile.name}'s partitions of "
+                                 f"{args.asset} ({', '.join(keys)}); profiles that have it: {', '.join(others)} "
+                                 f"(--profile)")
             raise unknown_choice(f"partition of {args.asset}", args.partition, keys)
     ok, run_id, error = m(args.asset, args.partition)
     if not ok:
