@@ -149,14 +149,20 @@ PROFILES: dict[str, Profile] = {
         policy_algos=("bet",), feasibility_sigmas=(0.0, 0.1), feasibility_test_episodes=1, score_robot_layer=True,
     ),
     "small": Profile(
-        name="small", description="one GPU in under an hour: two tasks, all scenes, reduced sizes",
+        name="small", description="one GPU machine in under 20 minutes (mobipi run --plan): two tasks, all scenes, "
+                                  "real splats, every method but BC w/ Nav, 40 episodes a method a task",
         tasks=("close_drawer", "turn_on_stove"), train_scenes=_TRAIN, test_scenes=_TEST,
-        demos_per_task=100, nav_demos_per_task=500, policy_train_steps=5_000, policy_size="small", scan_positions=100, scan_image_size=256, splat_steps=7_000,
-        splat_init_points=None,
+        # BC w/ Nav (its 500 mobile demos a task were 27 of the plan's 40 minutes), the diffusion policy and the
+        # 7-sigma sweep of 10 episodes each are the paper profile's: small's plan on a 16-core GPU machine is then
+        # within 20 minutes (docs/design/pipeline.md, "The plan")
+        demos_per_task=100, nav_demos_per_task=500, policy_train_steps=5_000, policy_size="small", policy_algos=("bet",),
+        scan_positions=100, scan_image_size=256, splat_steps=7_000, splat_init_points=None,
         search_init=1_000, search_iterations=35, search_batch=5, search_refine=15, search_acquisition="greedy_ucb",
         search_refinement="trust_region",
         eval_episodes=4, eval_seeds=2,
-        feasibility_sigmas=(0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), feasibility_episodes=10,
+        methods=("mobipi", "mobipi_no_kid", "mobipi_no_kobj", "mobipi_no_kcol", "mobipi_cls", "mobipi_policy_encoder",
+                 "policy_default", "policy_perturb_5cm", "nav_to_object", "random_valid"),
+        feasibility_sigmas=(0.0, 0.1, 0.2, 0.3), feasibility_episodes=4,
     ),
     "oracle": Profile(
         name="oracle", description="2-core CPU in hours: the five tasks' table with simulator renders in the splat's "

@@ -90,8 +90,9 @@ def test_smoke_runs_enough_episodes_of_the_methods_its_report_compares():
     smoke = get_profile("smoke")
     assert set(profile_methods(smoke)) == {"mobipi", "policy_default", "nav_to_object", "random_valid"}
     assert len(smoke.test_scenes) * smoke.eval_seeds * smoke.eval_episodes >= 8  # episodes per method
-    for name in ("small", "paper"):  # every method, ablations and BC w/ Nav included
-        assert profile_methods(get_profile(name)) == method_names()
+    assert profile_methods(get_profile("paper")) == method_names()  # every method, ablations and BC w/ Nav included
+    # small: every one but BC w/ Nav, whose 500 mobile demos a task would not fit its 20 minutes
+    assert set(profile_methods(get_profile("small"))) == set(method_names()) - {"bc_with_nav"}
     with pytest.raises(InputError, match="runs no placement method"):
         profile_methods(dataclasses.replace(smoke, methods=()))
 

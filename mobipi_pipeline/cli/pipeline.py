@@ -24,6 +24,11 @@ def add_parsers(sub, parser_class) -> None:
     rn.add_argument("--scenes", nargs="+", default=None,
                     help="only these test scenes of the profile (default: all); the report covers every "
                          "evaluation in the lake, so split runs add up to one report")
+    rn.add_argument("--plan", action="store_true",
+                    help="print the steps the run would materialise and an estimate of its wall time here and on a "
+                         "GPU machine (with the critical path), then stop: nothing runs, no home is touched")
+    rn.add_argument("--gpu-cores", type=int, default=16,
+                    help="with --plan: the cores of the GPU machine estimated for (default 16)")
     m = sub.add_parser("materialize", help="materialise one asset partition through Dagster (with its check)")
     m.add_argument("asset", help="asset key, e.g. kitchen_scenes")
     m.add_argument("--partition", default=None, help="partition key: a scene (train-0), a task, or scene|task")
@@ -76,7 +81,9 @@ def cmd_run(args) -> int:
     check_subsets(profile, _split(args.tasks), _split(args.scenes))  # a bad --tasks / --scenes: first, and cheap
     from mobipi_pipeline.main_job import plan, run_profile
 
-    plan(profile, _split(args.tasks), _split(args.scenes))  # (a bad method): before the home is touched
+    steps = plan(profile, _split(args.tasks), _split(args.scenes))  # (a bad method): before the home is touched
+    if args.plan:
+        return _print_plan(steps, profile, args)
     home, _ = prepare()
     from mobipi_pipeline.resources import MlflowTracking
 
@@ -92,6 +99,20 @@ def cmd_run(args) -> int:
     tracking = MlflowTracking()
     print(f"MLflow UI:   mlflow ui --backend-store-uri {tracking.resolved_uri()} -h 127.0.0.1 -p 5000  "
           f"(then {tracking.experiment_url(f'benchmark-{profile.name}')})")
+    return 0
+
+
+def _print_plan(steps, profile, args) -> int:
+    from mobipi_pipeline.plan_estimate import GPU_16CORE, describe, this_machine
+
+    if args.gpu_cores < 1:
+        raise InputError(f"--gpu-cores {args.gpu_cores}: expected at least 1")
+    if args.jobs is not None and args.jobs < 1:
+        raise InputError(f"--jobs {args.jobs}: expected at least 1")
+    print(f"mobipi run --plan: profile {profile.name} ({profile.description})")
+    here = this_machine()
+    for line in describe(steps, profile, [here, GPU_16CORE.at(args.gpu_cores)], jobs=args.jobs):
+        print(line)
     return 0
 
 
