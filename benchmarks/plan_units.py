@@ -35,42 +35,53 @@ def _policy_step_seconds(algo: str, size: str, steps: int, demos: Path) -> float
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--task", default="close_door")
-    ap.add_argument("--steps", type=int, default=20, help="training steps timed per policy")
+    ap.add_argument("--steps", type=int, default=10, help="training steps timed per policy")
     ap.add_argument("--demos", type=int, default=2, help="demos of each kind timed")
+    ap.add_argument("--sizes", nargs="+", default=["tiny", "small"], help="policy size presets (paper: slow here)")
     args = ap.parse_args(argv)
     [spec] = scenes_or_exit(["train-0"])
 
     import torch
 
     from mobipi_pipeline import plan_estimate as pe
-    from mobipi_pipeline.demos.mimicgen import generate_demos
     from mobipi_pipeline.demos.dataset import write_dataset
+    from mobipi_pipeline.demos.mimicgen import generate_demos
     from mobipi_pipeline.scans.nerfstudio_format import read_scan
     from mobipi_pipeline.scans.occupancy import build_occupancy, write_occupancy
     from mobipi_pipeline.scans.scan import capture_scan
 
     torch.set_num_threads(1)
     rows = []
+
+    def row(*cells):
+        rows.append(cells)
+        print(" | ".join(str(c) for c in cells), flush=True)
+
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        static = generate_demos(args.task, [spec], args.demos, seed=3, progress=False)
+        static = generate_demos(args.task, [spec], args.demos, seed=3, progress=False, max_attempts=4 * args.demos)
         write_dataset(tmp / "demos.hdf5", args.task, static.episodes)
         capture_scan(spec, tmp / "scan", positions=16, size=64, seed=0)
         write_occupancy(build_occupancy(read_scan(tmp / "scan")), tmp / "occ")
-        mobile = generate_demos(args.task, [spec], args.demos, seed=3, progress=False,
+        mobile = generate_demos(args.task, [spec], args.demos, seed=3, progress=False, max_attempts=4 * args.demos,
                                 occupancy={spec.key: str(tmp / "occ" / "occupancy.npz")})
         per = lambda r: r.seconds / max(1, r.successes)  # noqa: E731
-        rows.append(["mobile / static demo", f"{per(mobile) / per(static):.2f}", f"{pe.NAV_DEMO_RATIO:.2f}"])
-        base = _policy_step_seconds("bet", "tiny", args.steps, tmp / "demos.hdf5")
-        for (algo, size), used in pe.POLICY_STEP_RATIO.items():
-            if algo == "bc_with_nav":
-                continue
-            t = base if (algo, size) == ("bet", "tiny") else _policy_step_seconds(algo, size, args.steps,
-                                                                                  tmp / "demos.hdf5")
-            rows.append([f"{algo} {size} step / tiny BeT step", f"{t / base:.2f}", f"{used:.2f}"])
-        rows.append(["tiny BeT step (s)", f"{base:.4f}", f"{pe.CPU_2CORE.policy_step_s:.4f} (2-core CPU's)"])
+        row("mobile / static demo", f"{per(mobile) / per(static):.2f} ({per(mobile):.1f} / {per(static):.1f} s)",
+            f"{pe.NAV_DEMO_RATIO:.2f}")
+        step = {}
+        for size in args.sizes:
+            for algo in ("bet", "diffusion"):
+                step[algo, size] = _policy_step_seconds(algo, size, args.steps, tmp / "demos.hdf5")
+                print(f"  {algo} {size}: {step[algo, size]:.4f} s a step", flush=True)
+        for size in args.sizes:
+            row(f"diffusion / BeT step ({size})", f"{step['diffusion', size] / step['bet', size]:.2f}",
+                f"{pe.POLICY_STEP_RATIO['diffusion']:.2f}")
+        for size, (smaller, used) in pe.SIZE_STEP_RATIO.items():
+            if size in args.sizes and smaller in args.sizes:
+                row(f"BeT {size} / {smaller} step", f"{step['bet', size] / step['bet', smaller]:.2f}", f"{used:.2f}")
+        row("tiny BeT step (s)", f"{step['bet', 'tiny']:.4f}", f"{pe.CPU_2CORE.policy_step_s['tiny']:.4f} (its run's)")
     print(f"unit ratios on this machine (1 torch thread; {args.demos} demos of {args.task}, {args.steps} steps):")
-    print(markdown_table(["unit", "measured", "the plan's"], rows))
+    print("\n".join(markdown_table(["unit", "measured", "the plan's"], rows)))
     return 0
 
 
