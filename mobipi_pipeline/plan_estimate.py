@@ -3,12 +3,12 @@ run's on this machine and on a GPU machine of a given number of cores, and the c
 
 The estimate is a cost model. Each step's work is counted in the units its profile sets (scan views, demos,
 policy training steps, splat steps, K(p) evaluations of the searches, episode steps at the profile's horizon);
-a unit's cost comes from a reference run of the main job whose steps' times are recorded
-(``docs/results/<run>/steps.txt``): the 2-core CPU's smoke run and the H100 machine's (16 cores) oracle run.
-Then the main job's own order and lanes are simulated: ``jobs`` CPU steps at a time, each with
-``cores / jobs`` cores for its episode pool, and on a GPU machine its GPU lane beside them. A CPU step's
-per-unit cost is in core-seconds at the reference run's share of cores; a GPU step's in its own seconds as it
-ran beside the others.
+a unit's cost comes from reference runs of the main job whose steps' times are recorded
+(``docs/results/<run>/steps.txt``): the 2-core CPU's smoke run, the H200 machine's (16 cores) small run and the
+H100 machine's oracle run. Then the main job's own order and lanes are simulated: ``jobs`` CPU steps at a time,
+each with ``cores / jobs`` cores for its episode pool, and on a GPU machine its GPU lane beside them. A CPU
+step's per-unit cost is in core-seconds; a GPU step's in its own seconds as it ran beside the others in its
+reference run.
 
 What no reference run measured is said where it is used (``Machine.assumed``): the estimate is a plan, not a
 benchmark; the figures a run really took are in its ledger (``<lake>/<profile>/.main_job``) and its output.
@@ -40,10 +40,9 @@ class Machine:
     demo_core_s: float         # one successful demo, its failed attempts included
     bank_demo_s: float         # one demo's first views in the feature bank (re-rendered, DINO at 112 px)
     policy_step_s: dict        # one training step of a BeT by size preset (other algorithms: POLICY_STEP_RATIO)
-    splat_step_s: float        # one splat step (CPU: 64 px scans, 20k Gaussians; GPU: 512 px)
-    search_eval_s: dict        # one K(p) evaluation inside a search, by renderer (at 112 px on the CPU)
-    search_round_s: dict       # and each of its BO / refinement rounds, where search_eval_s leaves them out
-    search_setup_s: float      # and each search's own setup, likewise
+    splat_step_s: float        # one splat step (CPU: 64 px scans, 20k Gaussians; GPU: 512 px, four at once)
+    search_eval_s: dict        # one K(p) evaluation inside a search (its BO rounds' share included), by renderer
+                               # (at 112 px on the CPU)
     eval_step_core_s: float    # one step of the reference horizon of an evaluation episode
     sweep_step_core_s: float   # one step of the reference horizon of a feasibility-sweep episode
     assumed: dict = field(default_factory=dict)  # unit -> what stands in for a measurement
@@ -56,9 +55,15 @@ class Machine:
 
 
 # a training step of another algorithm against the BeT's of the same size, and a mobile (BC w/ Nav) demo against a
-# static one (2-core CPU, benchmarks/plan_units.py)
-POLICY_STEP_RATIO = {"bet": 1.0, "bc_with_nav": 1.0, "diffusion": 1.3}
-NAV_DEMO_RATIO = 2.0
+# static one: the 2-core CPU's (benchmarks/plan_units.py, 1 torch thread, shared; paper sizes: small's ratio)
+POLICY_STEP_RATIO = {("diffusion", "tiny"): 1.28, ("diffusion", "small"): 0.18}
+NAV_DEMO_RATIO = 1.32
+
+
+def policy_ratio(algo: str, size: str) -> float:
+    key = (algo, "small" if size == "paper" else size)
+    return POLICY_STEP_RATIO.get(key, 1.0)  # (bc_with_nav trains a BeT)
+
 
 CPU_2CORE = Machine(
     name="2-core CPU", cores=2, gpu=False,
@@ -72,37 +77,37 @@ CPU_2CORE = Machine(
     splat_step_s=(111.0 - 2.0) / 400,            # 400 steps: 88 and 134 s
     search_eval_s={"splat": (137.0 - 2.0) / 576,  # 4 searches of 144 evaluations: 130 and 144 s
                    "simulator": 0.08},
-    search_round_s={"splat": 0.0, "simulator": 0.0}, search_setup_s=0.0,
     eval_step_core_s=(281.0 - 2.0) / 16 / 400,    # 16 episodes of at most 400 steps: 290 and 272 s
     sweep_step_core_s=(80.0 - 2.0) / 10 / 400,    # 10 episodes: 80 s
     assumed={"search_eval_s[simulator]": "the splat's per-evaluation cost on the CPU less its render (not run)",
-             "small and paper policy steps": "SIZE_STEP_RATIO", "mobile demos": f"{NAV_DEMO_RATIO} static demos"},
+             "paper policy step": "SIZE_STEP_RATIO's 3 small steps"},
 )
 
+SMALL_RUN = "docs/results/2026-12-24_h200_small_partial/steps.txt"
 GPU_16CORE = Machine(
     name="GPU machine", cores=16, gpu=True,
-    source="docs/results/2026-12-22_h100_oracle_door_stove_microwave/steps.txt (oracle, H100, 16 cores, 8 CPU + "
-           "4 GPU steps at a time; a demo step's pool 4 workers, an evaluation's about 2 cores); small BeT and "
-           "splat-search costs from docs/results/2026-12-15_h100_small_two_scenes and 2026-12-21_h200_speed",
-    startup_s=28.0, run_s=1.0,
-    scan_view_core_s=(2.0 - 1.0) * 2.0 / 96,     # scans: 2 s for 24 positions x 4 cameras
-    demo_core_s=(97.0 - 1.0) * 4.0 / 60,         # 60 demos: 71-123 s
-    bank_demo_s=(61.0 - 1.0) / 60,               # banks of 60 demos: 60-62 s
-    policy_step_s={"tiny": (194.0 - 1.0) / 6_000,  # tiny BeT, 6,000 steps: 192-197 s
-                   "small": 148.0 / 2_000},        # small BeT, 2,000 steps: 148 s beside two splat trainings
-    splat_step_s=280.0 / 30_000,                 # 30k steps at 512 px: 272.6-287.6 s (H200)
-    search_eval_s={"simulator": (240.0 - 1.0) / 16 / 1_250,  # 16 searches of 1,250: 215-278 s
-                   "splat": 1.4 / 3_000},        # the paper-budget search's score: 1.4 s of 3,000 (H200)
-    search_round_s={"simulator": 0.0, "splat": 1.2 / 100}, search_setup_s=1.0,  # its BO, 100 rounds: 1.1-1.3 s
-    eval_step_core_s=(70.0 - 1.0) * 2.0 / 32 / 500,  # 32 episodes of at most 500 steps: 54-87 s
-    sweep_step_core_s=(27.0 - 1.0) * 2.0 / 25 / 500,  # 25 episodes: 24-31 s
-    assumed={"splat_step_s": "an H200's, scaled by pixels (at least a quarter of 512 px's)",
-             "search_eval_s[splat]": "an H200's benchmark search, not a run's step (and 1 s of setup a search)",
-             "paper policy step": "SIZE_STEP_RATIO", "mobile demos": f"{NAV_DEMO_RATIO} static demos"},
+    source=f"{SMALL_RUN} (small, H200, 16 cores, 4 CPU + 4 GPU steps at a time: a CPU step has 4 cores; 38 of its "
+           "54 steps) and docs/results/2026-12-22_h100_oracle_door_stove_microwave/steps.txt (oracle, H100)",
+    startup_s=34.0, run_s=1.0,
+    scan_view_core_s=(33.0 - 1.0) * 4.0 / 400 / 16,  # 400 views at 256 px: 27-42 s (64 px: 16 x fewer pixels)
+    demo_core_s=(153.0 - 1.0) * 4.0 / 100,       # 100 demos: 117 and 190 s
+    bank_demo_s=(108.0 - 1.0) / 100,             # banks of 100 demos: 106 and 110 s
+    policy_step_s={"tiny": (194.0 - 1.0) / 6_000,  # tiny BeT, 6,000 steps: 192-197 s (oracle, H100)
+                   "small": (572.0 - 1.0) / 5_000},  # small BeT, 5,000 steps: 569 and 575 s, two at once
+    splat_step_s=(138.0 - 1.0) / 7_000 * 4,      # 7,000 steps at 256 px: 135-142 s, four at once (per 512 px step)
+    search_eval_s={"simulator": (240.0 - 1.0) / 16 / 1_250,  # 16 searches of 1,250: 215-278 s (oracle, H100)
+                   "splat": (659.0 - 1.0) / 40 / 1_250},  # 40 searches of 1,250 at 224 px: 557-773 s
+    # evaluation: no step had ended; its progress lines: 80 episodes in about 360 s, of which about 120 s the policy
+    # encoder's 8 searches
+    eval_step_core_s=(360.0 - 120.0 - 1.0) * 4.0 / 80 / 500,
+    sweep_step_core_s=(126.0 - 1.0) * 4.0 / 120 / 500,  # 120 episodes: 113 and 139 s
+    assumed={"eval_step_core_s": "the small run's evaluation progress lines (no evaluation step ended)",
+             "paper policy step": "SIZE_STEP_RATIO's 3 small steps"},
 )
+
 # policy steps of the sizes no reference run trained: the next smaller size's times the ratio of the two on the
-# 2-core CPU (benchmarks/plan_units.py)
-SIZE_STEP_RATIO = {"small": ("tiny", 2.2), "paper": ("small", 3.0)}
+# 2-core CPU (benchmarks/plan_units.py: small BeT 24.8 s a step on one thread, tiny 0.086 s)
+SIZE_STEP_RATIO = {"small": ("tiny", 288.0), "paper": ("small", 3.0)}  # (paper / small: assumed, not measured)
 
 
 def policy_step_seconds(machine: Machine, size: str) -> float:
@@ -155,7 +160,7 @@ def step_cost(step, profile, machine: Machine, jobs: int) -> StepCost:
         return StepCost(m.run_s, "cpu", "1 kitchen")
     if a == "scene_scans":
         views = p.scan_positions * (5 if p.scan_base_camera else 4)
-        px = max(1.0, (p.scan_image_size / BASE_PX) ** 2 / 4)  # (rendering is far from linear in pixels)
+        px = (p.scan_image_size / BASE_PX) ** 2  # (the small run's 256 px views: 16 x the oracle run's 64 px ones)
         return StepCost(cpu(views * px * m.scan_view_core_s), "cpu", f"{views} views at {p.scan_image_size} px")
     if a == "occupancy_maps":
         return StepCost(m.run_s, "cpu", "1 grid")
@@ -166,7 +171,7 @@ def step_cost(step, profile, machine: Machine, jobs: int) -> StepCost:
         return StepCost(cpu(n * ratio * px * m.demo_core_s), "cpu", f"{n} demos")
     if a.endswith("_policy"):
         algo = a.removesuffix("_policy")
-        per_step = policy_step_seconds(m, p.policy_size) * POLICY_STEP_RATIO[algo]
+        per_step = policy_step_seconds(m, p.policy_size) * policy_ratio(algo, p.policy_size)
         return StepCost(m.run_s + p.policy_train_steps * per_step, "gpu" if gpu_side else "cpu",
                         f"{p.policy_train_steps:,} {p.policy_size} {algo} steps")
     if a == "dino_feature_banks":
@@ -176,7 +181,7 @@ def step_cost(step, profile, machine: Machine, jobs: int) -> StepCost:
                         f"{p.demos_per_task} demos")
     if a == "scene_splats":
         if m.gpu:
-            scale = max(0.25, (p.scan_image_size / 512) ** 2)
+            scale = (p.scan_image_size / 512) ** 2
         else:
             points = p.splat_init_points or 4 * SPLAT_POINTS
             scale = (p.scan_image_size / BASE_PX) ** 2 * points / SPLAT_POINTS
@@ -184,8 +189,7 @@ def step_cost(step, profile, machine: Machine, jobs: int) -> StepCost:
                         f"{p.splat_steps:,} splat steps")
     evals = p.search_init + (p.search_iterations + p.search_refine) * p.search_batch
     per_eval = m.search_eval_s[p.score_renderer] * ((p.score_render_size / DINO_PX) ** 2 if not m.gpu else 1.0)
-    per_search = (evals * per_eval + (p.search_iterations + p.search_refine) * m.search_round_s[p.score_renderer]
-                  + (m.search_setup_s if m.search_round_s[p.score_renderer] else 0.0))
+    per_search = evals * per_eval
     starts = p.eval_seeds * p.eval_episodes
     if a == "pose_optimisation_runs":
         n = starts * len([x for x in methods if x in POLICY_FREE_SEARCHES])

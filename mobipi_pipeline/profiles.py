@@ -130,6 +130,16 @@ class Profile:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    @property
+    def tag(self) -> str:
+        """The profile's name and a digest of its every size: the assets' code versions end with it, so a
+        profile re-sized re-makes its own assets and leaves the other profiles' lakes alone."""
+        import hashlib
+        import json
+
+        digest = hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True, default=str).encode()).hexdigest()
+        return f"{self.name}-{digest[:8]}"
+
 
 _TRAIN = tuple(f"train-{i}" for i in range(5))
 _TEST = tuple(f"test-{i}" for i in range(5))
@@ -150,19 +160,20 @@ PROFILES: dict[str, Profile] = {
     ),
     "small": Profile(
         name="small", description="one GPU machine in under 20 minutes (mobipi run --plan): two tasks, all scenes, "
-                                  "real splats, every method but BC w/ Nav, 40 episodes a method a task",
+                                  "real splats, Mobi-pi and the four baselines, 40 episodes a method a task",
         tasks=("close_drawer", "turn_on_stove"), train_scenes=_TRAIN, test_scenes=_TEST,
-        # BC w/ Nav (its 500 mobile demos a task were 27 of the plan's 40 minutes), the diffusion policy and the
-        # 7-sigma sweep of 10 episodes each are the paper profile's: small's plan on a 16-core GPU machine is then
-        # within 20 minutes (docs/design/pipeline.md, "The plan")
-        demos_per_task=100, nav_demos_per_task=500, policy_train_steps=5_000, policy_size="small", policy_algos=("bet",),
+        # within 20 minutes on a 16-core GPU machine by the plan (docs/design/pipeline.md, "The plan"): BC w/ Nav
+        # (500 mobile demos a task), the Diffusion policy, the 7-sigma x 10 sweep and the score ablations (five
+        # searches per start pose: 557-773 s a search step on an H200, 2026-12-24) are the paper profile's; the
+        # ablations' table is oracle's. The policy trains 4,000 steps (5,000 took 569-575 s, the plan's critical
+        # path; at 5,000 it succeeded 39 of 40 times at the training-relative pose in test-0..4 on both tasks)
+        demos_per_task=100, nav_demos_per_task=500, policy_train_steps=4_000, policy_size="small", policy_algos=("bet",),
         scan_positions=100, scan_image_size=256, splat_steps=7_000, splat_init_points=None,
         search_init=1_000, search_iterations=35, search_batch=5, search_refine=15, search_acquisition="greedy_ucb",
         search_refinement="trust_region",
         eval_episodes=4, eval_seeds=2,
-        methods=("mobipi", "mobipi_no_kid", "mobipi_no_kobj", "mobipi_no_kcol", "mobipi_cls", "mobipi_policy_encoder",
-                 "policy_default", "policy_perturb_5cm", "nav_to_object", "random_valid"),
-        feasibility_sigmas=(0.0, 0.1, 0.2, 0.3), feasibility_episodes=4,
+        methods=("mobipi", "policy_default", "policy_perturb_5cm", "nav_to_object", "random_valid"),
+        feasibility_sigmas=(0.0, 0.1, 0.2, 0.3), feasibility_episodes=3, feasibility_test_episodes=2,
     ),
     "oracle": Profile(
         name="oracle", description="2-core CPU in hours: the five tasks' table with simulator renders in the splat's "

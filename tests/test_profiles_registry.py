@@ -91,8 +91,11 @@ def test_smoke_runs_enough_episodes_of_the_methods_its_report_compares():
     assert set(profile_methods(smoke)) == {"mobipi", "policy_default", "nav_to_object", "random_valid"}
     assert len(smoke.test_scenes) * smoke.eval_seeds * smoke.eval_episodes >= 8  # episodes per method
     assert profile_methods(get_profile("paper")) == method_names()  # every method, ablations and BC w/ Nav included
-    # small: every one but BC w/ Nav, whose 500 mobile demos a task would not fit its 20 minutes
-    assert set(profile_methods(get_profile("small"))) == set(method_names()) - {"bc_with_nav"}
+    # small: Mobi-pi and the four baselines (BC w/ Nav's 500 mobile demos a task and the score ablations' searches
+    # would not fit its 20 minutes; the ablations run in oracle)
+    assert set(profile_methods(get_profile("small"))) == {"mobipi", "policy_default", "policy_perturb_5cm",
+                                                          "nav_to_object", "random_valid"}
+    assert {"mobipi_no_kid", "mobipi_no_kobj", "mobipi_no_kcol"} <= set(profile_methods(get_profile("oracle")))
     with pytest.raises(InputError, match="runs no placement method"):
         profile_methods(dataclasses.replace(smoke, methods=()))
 
@@ -131,8 +134,8 @@ def test_a_profile_names_a_known_search_refinement():
 
 
 def test_feasibility_sweep_test_episodes_default_to_the_evaluation_count():
-    small = get_profile("small")
-    assert small.feasibility_test_episodes is None
+    small = dataclasses.replace(get_profile("small"), name="x", feasibility_test_episodes=None)
+    assert get_profile("small").feasibility_test_count == 2  # (set: policy_default measures the pose's 40)
     assert small.feasibility_test_count == small.eval_episodes * small.eval_seeds
     assert dataclasses.replace(small, name="x", feasibility_test_episodes=1).feasibility_test_count == 1
     assert dataclasses.replace(small, name="x", feasibility_test_episodes=0).feasibility_test_count == 0

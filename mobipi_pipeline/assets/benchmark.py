@@ -28,7 +28,7 @@ REPORT_FRESHNESS = {"smoke": dg.FreshnessPolicy.time_window(warn_window=_DAY + t
                                                              fail_window=14 * _DAY + timedelta(hours=4))}
 
 
-@dg.asset(**catalogue("mujoco", "pytorch", "parquet"), op_tags=step_tags("cpu"), partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v15-{PROFILE.name}",
+@dg.asset(**catalogue("mujoco", "pytorch", "parquet"), op_tags=step_tags("cpu"), partitions_def=task_scene_partitions, group_name="benchmark", code_version=f"evaluation-v15-{PROFILE.tag}",
           deps=[pose_optimisation_runs,  # the policy-free searches' chosen poses, same partition
                 dg.AssetDep(POLICY_ASSETS[PROFILE.policy_algo], partition_mapping=BY_TASK),
                 dg.AssetDep(bc_with_nav_policy, partition_mapping=BY_TASK),
@@ -63,7 +63,7 @@ def evaluation_runs(context: dg.AssetExecutionContext, data_lake: DataLakeResour
         "nav_collisions": summary["nav_collisions"]})
 
 
-@dg.asset(**catalogue("mlflow", "matplotlib", "markdown"), op_tags=step_tags("cpu"), group_name="benchmark", code_version=f"report-v8-{PROFILE.name}", deps=[evaluation_runs, manipulation_performance],
+@dg.asset(**catalogue("mlflow", "matplotlib", "markdown"), op_tags=step_tags("cpu"), group_name="benchmark", code_version=f"report-v8-{PROFILE.tag}", deps=[evaluation_runs, manipulation_performance],
           freshness_policy=REPORT_FRESHNESS.get(PROFILE.name),
           description="The benchmark report: success table (successes / episodes, Wilson 95 % intervals), ablations, phi and S_v per task, "
                       "the paper's numbers, bar chart, reached-pose maps, drift flags against the previous report.")

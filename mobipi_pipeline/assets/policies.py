@@ -44,7 +44,7 @@ def _policy_asset(algo: str, name: str | None = None, demos=mimicgen_demos, desc
                                   "task's demos from the fixed training pose (self-describing checkpoint folder).")
 
     @dg.asset(**catalogue("pytorch"), op_tags=step_tags("gpu"), pool=GPU_POOL, name=name, partitions_def=task_partitions, deps=[demos], group_name="policies",
-              code_version=f"{algo}-v4-{PROFILE.name}", description=description)
+              code_version=f"{algo}-v4-{PROFILE.tag}", description=description)
     def _asset(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
         import dataclasses
 
@@ -96,7 +96,7 @@ bc_with_nav_policy = _policy_asset(
     "start pose + manipulation), 10-D actions (arm + base), run from the start pose with horizon 800.")
 
 
-@dg.asset(**catalogue("mujoco", "pytorch"), op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="policies", code_version=f"performance-v4-{PROFILE.name}",
+@dg.asset(**catalogue("mujoco", "pytorch"), op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="policies", code_version=f"performance-v4-{PROFILE.tag}",
           deps=[POLICY_ASSETS[PROFILE.policy_algo], dg.AssetDep(kitchen_scenes, partition_mapping=ALL_SCENE_MAPPING)],
           description="The profile's policy at its training pose, under N(0, sigma^2) base-pose noise (phi fit) "
                       "and at the training-relative pose of the test scenes; per-episode records as parquet.")

@@ -21,7 +21,7 @@ def _scan_dir(lake, key: str):
 
 
 @dg.asset(**catalogue("mujoco", "png"), op_tags=step_tags("cpu"), partitions_def=scene_partitions, deps=[kitchen_scenes], group_name="scene_models",
-          code_version=f"scan-v4-{PROFILE.name}",
+          code_version=f"scan-v4-{PROFILE.tag}",
           description="Seeded RGB-D + label scan (reference pattern, robot invisible, the room as the profile's tasks "
                       "find it), nerfstudio format + point cloud.")
 def scene_scans(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:
@@ -62,7 +62,7 @@ def occupancy_maps(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
 
 
 @dg.asset(**catalogue("gsplat", "pytorch"), op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
-          code_version=f"splat-v5-{PROFILE.name}",
+          code_version=f"splat-v5-{PROFILE.tag}",
           description="Labelled 3D Gaussian splat (gsplat on CUDA, the torch rasteriser elsewhere), held-out quality.")
 def scene_splats(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
     import mlflow as mlf
