@@ -7,6 +7,7 @@ queue without workers and a broker that does not answer are one-line errors."""
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import signal
 import subprocess
@@ -24,7 +25,14 @@ pytestmark = pytest.mark.slow
 
 def _base_env(tmp: Path) -> dict:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("MOBIPI_", "DAGSTER_"))}
-    env.update(MUJOCO_GL="egl", OMP_NUM_THREADS="1", MOBIPI_PROFILE="smoke", MOBIPI_CACHE=str(tmp / "cache"))
+    # two added scenes (test-2's and test-3's seeds), partitions of smoke's graph beside its four kitchens: the
+    # signal tests stop runs of partitions no other test here materialises
+    scenes = tmp / "scenes.json"
+    if not scenes.exists():
+        scenes.write_text(json.dumps({"sig-a": {"layout_seed": 22, "style_seed": 2002},
+                                      "sig-b": {"layout_seed": 23, "style_seed": 2003}}))
+    env.update(MUJOCO_GL="egl", OMP_NUM_THREADS="1", MOBIPI_PROFILE="smoke", MOBIPI_CACHE=str(tmp / "cache"),
+               MOBIPI_SCENES_FILE=str(scenes))
     return env
 
 
@@ -207,7 +215,7 @@ def test_the_client_waiting_on_a_worker_stops_on_a_signal(stack, sig, code):
     """SIGTERM / Ctrl-C while a worker runs the step: the client revokes its tasks and exits within 10 s with
     the signal's code; the run ends failed (not STARTED) and the worker ends the step process."""
     env, logs = stack["env"], sorted((stack["state"] / "workers").glob("worker-*.log"))
-    part = "test-2" if sig == signal.SIGTERM else "test-3"
+    part = "sig-a" if sig == signal.SIGTERM else "sig-b"
     proc = _materialize(env, part)
     victim = _worker_receiving(logs, proc)
     main = read_pid(victim.with_suffix(".pid"))
