@@ -263,7 +263,14 @@ def default_jobs() -> int:
             return max(1, cfg.workers + cfg.gpu_workers)
         except InputError:
             return 4
-    cores = os.cpu_count() or 1
+    return jobs_for_cores(os.cpu_count() or 1)
+
+
+GPU_SLOTS_PER_GPU = 4
+
+
+def jobs_for_cores(cores: int) -> int:
+    """The CPU steps at once on a machine of ``cores`` cores: a quarter of them, at least 2 where there are 2."""
     return max(2, cores // 4) if cores >= 2 else 1
 
 
@@ -296,7 +303,7 @@ def gpu_lane(instance, requested: int | None = None) -> int:
             if storage.supports_global_concurrency_limits else None
         if held:
             return int(held)
-        requested = 4 * gpus
+        requested = GPU_SLOTS_PER_GPU * gpus
     if requested > 0 and storage.supports_global_concurrency_limits:  # (an old home without the table: the lane alone)
         storage.set_concurrency_slots(GPU_POOL, requested)
     return requested

@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 from mobipi_pipeline.sim.tasks import HORIZON
 
 BASE_PX, SPLAT_POINTS, DINO_PX = 64, 20_000, 112  # the reference runs' scan side, splat init points, DINO input
-BC_NAV_HORIZON = 800  # (benchmark/methods.py's; kept here so the plan stays free of torch)
 
 
 @dataclass(frozen=True)
@@ -133,8 +132,10 @@ def this_machine() -> Machine:
 
 def lanes(machine: Machine, jobs: int | None = None, gpu_slots: int | None = None) -> tuple[int, int]:
     """The main job's lanes on ``machine``: (CPU steps, GPU steps) at once, its defaults where not given."""
-    cpu = jobs if jobs else (max(2, machine.cores // 4) if machine.cores >= 2 else 1)
-    gpu = (4 if machine.gpu else 0) if gpu_slots is None else gpu_slots
+    from mobipi_pipeline.main_job import GPU_SLOTS_PER_GPU, jobs_for_cores
+
+    cpu = jobs if jobs else jobs_for_cores(machine.cores)
+    gpu = (GPU_SLOTS_PER_GPU if machine.gpu else 0) if gpu_slots is None else gpu_slots
     return int(cpu), int(gpu)
 
 
@@ -147,12 +148,13 @@ class StepCost:
 
 def step_cost(step, profile, machine: Machine, jobs: int) -> StepCost:
     """One plan step's estimated wall time on ``machine`` with ``jobs`` CPU steps at a time."""
-    from mobipi_pipeline.benchmark.methods import MOBILE_METHODS, POLICY_FREE_SEARCHES, profile_methods
+    from mobipi_pipeline.benchmark.methods import BC_NAV_HORIZON, MOBILE_METHODS, POLICY_FREE_SEARCHES, profile_methods
+    from mobipi_pipeline.features.view_offsets import view_offsets
 
     m, p = machine, profile
     share = max(1.0, m.cores / max(1, jobs))  # cores one CPU step's episode pool has here
     cpu = lambda core_s: m.run_s + core_s / share  # noqa: E731
-    gpu_side = m.gpu
+    gpu_step = "gpu" if m.gpu else "cpu"  # (the lane of a GPU step: the CPU's on a machine without one)
     a = step.asset
     methods = profile_methods(p)
     horizon = p.eval_horizon(HORIZON) / HORIZON
@@ -172,12 +174,12 @@ def step_cost(step, profile, machine: Machine, jobs: int) -> StepCost:
     if a.endswith("_policy"):
         algo = a.removesuffix("_policy")
         per_step = policy_step_seconds(m, p.policy_size) * policy_ratio(algo, p.policy_size)
-        return StepCost(m.run_s + p.policy_train_steps * per_step, "gpu" if gpu_side else "cpu",
+        return StepCost(m.run_s + p.policy_train_steps * per_step, gpu_step,
                         f"{p.policy_train_steps:,} {p.policy_size} {algo} steps")
     if a == "dino_feature_banks":
-        views = 1 + (1 if any(p.bank_view_offsets) else 0) * 8
+        views = len(view_offsets(*p.bank_view_offsets))
         px = (p.dino_input_size / DINO_PX) ** 2 if not m.gpu else 1.0
-        return StepCost(m.run_s + p.demos_per_task * views * px * m.bank_demo_s, "gpu" if gpu_side else "cpu",
+        return StepCost(m.run_s + p.demos_per_task * views * px * m.bank_demo_s, gpu_step,
                         f"{p.demos_per_task} demos")
     if a == "scene_splats":
         if m.gpu:
@@ -185,7 +187,7 @@ def step_cost(step, profile, machine: Machine, jobs: int) -> StepCost:
         else:
             points = p.splat_init_points or 4 * SPLAT_POINTS
             scale = (p.scan_image_size / BASE_PX) ** 2 * points / SPLAT_POINTS
-        return StepCost(m.run_s + p.splat_steps * scale * m.splat_step_s, "gpu" if gpu_side else "cpu",
+        return StepCost(m.run_s + p.splat_steps * scale * m.splat_step_s, gpu_step,
                         f"{p.splat_steps:,} splat steps")
     evals = p.search_init + (p.search_iterations + p.search_refine) * p.search_batch
     per_eval = m.search_eval_s[p.score_renderer] * ((p.score_render_size / DINO_PX) ** 2 if not m.gpu else 1.0)
@@ -193,7 +195,7 @@ def step_cost(step, profile, machine: Machine, jobs: int) -> StepCost:
     starts = p.eval_seeds * p.eval_episodes
     if a == "pose_optimisation_runs":
         n = starts * len([x for x in methods if x in POLICY_FREE_SEARCHES])
-        return StepCost(m.run_s + n * per_search, "gpu" if gpu_side else "cpu",
+        return StepCost(m.run_s + n * per_search, gpu_step,
                         f"{n} searches of {evals:,} evaluations")
     if a == "evaluation_runs":
         static = [x for x in methods if x not in MOBILE_METHODS]
