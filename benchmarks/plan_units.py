@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from harness import markdown_table, scenes_or_exit
+from harness import fail, markdown_table, scenes_or_exit
 
 
 def _policy_step_seconds(algo: str, size: str, steps: int, demos: Path) -> float:
@@ -37,8 +37,17 @@ def main(argv=None) -> int:
     ap.add_argument("--task", default="close_door")
     ap.add_argument("--steps", type=int, default=10, help="training steps timed per policy")
     ap.add_argument("--demos", type=int, default=2, help="demos of each kind timed")
-    ap.add_argument("--sizes", nargs="+", default=["tiny", "small"], help="policy size presets (paper: slow here)")
+    ap.add_argument("--sizes", nargs="+", default=["tiny", "small"], choices=["tiny", "small", "paper"],
+                    help="policy size presets (paper: slow here)")
     args = ap.parse_args(argv)
+    from mobipi_pipeline.profiles import ALL_TASKS
+
+    if args.task not in ALL_TASKS:
+        fail(f"--task {args.task!r}: not a task; valid: {', '.join(ALL_TASKS)}")
+    if args.steps < 1 or args.demos < 1:
+        fail(f"--steps {args.steps} / --demos {args.demos}: expected at least 1 each")
+    if "tiny" not in args.sizes:
+        fail(f"--sizes {' '.join(args.sizes)}: tiny is the unit the others are measured against")
     [spec] = scenes_or_exit(["train-0"])
 
     import torch
