@@ -24,7 +24,7 @@ from mobipi_pipeline.io.data_lake import atomic_write_bytes
 from mobipi_pipeline.io.manifest import first_change, manifest
 from mobipi_pipeline.io.run_lock import exclusive_run
 from mobipi_pipeline.process_control import OWNER_TAG, owner
-from mobipi_pipeline.profiles import get_profile
+from mobipi_pipeline.profiles import get_profile, profile_ref
 
 
 @dataclass(frozen=True)
@@ -136,7 +136,7 @@ class _Materializer:
     def __init__(self, profile, instance_ref=None, tags: dict | None = None):
         import dagster as dg
 
-        os.environ["MOBIPI_PROFILE"] = profile.name
+        os.environ["MOBIPI_PROFILE"] = profile_ref(profile)
         from mobipi_pipeline.assets import graph  # after MOBIPI_PROFILE: code versions and deps follow the profile
         from mobipi_pipeline.assets.partitions import PROFILE as loaded, SCENES, TASKS
 
@@ -397,7 +397,7 @@ def run_profile_fresh(profile_name: str, printer=print) -> dict:
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
     before = os.environ.get("MOBIPI_PROFILE")
-    os.environ["MOBIPI_PROFILE"] = profile.name  # the child's environment: its graph loads at the profile
+    os.environ["MOBIPI_PROFILE"] = profile_ref(profile)  # the child's environment: its graph loads at the profile
     try:
         child = ctx.Process(target=_fresh_run, args=(profile, queue), name=f"mobipi-run-{profile.name}")
         child.start()

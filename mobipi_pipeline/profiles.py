@@ -200,15 +200,108 @@ PROFILES: dict[str, Profile] = {
     ),
 }
 
+BUILT_IN: dict[str, Profile] = dict(PROFILES)  # the profiles above (tests and profile files register more)
+
 
 def profile_choices() -> str:
     """The profiles as a command's help lists them."""
-    return ", ".join(f"{n} (default)" if n == "smoke" else n for n in PROFILES)
+    return ", ".join(f"{n} (default)" if n == "smoke" else n for n in PROFILES) + ", or a profile file (.toml)"
+
+
+# profiles read from TOML files in this process: name -> the file's absolute path (what MOBIPI_PROFILE carries to
+# the processes a run starts, so they read the same file)
+_FILES: dict[str, str] = {}
+# a field's type by its annotation's text: what a TOML value of it must be
+_SCALARS = {"int": (int,), "float": (int, float), "str": (str,), "bool": (bool,)}
+
+
+def _field_value(path: str, field: dataclasses.Field, value):
+    """``value`` from a profile file as ``field`` holds it (lists to tuples), or an ``InputError``."""
+    kind = str(field.type).replace(" ", "")
+    optional = kind.endswith("|None")
+    kind = kind.removesuffix("|None")
+    where = f"{path}: {field.name} = {value!r}"
+    if kind.startswith("tuple["):
+        inner = kind[len("tuple["):-1].split(",")[0]
+        if not isinstance(value, list) or not all(isinstance(v, _SCALARS[inner]) and not (inner != "bool" and isinstance(v, bool))
+                                                  for v in value):
+            raise InputError(f"{where}: must be a list of {inner} values")
+        return tuple(float(v) if inner == "float" else v for v in value)
+    if kind not in _SCALARS:  # (no field of another type today)
+        raise InputError(f"{where}: this field is not set from a file")
+    if not isinstance(value, _SCALARS[kind]) or (kind != "bool" and isinstance(value, bool)):
+        raise InputError(f"{where}: must be {'an' if kind == 'int' else 'a'} {kind}"
+                         + (" (a profile file has no None: leave the field out to keep the base's)" if optional else ""))
+    return float(value) if kind == "float" else value
+
+
+def load_profile_file(path: str | os.PathLike) -> Profile:
+    """A profile from a TOML file: ``base`` (a built-in profile, default smoke) with the file's fields in its
+    place, named ``name`` (default the file's stem: its lake is ``<lake>/<name>``). Registered in ``PROFILES``
+    for this process. Any field of :class:`Profile` may be set; an unknown key, a value of the wrong type or a
+    name that is a built-in profile's is an ``InputError`` naming the file."""
+    import tomllib
+    from pathlib import Path
+
+    file = Path(path).expanduser().resolve()
+    try:
+        data = tomllib.loads(file.read_text())
+    except FileNotFoundError:
+        raise InputError(f"profile file {path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"profile file {path}: cannot be read ({e})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"profile file {path}: not valid TOML ({e})") from None
+    base_name = data.pop("base", "smoke")
+    if base_name not in BUILT_IN:
+        raise InputError(f"{path}: base = {base_name!r}: not a built-in profile (one of {', '.join(BUILT_IN)})")
+    name = data.pop("name", file.stem)
+    if not isinstance(name, str) or not name.replace("_", "").replace("-", "").isalnum():
+        raise InputError(f"{path}: name = {name!r}: must be letters, digits, '-' or '_' (it names the lake's folder)")
+    if name in BUILT_IN:
+        raise InputError(f"{path}: name = {name!r} is a built-in profile's; give the file's profile its own name")
+    if name in _FILES and _FILES[name] != str(file):
+        raise InputError(f"{path}: profile {name!r} was already read from {_FILES[name]} in this process")
+    fields = {f.name: f for f in dataclasses.fields(Profile)}
+    unknown = [k for k in data if k not in fields or k == "name"]
+    if unknown:
+        import difflib
+
+        hint = difflib.get_close_matches(unknown[0], list(fields), n=1)
+        raise InputError(f"{path}: unknown profile field {unknown[0]!r}" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+    values = {k: _field_value(str(path), fields[k], v) for k, v in data.items()}
+    try:
+        profile = dataclasses.replace(BUILT_IN[base_name], name=name, **values)
+    except (ValueError, TypeError) as e:
+        raise InputError(f"{path}: {e}") from None
+    PROFILES[name] = profile
+    _FILES[name] = str(file)
+    return profile
+
+
+def _is_file_ref(name: str) -> bool:
+    return name.endswith(".toml") or os.sep in name
+
+
+def profile_ref(profile: Profile) -> str:
+    """What ``MOBIPI_PROFILE`` holds for ``profile`` in the processes a run starts: its name, or for a profile
+    read from a file that file's path."""
+    return _FILES.get(profile.name, profile.name)
 
 
 def get_profile(name: str | None = None) -> Profile:
-    """The named profile, else ``$MOBIPI_PROFILE``, else ``smoke``."""
+    """The named profile, or the one a TOML file path names; else ``$MOBIPI_PROFILE``'s, else ``smoke``. A name
+    not registered here is looked up in the file ``$MOBIPI_PROFILE`` names (a run's child processes)."""
     name = name or os.environ.get("MOBIPI_PROFILE") or "smoke"
+    if _is_file_ref(name):
+        file = str(__import__("pathlib").Path(name).expanduser().resolve())
+        known = next((n for n, f in _FILES.items() if f == file), None)
+        return PROFILES[known] if known else load_profile_file(name)
     if name not in PROFILES:
+        env = os.environ.get("MOBIPI_PROFILE") or ""
+        if _is_file_ref(env):
+            loaded = get_profile(env)
+            if loaded.name == name:
+                return loaded
         raise unknown_choice("profile", name, PROFILES)
     return PROFILES[name]

@@ -125,8 +125,8 @@ def _make_bank(root: Path) -> None:
         bank.save(tmp / "bank.pt")
 
 
-def _materialize(env: dict, asset: str, partition: str | None = None) -> str:
-    cmd = [str(BIN / "mobipi"), "materialize", asset] + (["--partition", partition] if partition else [])
+def _materialize(env: dict, assets: list[str], partition: str | None = None) -> str:
+    cmd = [str(BIN / "mobipi"), "materialize", *assets] + (["--partition", partition] if partition else [])
     out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
     return out.stdout
@@ -155,10 +155,11 @@ def ui(tmp_path_factory):
     env["DAGSTER_HOME"] = str(home)
     # test-0's kitchen, scan, occupancy grid and splat, then close_door's searches there (smoke's four, on a bank
     # made here): the pose search's page as a user's run leaves it
-    for asset in ("kitchen_scenes", "scene_scans", "occupancy_maps", "scene_splats"):
-        _materialize(env, asset, "test-0")
+    made = _materialize(env, ["kitchen_scenes", "scene_scans", "occupancy_maps", "scene_splats"], "test-0")
+    assert [ln.split(":")[0] for ln in made.splitlines() if ": materialised (run " in ln] == [
+        "kitchen_scenes test-0", "scene_scans test-0", "occupancy_maps test-0", "scene_splats test-0"], made
     _make_bank(lake)
-    _materialize(env, "pose_optimisation_runs", "test-0|close_door")
+    _materialize(env, ["pose_optimisation_runs"], "test-0|close_door")
     env["MOBIPI_MLFLOW_UI"] = mlflow_ui  # `dagster dev` started with it: the stored links follow (ui_links.py)
     procs, logs = [], {}
     try:

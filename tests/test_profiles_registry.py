@@ -141,3 +141,64 @@ def test_feasibility_sweep_test_episodes_default_to_the_evaluation_count():
     assert dataclasses.replace(small, name="x", feasibility_test_episodes=0).feasibility_test_count == 0
     with pytest.raises(ValueError, match="profile 'x': feasibility_test_episodes must be >= 0"):
         dataclasses.replace(small, name="x", feasibility_test_episodes=-1)
+
+
+@pytest.fixture
+def file_profiles(monkeypatch):
+    """Profile files read in a test leave this process's registry as they found it."""
+    from mobipi_pipeline import profiles
+
+    monkeypatch.setattr(profiles, "_FILES", {})
+    for name in ("quick", "tweak"):
+        monkeypatch.setitem(PROFILES, name, None)  # (undone: the key goes again)
+    return profiles
+
+
+def test_a_profile_file_sets_fields_over_its_base_and_travels_as_its_path(tmp_path, monkeypatch, file_profiles):
+    import subprocess
+    import sys
+
+    path = tmp_path / "quick.toml"
+    path.write_text('base = "smoke"\nsplat_steps = 60\nfeasibility_sigmas = [0, 0.1]\neval_horizon_scale = 1\n'
+                    'score_robot_layer = false\n')
+    p = get_profile(str(path))
+    smoke = PROFILES["smoke"]
+    assert (p.name, p.splat_steps, p.feasibility_sigmas, p.eval_horizon_scale) == ("quick", 60, (0.0, 0.1), 1.0)
+    assert not p.score_robot_layer and p.tasks == smoke.tasks and p.search_init == smoke.search_init
+    assert p.tag.startswith("quick-") and p.tag != smoke.tag  # its own code versions: a lake of its own
+    assert PROFILES["quick"] is p and get_profile("quick") is p and get_profile(str(path)) is p
+    assert file_profiles.profile_ref(p) == str(path.resolve()) and file_profiles.profile_ref(smoke) == "smoke"
+    # a process the run starts knows the profile by name from MOBIPI_PROFILE's path
+    code = "from mobipi_pipeline.profiles import get_profile as g; p = g('quick'); print(p.name, p.splat_steps)"
+    out = subprocess.run([sys.executable, "-c", code], env={**__import__("os").environ, "MOBIPI_PROFILE": str(path)},
+                         capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["quick", "60"]
+    # a name of its own
+    other = tmp_path / "other.toml"
+    other.write_text('base = "small"\nname = "tweak"\neval_seeds = 1\n')
+    q = get_profile(str(other))
+    assert (q.name, q.eval_seeds, q.demos_per_task) == ("tweak", 1, PROFILES["small"].demos_per_task)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("splat_step = 3\n", r"unknown profile field 'splat_step' \(did you mean 'splat_steps'\?\)"),
+    ('splat_steps = "3"\n', r"splat_steps = '3': must be an int$"),
+    ("splat_steps = true\n", r"splat_steps = True: must be an int$"),
+    ("splat_init_points = 3.5\n", r"must be an int \(a profile file has no None"),
+    ('feasibility_sigmas = ["a"]\n', r"feasibility_sigmas = \['a'\]: must be a list of float values"),
+    ('base = "huge"\n', r"base = 'huge': not a built-in profile \(one of smoke, small, oracle, paper\)"),
+    ('name = "smoke"\n', r"name = 'smoke' is a built-in profile's"),
+    ('name = "a/b"\n', r"name = 'a/b': must be letters, digits"),
+    ('search_acquisition = "ei"\n', r"unknown search acquisition in profile 'quick' 'ei'"),
+    ("eval_horizon_scale = 2.0\n", r"eval_horizon_scale must be in \(0, 1\]"),
+    ("splat_steps = \n", r"not valid TOML"),
+])
+def test_a_bad_profile_file_is_one_line_naming_the_file(tmp_path, file_profiles, text, message):
+    path = tmp_path / "quick.toml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=message) as e:
+        get_profile(str(path))
+    assert str(path) in str(e.value) and "\n" not in str(e.value)
+    assert "quick" not in file_profiles._FILES
+    with pytest.raises(InputError, match="no such file"):
+        get_profile(str(tmp_path / "missing.toml"))

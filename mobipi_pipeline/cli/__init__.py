@@ -72,11 +72,11 @@ def main(argv: list[str] | None = None) -> int:
         terminate_interrupts()
     try:
         from mobipi_pipeline.environment_check import check_environment
-        from mobipi_pipeline.profiles import get_profile
+        from mobipi_pipeline.profiles import get_profile, profile_ref
 
         check_environment(servers=args.command in ("run", "materialize", "home"))
         if args.profile:
-            os.environ["MOBIPI_PROFILE"] = get_profile(args.profile).name
+            os.environ["MOBIPI_PROFILE"] = profile_ref(get_profile(args.profile))
         elif os.environ.get("MOBIPI_PROFILE"):  # every command refuses an unknown one, not only those that read it
             try:
                 get_profile()

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 
 from mobipi_pipeline.errors import InputError, StepFailed, unknown_choice
-from mobipi_pipeline.profiles import get_profile, profile_choices
+from mobipi_pipeline.profiles import get_profile, profile_choices, profile_ref
 
 
 def add_parsers(sub, parser_class) -> None:
@@ -29,8 +29,9 @@ def add_parsers(sub, parser_class) -> None:
                          "GPU machine (with the critical path), then stop: nothing runs, no home is touched")
     rn.add_argument("--gpu-cores", type=int, default=16,
                     help="with --plan: the cores of the GPU machine estimated for (default 16)")
-    m = sub.add_parser("materialize", help="materialise one asset partition through Dagster (with its check)")
-    m.add_argument("asset", help="asset key, e.g. kitchen_scenes")
+    m = sub.add_parser("materialize", help="materialise asset partitions through Dagster (with their checks), one "
+                                          "run an asset, in the order given")
+    m.add_argument("asset", nargs="+", help="asset keys, e.g. kitchen_scenes scene_scans (each with --partition)")
     m.add_argument("--partition", default=None, help="partition key: a scene (train-0), a task, or scene|task")
     m.add_argument("--profile", dest="run_profile", default=None, help=profile_choices())
     sub.add_parser("home", help="prepare the Dagster home and MLflow store, repair stale runs, print their state")
@@ -123,36 +124,45 @@ def _split(values):
 
 def cmd_materialize(args) -> int:
     profile = get_profile(args.run_profile or args.profile)
-    os.environ["MOBIPI_PROFILE"] = profile.name
+    os.environ["MOBIPI_PROFILE"] = profile_ref(profile)
     home, _ = prepare()
     from mobipi_pipeline.main_job import _Materializer
     from mobipi_pipeline.resources import DataLakeResource
 
     m = _Materializer(profile)
-    if args.asset not in m.assets:
-        raise unknown_choice("asset", args.asset, sorted(m.assets))
-    pdef = m.assets[args.asset].partitions_def
-    if pdef is None and args.partition is not None:
-        raise InputError(f"--partition {args.partition!r}: asset {args.asset} is not partitioned")
+    for asset in args.asset:  # every asset and its partition checked before the first run
+        _check_partition(m, asset, args.partition, profile.name)
+    lake = DataLakeResource(profile=profile.name).lake()
+    for asset in args.asset:
+        ok, run_id, error = m(asset, args.partition)
+        if not ok:
+            raise StepFailed(f"{asset} {args.partition or ''} failed (run {run_id}): {error}; see dagster dev "
+                             f"(DAGSTER_HOME={home})")
+        print(f"{asset}{' ' + args.partition if args.partition else ''}: materialised (run {run_id[:8]}) -> "
+              f"{lake.path(asset, args.partition)}", flush=True)
+    return 0
+
+
+def _check_partition(m, asset: str, partition: str | None, profile: str) -> None:
+    """An ``InputError`` unless ``asset`` is one of the graph's and ``partition`` one of its partitions (or
+    None for an unpartitioned asset)."""
+    if asset not in m.assets:
+        raise unknown_choice("asset", asset, sorted(m.assets))
+    pdef = m.assets[asset].partitions_def
+    if pdef is None and partition is not None:
+        raise InputError(f"--partition {partition!r}: asset {asset} is not partitioned")
     if pdef is not None:
         keys = [str(k) for k in pdef.get_partition_keys(dynamic_partitions_store=m.instance)]
-        if args.partition is None:
-            raise InputError(f"--partition: asset {args.asset} needs one; valid: {', '.join(keys[:12])}"
+        if partition is None:
+            raise InputError(f"--partition: asset {asset} needs one; valid: {', '.join(keys[:12])}"
                              + (" ..." if len(keys) > 12 else ""))
-        if args.partition not in keys:
-            others = _profiles_with_partition(args.partition, profile.name)
+        if partition not in keys:
+            others = _profiles_with_partition(partition, profile)
             if others:
-                raise InputError(f"--partition {args.partition!r}: not one of profile {profile.name}'s partitions of "
-                                 f"{args.asset} ({', '.join(keys)}); profiles that have it: {', '.join(others)} "
+                raise InputError(f"--partition {partition!r}: not one of profile {profile}'s partitions of "
+                                 f"{asset} ({', '.join(keys)}); profiles that have it: {', '.join(others)} "
                                  f"(--profile)")
-            raise unknown_choice(f"partition of {args.asset}", args.partition, keys)
-    ok, run_id, error = m(args.asset, args.partition)
-    if not ok:
-        raise StepFailed(f"{args.asset} {args.partition or ''} failed (run {run_id}): {error}; see dagster dev "
-                         f"(DAGSTER_HOME={home})")
-    path = DataLakeResource(profile=profile.name).lake().path(args.asset, args.partition)
-    print(f"{args.asset}{' ' + args.partition if args.partition else ''}: materialised (run {run_id[:8]}) -> {path}")
-    return 0
+            raise unknown_choice(f"partition of {asset}", partition, keys)
 
 
 def cmd_home(args) -> int:

@@ -38,7 +38,7 @@ def cmd_stack(args) -> int:
     from mobipi_pipeline.cluster.services import ServiceError
     from mobipi_pipeline.cluster.stack import Stack, StackConfig
     from mobipi_pipeline.io.data_lake import DataLake
-    from mobipi_pipeline.profiles import get_profile
+    from mobipi_pipeline.profiles import get_profile, profile_ref
 
     if args.action is None:
         raise InputError("stack needs an action: up, down, status or env")
@@ -53,6 +53,9 @@ def cmd_stack(args) -> int:
                 if not 1 <= port <= 65535:
                     raise InputError(f"{flag} {port}: not a port number")
             profile = get_profile(args.stack_profile or args.profile)
+            if profile_ref(profile) != profile.name:
+                raise InputError(f"--stack-profile {profile_ref(profile)}: the stack's workers serve a built-in profile "
+                                 "(its queues are named by it); a profile file runs on the embedded default")
             cfg = None if args.workers_only else StackConfig(
                 host=args.host, pg_port=args.pg_port, redis_port=args.redis_port, mlflow_port=args.mlflow_port,
                 workers=args.workers, gpu_workers=args.gpu_workers, profile=profile.name,
