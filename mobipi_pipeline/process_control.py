@@ -134,7 +134,9 @@ def _redeliver_dropped_interrupts() -> None:
     def _redeliver(unraisable):
         exc = unraisable.exc_value
         if isinstance(exc, KeyboardInterrupt) or type(exc).__name__ == "DagsterExecutionInterruptedError":
-            threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()
+            # to the main thread itself: a signal sent to the process may land on the timer's own thread, and a
+            # main thread blocked in a system call (a sleep, a wait) would not wake to handle it
+            threading.Timer(0.05, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT)).start()
             return
         default_hook(unraisable)
 

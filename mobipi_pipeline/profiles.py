@@ -270,6 +270,9 @@ def load_profile_file(path: str | os.PathLike) -> Profile:
         hint = difflib.get_close_matches(unknown[0], list(fields), n=1)
         raise InputError(f"{path}: unknown profile field {unknown[0]!r}" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
     values = {k: _field_value(str(path), fields[k], v) for k, v in data.items()}
+    if "description" not in values:  # what it changes, not its base's words
+        changed = ", ".join(f"{k} = {v}" for k, v in values.items()) or "nothing changed"
+        values["description"] = f"{file.name} over {base_name}: {changed}"
     try:
         profile = dataclasses.replace(BUILT_IN[base_name], name=name, **values)
     except (ValueError, TypeError) as e:

@@ -1,6 +1,7 @@
 import dataclasses
 import json
 import re
+from pathlib import Path
 
 import pytest
 
@@ -173,6 +174,14 @@ def test_a_profile_file_sets_fields_over_its_base_and_travels_as_its_path(tmp_pa
     out = subprocess.run([sys.executable, "-c", code], env={**__import__("os").environ, "MOBIPI_PROFILE": str(path)},
                          capture_output=True, text=True, check=True).stdout
     assert out.split() == ["quick", "60"]
+    assert p.description == "quick.toml over smoke: splat_steps = 60, feasibility_sigmas = (0.0, 0.1), " \
+                            "eval_horizon_scale = 1.0, score_robot_layer = False"
+    # the command line takes the path: the plan (nothing runs) counts the file's splat steps
+    plan = subprocess.run([str(Path(sys.executable).with_name("mobipi")), "run", "--plan", "--profile", str(path)],
+                          env={**__import__("os").environ, "MOBIPI_DATA_LAKE": str(tmp_path / "lake"),
+                               "DAGSTER_HOME": str(tmp_path / "home")}, capture_output=True, text=True)
+    assert plan.returncode == 0, plan.stderr
+    assert "profile quick (quick.toml over smoke: splat_steps = 60" in plan.stdout and "60 splat steps" in plan.stdout
     # a name of its own
     other = tmp_path / "other.toml"
     other.write_text('base = "small"\nname = "tweak"\neval_seeds = 1\n')
