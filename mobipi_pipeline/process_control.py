@@ -134,6 +134,12 @@ def _redeliver_dropped_interrupts() -> None:
     def _redeliver(unraisable):
         exc = unraisable.exc_value
         if isinstance(exc, KeyboardInterrupt) or type(exc).__name__ == "DagsterExecutionInterruptedError":
+            # a process started with SIGINT ignored (a shell's background job, a parent's SIG_IGN inherited)
+            # would ignore the re-sent one too: Python's own handler goes in first (the hook runs in the main
+            # thread, where the handler raised the dropped interrupt)
+            if (threading.current_thread() is threading.main_thread()
+                    and not callable(signal.getsignal(signal.SIGINT))):
+                signal.signal(signal.SIGINT, signal.default_int_handler)
             # to the main thread itself: a signal sent to the process may land on the timer's own thread, and a
             # main thread blocked in a system call (a sleep, a wait) would not wake to handle it
             threading.Timer(0.05, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT)).start()

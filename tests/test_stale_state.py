@@ -9,6 +9,7 @@ import threading
 import warnings
 
 import numpy as np
+import pytest
 
 from mobipi_pipeline.io.data_lake import replace_dir, temp_name, temp_owner
 from mobipi_pipeline.process_control import owner, owner_alive, parse_owner
@@ -144,9 +145,12 @@ def test_a_search_over_constant_scores_prints_no_botorch_warning():
     assert res.best_score == 0.0
 
 
-def test_an_interrupt_dropped_in_a_finaliser_is_delivered_again():
+@pytest.mark.parametrize("sigint", ["handled", "ignored"])
+def test_an_interrupt_dropped_in_a_finaliser_is_delivered_again(sigint):
     """A SIGTERM / Ctrl-C that lands while a finaliser or garbage-collector callback runs is dropped by Python
-    ("Exception ignored"); the command's handlers send it again, so the command still stops (real process)."""
+    ("Exception ignored"); the command's handlers send it again, so the command still stops (real process), also
+    when it started with SIGINT ignored (as a shell starts a background job, or a parent's SIG_IGN passes on)."""
+    import signal
     import subprocess
     import sys
     import time
@@ -156,6 +160,7 @@ def test_an_interrupt_dropped_in_a_finaliser_is_delivered_again():
             "t0 = time.monotonic()\ntry:\n    Finaliser()\n    time.sleep(10)\n    print('went on')\n"
             "except KeyboardInterrupt:\n    print(f'stopped after {time.monotonic() - t0:.2f} s')\n")
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    ignore = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if sigint == "ignored" else None
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, preexec_fn=ignore)
     assert r.stdout.startswith("stopped after"), (r.stdout, r.stderr)
     assert float(r.stdout.split()[2]) < 2 and time.monotonic() - t0 < 30
