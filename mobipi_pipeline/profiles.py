@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 from mobipi_pipeline.errors import InputError, unknown_choice
 from mobipi_pipeline.features.view_offsets import view_offsets
@@ -215,6 +216,11 @@ _FILES: dict[str, str] = {}
 _SCALARS = {"int": (int,), "float": (int, float), "str": (str,), "bool": (bool,)}
 
 
+def _fits(kind: str, value) -> bool:
+    """``value`` (from TOML) is a ``kind`` (int, float, str, bool): a bool is no number here."""
+    return isinstance(value, _SCALARS[kind]) and (kind == "bool" or not isinstance(value, bool))
+
+
 def _field_value(path: str, field: dataclasses.Field, value):
     """``value`` from a profile file as ``field`` holds it (lists to tuples), or an ``InputError``."""
     kind = str(field.type).replace(" ", "")
@@ -223,13 +229,12 @@ def _field_value(path: str, field: dataclasses.Field, value):
     where = f"{path}: {field.name} = {value!r}"
     if kind.startswith("tuple["):
         inner = kind[len("tuple["):-1].split(",")[0]
-        if not isinstance(value, list) or not all(isinstance(v, _SCALARS[inner]) and not (inner != "bool" and isinstance(v, bool))
-                                                  for v in value):
+        if not isinstance(value, list) or not all(_fits(inner, v) for v in value):
             raise InputError(f"{where}: must be a list of {inner} values")
         return tuple(float(v) if inner == "float" else v for v in value)
     if kind not in _SCALARS:  # (no field of another type today)
         raise InputError(f"{where}: this field is not set from a file")
-    if not isinstance(value, _SCALARS[kind]) or (kind != "bool" and isinstance(value, bool)):
+    if not _fits(kind, value):
         raise InputError(f"{where}: must be {'an' if kind == 'int' else 'a'} {kind}"
                          + (" (a profile file has no None: leave the field out to keep the base's)" if optional else ""))
     return float(value) if kind == "float" else value
@@ -241,7 +246,6 @@ def load_profile_file(path: str | os.PathLike) -> Profile:
     for this process. Any field of :class:`Profile` may be set; an unknown key, a value of the wrong type or a
     name that is a built-in profile's is an ``InputError`` naming the file."""
     import tomllib
-    from pathlib import Path
 
     file = Path(path).expanduser().resolve()
     try:
@@ -263,7 +267,7 @@ def load_profile_file(path: str | os.PathLike) -> Profile:
     if name in _FILES and _FILES[name] != str(file):
         raise InputError(f"{path}: profile {name!r} was already read from {_FILES[name]} in this process")
     fields = {f.name: f for f in dataclasses.fields(Profile)}
-    unknown = [k for k in data if k not in fields or k == "name"]
+    unknown = [k for k in data if k not in fields]
     if unknown:
         import difflib
 
@@ -297,7 +301,7 @@ def get_profile(name: str | None = None) -> Profile:
     not registered here is looked up in the file ``$MOBIPI_PROFILE`` names (a run's child processes)."""
     name = name or os.environ.get("MOBIPI_PROFILE") or "smoke"
     if _is_file_ref(name):
-        file = str(__import__("pathlib").Path(name).expanduser().resolve())
+        file = str(Path(name).expanduser().resolve())
         known = next((n for n, f in _FILES.items() if f == file), None)
         return PROFILES[known] if known else load_profile_file(name)
     if name not in PROFILES:

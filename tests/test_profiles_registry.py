@@ -1,5 +1,6 @@
 import dataclasses
 import json
+import os
 import re
 from pathlib import Path
 
@@ -155,7 +156,7 @@ def file_profiles(monkeypatch):
     return profiles
 
 
-def test_a_profile_file_sets_fields_over_its_base_and_travels_as_its_path(tmp_path, monkeypatch, file_profiles):
+def test_a_profile_file_sets_fields_over_its_base_and_travels_as_its_path(tmp_path, file_profiles):
     import subprocess
     import sys
 
@@ -171,14 +172,14 @@ def test_a_profile_file_sets_fields_over_its_base_and_travels_as_its_path(tmp_pa
     assert file_profiles.profile_ref(p) == str(path.resolve()) and file_profiles.profile_ref(smoke) == "smoke"
     # a process the run starts knows the profile by name from MOBIPI_PROFILE's path
     code = "from mobipi_pipeline.profiles import get_profile as g; p = g('quick'); print(p.name, p.splat_steps)"
-    out = subprocess.run([sys.executable, "-c", code], env={**__import__("os").environ, "MOBIPI_PROFILE": str(path)},
+    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "MOBIPI_PROFILE": str(path)},
                          capture_output=True, text=True, check=True).stdout
     assert out.split() == ["quick", "60"]
     assert p.description == "quick.toml over smoke: splat_steps = 60, feasibility_sigmas = (0.0, 0.1), " \
                             "eval_horizon_scale = 1.0, score_robot_layer = False"
     # the command line takes the path: the plan (nothing runs) counts the file's splat steps
     plan = subprocess.run([str(Path(sys.executable).with_name("mobipi")), "run", "--plan", "--profile", str(path)],
-                          env={**__import__("os").environ, "MOBIPI_DATA_LAKE": str(tmp_path / "lake"),
+                          env={**os.environ, "MOBIPI_DATA_LAKE": str(tmp_path / "lake"),
                                "DAGSTER_HOME": str(tmp_path / "home")}, capture_output=True, text=True)
     assert plan.returncode == 0, plan.stderr
     assert "profile quick (quick.toml over smoke: splat_steps = 60" in plan.stdout and "60 splat steps" in plan.stdout
