@@ -119,8 +119,21 @@ class Ledger:
         atomic_write_bytes(self._path(asset, partition), (json.dumps(entry, indent=2) + "\n").encode())
 
 
-def expected_inputs(step: Step, code_version: str, ledger: Ledger) -> str | None:
-    ups = []
+def outside_inputs(profile, step: Step) -> list[str]:
+    """What a step reads from outside the lake, as stamps: the SHA-256 of the standard 3DGS file a scene's splat is
+    imported from (``Profile.splat_files``), so a file rewritten under the same path makes its splat again."""
+    from mobipi_pipeline.io.manifest import file_sha256
+
+    ply = profile.splat_file(step.partition) if step.asset == "scene_splats" else None
+    if ply is None:
+        return []
+    if not os.path.isfile(ply):
+        raise InputError(f"profile {profile.name}: splat_files' {step.partition} = {ply}: no such file")
+    return [f"file:{ply}:{file_sha256(ply)}"]
+
+
+def expected_inputs(step: Step, code_version: str, ledger: Ledger, outside: list[str] = ()) -> str | None:
+    ups = list(outside)
     for a, p in step.upstream:
         e = ledger.get(a, p)
         if e is None:
@@ -481,7 +494,7 @@ def _run_steps(steps, profile, local, lake, ledger, jobs, gpu, printer) -> dict:
         while pending or running:
             while (step := next_ready()) is not None:  # start (or skip) what is ready
                 pending.remove(step)
-                inputs = expected_inputs(step, local.code_version(step.asset), ledger)
+                inputs = expected_inputs(step, local.code_version(step.asset), ledger, outside_inputs(profile, step))
                 entry = ledger.get(step.asset, step.partition)
                 out = lake.path(step.asset, step.partition)
                 if entry is not None and inputs is not None and entry.get("inputs") == inputs and out.exists():

@@ -49,6 +49,9 @@ class Profile:
     splat_steps: int = 300
     splat_init_points: int | None = 12_000  # random subsample of the scan cloud (None = all points)
     splat_densify: bool = True       # gsplat DefaultStrategy densification (off for tiny CPU splats: it explodes)
+    splat_files: tuple[str, ...] = ()  # "scene=/path/room.ply": that scene's splat imported from a standard 3DGS file
+                                     # (another tool's reconstruction; splats/import_ply.py) instead of trained. A
+                                     # profile file sets it as a table: [splat_files] test-0 = "room.ply"
     # pose search
     search_init: int = 64
     search_iterations: int = 4
@@ -109,6 +112,13 @@ class Profile:
         if self.feasibility_test_episodes is not None and self.feasibility_test_episodes < 0:
             raise ValueError(f"profile {self.name!r}: feasibility_test_episodes must be >= 0, got "
                              f"{self.feasibility_test_episodes}")
+        scenes = (*self.train_scenes, *self.test_scenes)
+        for entry in self.splat_files:
+            scene, sep, path = entry.partition("=")
+            if not sep or not path:
+                raise InputError(f"profile {self.name!r}: splat_files entry {entry!r} is not 'scene=path.ply'")
+            if scene not in scenes:
+                raise unknown_choice(f"scene of splat_files in profile {self.name!r}", scene, scenes)
         if not 0.0 < self.eval_horizon_scale <= 1.0:
             raise ValueError(f"profile {self.name!r}: eval_horizon_scale must be in (0, 1], got {self.eval_horizon_scale}")
 
@@ -128,6 +138,10 @@ class Profile:
             return self.feasibility_test_episodes
         return self.eval_episodes * self.eval_seeds
 
+    def splat_file(self, scene: str) -> str | None:
+        """The standard 3DGS file ``scene``'s splat is imported from (``splat_files``), or None: trained."""
+        return dict(e.split("=", 1) for e in self.splat_files).get(scene)
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
@@ -138,9 +152,13 @@ class Profile:
         import hashlib
         import json
 
-        digest = hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True, default=str).encode()).hexdigest()
+        fields = {k: v for k, v in self.to_dict().items() if not (k in _DIGEST_IF_SET and not v)}
+        digest = hashlib.sha256(json.dumps(fields, sort_keys=True, default=str).encode()).hexdigest()
         return f"{self.name}-{digest[:8]}"
 
+
+# fields added after lakes were made, in the digest only where set: a profile that leaves them empty keeps its tag
+_DIGEST_IF_SET = ("splat_files",)
 
 _TRAIN = tuple(f"train-{i}" for i in range(5))
 _TEST = tuple(f"test-{i}" for i in range(5))
@@ -273,7 +291,8 @@ def load_profile_file(path: str | os.PathLike) -> Profile:
 
         hint = difflib.get_close_matches(unknown[0], list(fields), n=1)
         raise InputError(f"{path}: unknown profile field {unknown[0]!r}" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
-    values = {k: _field_value(str(path), fields[k], v) for k, v in data.items()}
+    values = {k: _splat_files(path, file, v) if k == "splat_files" else _field_value(str(path), fields[k], v)
+              for k, v in data.items()}
     if "description" not in values:  # what it changes, not its base's words
         changed = ", ".join(f"{k} = {v}" for k, v in values.items()) or "nothing changed"
         values["description"] = f"{file.name} over {base_name}: {changed}"
@@ -284,6 +303,23 @@ def load_profile_file(path: str | os.PathLike) -> Profile:
     PROFILES[name] = profile
     _FILES[name] = str(file)
     return profile
+
+
+def _splat_files(path, file: Path, table) -> tuple[str, ...]:
+    """A profile file's ``[splat_files]`` table (scene = "a .ply", relative to the profile file's folder) as the
+    field holds it: ("scene=/absolute/path.ply", ...); every file must exist and be a .ply."""
+    if not isinstance(table, dict) or not all(isinstance(v, str) for v in table.values()):
+        raise InputError(f"{path}: splat_files must be a table of scene = \"path.ply\" (e.g. [splat_files] "
+                         f"test-0 = \"room.ply\")")
+    out = []
+    for scene, rel in sorted(table.items()):
+        ply = (file.parent / Path(rel).expanduser()).resolve()
+        if ply.suffix.lower() != ".ply":
+            raise InputError(f"{path}: splat_files.{scene} = {rel!r}: not a .ply file")
+        if not ply.is_file():
+            raise InputError(f"{path}: splat_files.{scene} = {rel!r}: no such file ({ply})")
+        out.append(f"{scene}={ply}")
+    return tuple(out)
 
 
 def _is_file_ref(name: str) -> bool:

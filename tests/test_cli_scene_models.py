@@ -1,4 +1,4 @@
-"""mobipi scan / splat train / splat render / occupancy, including bad input (exit 2, nothing written)."""
+"""mobipi scan / splat train / splat import / splat render / occupancy, including bad input (exit 2, nothing written)."""
 
 import numpy as np
 from PIL import Image
@@ -6,7 +6,7 @@ from PIL import Image
 from mobipi_pipeline.cli import main
 
 
-def test_scan_splat_render_occupancy(tmp_path, capsys):
+def test_scan_splat_render_occupancy(tmp_path, capsys, reference_ply):
     scan = tmp_path / "scan"
     # the reference's random pattern: 4 positions facing fixtures see too little floor for the occupancy grid
     assert main(["scan", "--scene", "train-1", "--views", "16", "--size", "40", "--heading", "random",
@@ -20,6 +20,21 @@ def test_scan_splat_render_occupancy(tmp_path, capsys):
     assert main(["splat", "train", "--scan", str(scan), "--steps", "40", "--out", str(splat), "--backend", "torch",
                  "--max-points", "2000"]) == 0
     assert "held-out PSNR" in capsys.readouterr().out
+    # the splat as another tool writes it, imported: labels voted from the scan; moved out of its frame: refused
+    from mobipi_pipeline.splats.model import load_splat
+
+    params, _ = load_splat(splat)
+    ply = reference_ply(params, tmp_path / "other_tool.ply")
+    assert main(["splat", "import", str(ply), "--scan", str(scan), "--out", str(tmp_path / "imported"),
+                 "--backend", "torch"]) == 0
+    out = capsys.readouterr().out
+    assert "SH degree 3" in out and "labels voted from the scan" in out and "held-out PSNR" in out
+    assert load_splat(tmp_path / "imported")[1]["labels_from"] == "scan vote"
+    reference_ply(params, ply, shift=(0.0, 0.0, 3.0))
+    assert main(["splat", "import", str(ply), "--scan", str(scan), "--out", str(tmp_path / "moved")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "other_tool.ply" in err[0] and "not in the scan's frame" in err[0], err
+    assert not (tmp_path / "moved").exists()
     png = tmp_path / "view.png"
     assert main(["splat", "render", "--splat", str(splat), "--pose", "2.0", "1.5", "1.57", "--camera", "agentview_left",
                  "--size", "48", "--out", str(png)]) == 0

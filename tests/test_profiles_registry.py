@@ -151,7 +151,7 @@ def file_profiles(monkeypatch):
     from mobipi_pipeline import profiles
 
     monkeypatch.setattr(profiles, "_FILES", {})
-    for name in ("quick", "tweak"):
+    for name in ("quick", "tweak", "imported"):
         monkeypatch.setitem(PROFILES, name, None)  # (undone: the key goes again)
     return profiles
 
@@ -183,6 +183,31 @@ def test_a_profile_file_sets_fields_over_its_base_and_travels_as_its_path(tmp_pa
                                "DAGSTER_HOME": str(tmp_path / "home")}, capture_output=True, text=True)
     assert plan.returncode == 0, plan.stderr
     assert "profile quick (quick.toml over smoke: splat_steps = 60" in plan.stdout and "60 splat steps" in plan.stdout
+    # a scene's splat imported from a standard 3DGS file: a table, paths from the file's folder
+    (tmp_path / "scans").mkdir()
+    (tmp_path / "scans" / "room.ply").write_bytes(b"ply\n")
+    imp = tmp_path / "imported.toml"
+    imp.write_text('[splat_files]\ntest-1 = "scans/room.ply"\n')
+    r = get_profile(str(imp))
+    assert r.splat_files == (f"test-1={tmp_path / 'scans' / 'room.ply'}",)
+    assert r.splat_file("test-1") == str(tmp_path / "scans" / "room.ply") and r.splat_file("test-0") is None
+    assert r.tag != p.tag and smoke.tag == dataclasses.replace(smoke, splat_files=()).tag
+    # mobipi run's ledger stamps the file's content: rewritten under the same path, test-1's splat is made again
+    from mobipi_pipeline.main_job import Ledger, expected_inputs, outside_inputs, plan
+
+    step = next(s for s in plan(r) if (s.asset, s.partition) == ("scene_splats", "test-1"))
+    other = next(s for s in plan(r) if (s.asset, s.partition) == ("scene_splats", "test-0"))
+    assert outside_inputs(r, other) == [] and len(outside_inputs(r, step)) == 1
+    ledger = Ledger(tmp_path / "ledger")
+    for a, part in step.upstream:
+        ledger.put(a, part, {"stamp": "s"})
+    before = expected_inputs(step, "v", ledger, outside_inputs(r, step))
+    assert before == expected_inputs(step, "v", ledger, outside_inputs(r, step))
+    (tmp_path / "scans" / "room.ply").write_bytes(b"ply\nother\n")
+    assert expected_inputs(step, "v", ledger, outside_inputs(r, step)) != before
+    (tmp_path / "scans" / "room.ply").unlink()
+    with pytest.raises(InputError, match=r"profile imported: splat_files' test-1 = .*room.ply: no such file"):
+        outside_inputs(r, step)
     # a name of its own
     other = tmp_path / "other.toml"
     other.write_text('base = "small"\nname = "tweak"\neval_seeds = 1\n')
@@ -202,9 +227,14 @@ def test_a_profile_file_sets_fields_over_its_base_and_travels_as_its_path(tmp_pa
     ('search_acquisition = "ei"\n', r"unknown search acquisition in profile 'quick' 'ei'"),
     ("eval_horizon_scale = 2.0\n", r"eval_horizon_scale must be in \(0, 1\]"),
     ("splat_steps = \n", r"not valid TOML"),
+    ('splat_files = ["test-0=a.ply"]\n', r"splat_files must be a table of scene = \"path.ply\""),
+    ('[splat_files]\ntest-0 = "room.obj"\n', r"splat_files.test-0 = 'room.obj': not a .ply file"),
+    ('[splat_files]\ntest-0 = "missing.ply"\n', r"splat_files.test-0 = 'missing.ply': no such file"),
+    ('[splat_files]\ntest-7 = "room.ply"\n', r"unknown scene of splat_files in profile 'quick' 'test-7'; valid"),
 ])
 def test_a_bad_profile_file_is_one_line_naming_the_file(tmp_path, file_profiles, text, message):
     path = tmp_path / "quick.toml"
+    (tmp_path / "room.ply").write_bytes(b"ply\n")  # (what splat_files names; the import reads it, not the profile)
     path.write_text(text)
     with pytest.raises(InputError, match=message) as e:
         get_profile(str(path))

@@ -211,6 +211,41 @@ def test_a_foreign_3dgs_ply_reads_without_labels_and_bad_ones_are_named(tmp_path
             load_splat(p)
 
 
+def test_a_reference_3dgs_ply_imports_with_labels_voted_from_the_scan(trained, tmp_path, reference_ply):
+    """Another tool's splat of the scanned room (the trained one, written as the reference code writes it): each
+    Gaussian's label voted from the scan's label images agrees with the label training gave it, and the imported
+    splat renders the held-out views as well as the trained one; the same file moved out of the scan's frame is
+    refused, naming it."""
+    import json
+
+    from mobipi_pipeline.errors import InputError
+    from mobipi_pipeline.splats.import_ply import import_ply, surface_votes
+    from mobipi_pipeline.splats.model import load_splat
+    from mobipi_pipeline.splats.ply import write_ply
+
+    scan, res, root = trained
+    ply = reference_ply(res.params, tmp_path / "room.ply")
+    meta = import_ply(ply, root / "scan", tmp_path / "imported", backend="torch")
+    assert (meta["labels_from"], meta["sh_degree"], meta["gaussians"]) == ("scan vote", 3, res.n_gaussians)
+    assert meta["on_surface"] > 0.8, meta["on_surface"]
+    assert tuple(meta["background"]) == tuple(res.background)  # the scan's, as training took it
+    assert abs(meta["heldout"]["psnr"] - res.heldout["psnr"]) < 0.05, (meta["heldout"], res.heldout)
+    assert meta["heldout"]["label_accuracy"] > res.heldout["label_accuracy"] - 0.05, (meta["heldout"], res.heldout)
+    params, saved = load_splat(tmp_path / "imported")
+    assert saved["labels"] == scan.label_names and saved["source_sha256"] == meta["source_sha256"]
+    _, seen = surface_votes(res.params["means"].detach().numpy().astype(np.float64), scan, 0)
+    agree = (params["labels"].argmax(1) == res.params["labels"].detach().argmax(1)).numpy()
+    assert agree[seen].mean() > 0.85, agree[seen].mean()
+    assert json.loads((tmp_path / "imported" / "splat.json").read_text())["imported"] is True
+    # the project's own export keeps its label channel
+    write_ply(res.params, tmp_path / "own.ply", scan.label_names, background=res.background)
+    assert import_ply(tmp_path / "own.ply", root / "scan", tmp_path / "own", backend="torch")["labels_from"] == "ply"
+    moved = reference_ply(res.params, tmp_path / "moved.ply", shift=(0.0, 0.0, 2.5))
+    with pytest.raises(InputError, match=r"moved.ply: \d+\.\d% of its Gaussians lie on a surface the scan .* not in "
+                                         r"the scan's frame"):
+        import_ply(moved, root / "scan", tmp_path / "moved", backend="torch")
+
+
 def test_heldout_split():
     assert heldout_indices(16) == [4, 13]
     assert heldout_indices(32) == [4, 13, 22, 31]  # cameras 0, 1, 2, 3 of positions 1, 3, 5, 7

@@ -63,31 +63,45 @@ def occupancy_maps(context: dg.AssetExecutionContext, data_lake: DataLakeResourc
 
 @dg.asset(**catalogue("gsplat", "pytorch"), op_tags=step_tags("gpu"), pool=GPU_POOL, partitions_def=scene_partitions, deps=[scene_scans], group_name="scene_models",
           code_version=f"splat-v5-{PROFILE.tag}",
-          description="Labelled 3D Gaussian splat (gsplat on CUDA, the torch rasteriser elsewhere), held-out quality.")
+          description="Labelled 3D Gaussian splat (gsplat on CUDA, the torch rasteriser elsewhere), held-out quality; "
+                      "or a standard 3DGS .ply of another tool's (the profile's splat_files), labels voted from the scan.")
 def scene_splats(context: dg.AssetExecutionContext, data_lake: DataLakeResource, mlflow: MlflowTracking) -> dg.MaterializeResult:
     import mlflow as mlf
 
+    from mobipi_pipeline.splats.import_ply import import_ply
     from mobipi_pipeline.splats.pipeline import train_from_scan
+    from mobipi_pipeline.splats.ply import check_frame
 
     key = context.partition_key
     profile = get_profile(data_lake.profile)
     lake = data_lake.lake()
     scan_dir = _scan_dir(lake, key)
+    ply = profile.splat_file(key)
     with mlflow.start_run("scene_splats", run_name=f"splat {key}", context=context,
                           tags={"profile": profile.name, "scene": key}) as run:
-        mlf.log_params({"steps": profile.splat_steps, "init_points": profile.splat_init_points, "scene": key})
         with lake.writing("scene_splats", key) as tmp:
-            meta = train_from_scan(scan_dir, tmp, profile.splat_steps, seed=partition_seed("scene_splats", key),
-                                   max_points=profile.splat_init_points, progress=True, densify=profile.splat_densify,
-                                   on_log=lambda r: mlf.log_metrics({"loss": r["loss"], "gaussians": r["gaussians"]}, step=r["step"]))
+            if ply is not None:
+                spec = SceneSpec.load(lake.require("kitchen_scenes", key, "spec.json"))
+                mlf.log_params({"source": ply, "scene": key})
+                context.log.info(f"importing {ply} (splat_files) instead of training")
+                meta = import_ply(ply, scan_dir, tmp, frame_check=lambda p, path: check_frame(p, spec, path))
+            else:
+                mlf.log_params({"steps": profile.splat_steps, "init_points": profile.splat_init_points, "scene": key})
+                meta = train_from_scan(scan_dir, tmp, profile.splat_steps, seed=partition_seed("scene_splats", key),
+                                       max_points=profile.splat_init_points, progress=True, densify=profile.splat_densify,
+                                       on_log=lambda r: mlf.log_metrics({"loss": r["loss"], "gaussians": r["gaussians"]}, step=r["step"]))
         mlf.log_metrics({f"heldout_{k}": v for k, v in meta["heldout"].items() if isinstance(v, float)})
         url = mlflow.run_link(run)
     grid = (lake.path("scene_splats", key) / "heldout_grid.png").read_bytes()
     h = meta["heldout"]
+    source = {"imported_from": dg.MetadataValue.path(meta["source"]), "source_sha256": meta["source_sha256"],
+              "sh_degree": meta["sh_degree"], "labels_from": meta["labels_from"], "on_surface": meta["on_surface"],
+              "heldout_label_accuracy": round(h["label_accuracy"], 4)} if meta.get("imported") else {
+        "steps": meta["steps"], "init_psnr": round(meta["init_heldout"]["psnr"], 2),
+        "init_ssim": round(meta["init_heldout"]["ssim"], 4)}
     return dg.MaterializeResult(metadata={
         "path": dg.MetadataValue.path(str(lake.path("scene_splats", key))), "backend": meta["backend"],
-        "gaussians": meta["gaussians"], "steps": meta["steps"], "train_seconds": meta["seconds"],
+        "gaussians": meta["gaussians"], **source, "train_seconds": meta["seconds"],
         "heldout_psnr": round(h["psnr"], 2), "heldout_ssim": round(h["ssim"], 4), "heldout_depth_l1_m": round(h["depth_l1_m"], 4),
-        "init_psnr": round(meta["init_heldout"]["psnr"], 2), "init_ssim": round(meta["init_heldout"]["ssim"], 4),
         "background": str(meta["background"]), "mlflow_run": url,
         "heldout_gt_vs_render": md_images({"held-out: scan (top) vs splat (bottom)": grid}, 640)})

@@ -1,4 +1,4 @@
-"""``mobipi scan``, ``mobipi splat`` (train, render) and ``mobipi occupancy``: a room's scan and what is made of it."""
+"""``mobipi scan``, ``mobipi splat`` (train, import, render) and ``mobipi occupancy``: a room's scan and what is made of it."""
 
 from __future__ import annotations
 
@@ -30,6 +30,12 @@ def add_parsers(sub, parser_class) -> None:
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--backend", default="auto", help="auto (gsplat with CUDA, else torch), gsplat or torch")
     tr.add_argument("--max-points", type=int, default=None, help="subsample the initial cloud to this many points")
+    im = spsub.add_parser("import", help="a standard 3DGS .ply of another tool's (reference 3DGS, gsplat, nerfstudio) "
+                                         "as a splat folder: labels voted from the scan, held-out PSNR against it")
+    im.add_argument("ply", help="the .ply, in the scan's world frame (transforms.json's: z up, metres)")
+    im.add_argument("--scan", required=True, help="the scan of the same room (frames, labels, held-out views)")
+    im.add_argument("--out", required=True)
+    im.add_argument("--backend", default="auto", help="auto (gsplat with CUDA, else torch), gsplat or torch")
     rd = spsub.add_parser("render", help="render a base camera's view of a splat at a base pose")
     rd.add_argument("--splat", required=True)
     rd.add_argument("--pose", type=float, nargs=3, required=True, metavar=("X", "Y", "YAW"))
@@ -83,6 +89,22 @@ def cmd_splat(args) -> int:
               f"depth L1 {h['depth_l1_m']:.3f} m; {meta['gaussians']} Gaussians, {meta['backend']}, "
               f"{meta['seconds']:.0f} s -> {args.out}")
         return 0
+    if args.action == "import":
+        from mobipi_pipeline.scans.nerfstudio_format import read_scan
+        from mobipi_pipeline.splats.import_ply import import_ply
+
+        if args.backend not in ("auto", "gsplat", "torch"):
+            raise unknown_choice("backend", args.backend, ("auto", "gsplat", "torch"))
+        read_scan(args.scan)  # validate before anything is written
+        with atomic_output_dir(args.out) as tmp:
+            meta = import_ply(Path(args.ply), Path(args.scan), tmp, args.backend)
+        h = meta["heldout"]
+        labels = {"ply": "the file's own labels", "scan vote": "labels voted from the scan",
+                  "none": "no labels (the scan has none): the search scores K_id x K_col"}[meta["labels_from"]]
+        print(f"imported {meta['gaussians']:,} Gaussians (SH degree {meta['sh_degree']}, {meta['on_surface']:.0%} on "
+              f"the scan's surfaces), {labels}; held-out PSNR {h['psnr']:.2f} dB, SSIM {h['ssim']:.3f}, depth L1 "
+              f"{h['depth_l1_m']:.3f} m, label accuracy {h['label_accuracy']:.2f} -> {args.out}")
+        return 0
     if args.action == "render":
         import numpy as np
         import torch
@@ -110,7 +132,7 @@ def cmd_splat(args) -> int:
         atomic_write_bytes(Path(args.out).resolve(), png_bytes(img))
         print(f"wrote {args.out} ({args.size}x{args.size}, {args.camera} at {tuple(args.pose)}, {used})")
         return 0
-    raise InputError("splat needs an action: train or render")
+    raise InputError("splat needs an action: train, import or render")
 
 
 def cmd_occupancy(args) -> int:

@@ -13,7 +13,8 @@ from pathlib import Path
 _CHUNK = 1 << 20
 
 
-def _digest(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """The file's SHA-256, hex."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         while chunk := f.read(_CHUNK):
@@ -25,9 +26,9 @@ def manifest(folder: Path) -> dict[str, list]:
     """``{path relative to folder: [size in bytes, sha256 hex]}`` of every file under ``folder`` (a file: itself)."""
     folder = Path(folder)
     if folder.is_file():
-        return {folder.name: [folder.stat().st_size, _digest(folder)]}
+        return {folder.name: [folder.stat().st_size, file_sha256(folder)]}
     files = sorted(p for p in folder.rglob("*") if p.is_file())
-    return {p.relative_to(folder).as_posix(): [p.stat().st_size, _digest(p)] for p in files}
+    return {p.relative_to(folder).as_posix(): [p.stat().st_size, file_sha256(p)] for p in files}
 
 
 def first_change(folder: Path, recorded: dict[str, list]) -> str | None:
@@ -43,6 +44,6 @@ def first_change(folder: Path, recorded: dict[str, list]) -> str | None:
         if now != size:
             return f"{rel} is {now:,} bytes, was {size:,}"
     for rel, (_, digest) in recorded.items():
-        if _digest(base / rel) != digest:
+        if file_sha256(base / rel) != digest:
             return f"{rel} has other content than it was made with"
     return None

@@ -86,7 +86,7 @@ def read_ply(path: Path):
     fmt = next((ln.split()[1] for ln in lines if ln.startswith("format ")), None)
     if fmt != "binary_little_endian":
         raise InputError(f"{path}: PLY format {fmt!r}; this reads binary_little_endian (as 3DGS tools write it)")
-    props, count, label_names, background, in_vertex = [], None, None, 1.0, False
+    props, count, label_names, background, in_vertex = [], None, None, None, False
     for ln in lines:
         words = ln.split()
         if words[:1] == ["element"]:
@@ -137,7 +137,9 @@ def read_ply(path: Path):
         label_names, labels = [], np.zeros((count, 0), np.float32)
     params = {"means": means, "scales": cols("scale_0", "scale_1", "scale_2"), "quats": quats,
               "opacities": v["opacity"].astype(np.float64), "colors": np.log(rgb / (1 - rgb)), "labels": labels}
-    meta = {"labels": list(label_names), "background": background, "sh_degree": SH_REST[rest],
+    # (a file of another tool's says no background: white, and ``background_given`` False)
+    meta = {"labels": list(label_names), "background": 1.0 if background is None else background,
+            "background_given": background is not None, "sh_degree": SH_REST[rest],
             "source": str(path), "gaussians": int(count)}
     return {k: torch.tensor(np.asarray(a), dtype=torch.float32) for k, a in params.items()}, meta
 
