@@ -104,7 +104,10 @@ def pose_optimisation_runs(context: dg.AssetExecutionContext, data_lake: DataLak
             "wall_seconds": float(round(sum(s["seconds"] for s in searches), 2)), "mlflow_run": url}
     if ours:
         reached = [s["reaches_training_k"] for s in ours if s["reaches_training_k"] is not None]
-        meta |= {"median_distance_cm": float(np.median([s["distance_cm"] for s in ours])),
+        no_kobj = any(s.get("kobj") == "none" for s in ours)  # (a splat without labels: no target mask)
+        meta |= {"score": "K_id x K_col (the splat has no labels: no target mask, no K_obj)" if no_kobj
+                 else "K_id x K_obj x K_col",
+                 "median_distance_cm": float(np.median([s["distance_cm"] for s in ours])),
                  "median_yaw_error_deg": float(np.median([s["yaw_error_deg"] for s in ours])),
                  "best_score": float(max(s["best_score"] for s in ours)),
                  # K at the training-relative pose less 0.01 reached, of the searches where that pose passes
