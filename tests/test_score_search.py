@@ -24,7 +24,9 @@ TASK = "turn_on_stove"
 @pytest.fixture(scope="module")
 def setup(scenes, tmp_path_factory):
     dino = DenseDino(load_dinov2())
-    bank = reset_view_bank([scenes(k) for k in ("train-0", "train-1", "train-2")], TASK, dino, dim=64, phrase="stove")
+    # the bank at smoke's 112 px DINO input (the scorer asks DINO for the bank's side): 4x fewer patches to score
+    bank = reset_view_bank([scenes(k) for k in ("train-0", "train-1", "train-2")], TASK,
+                           DenseDino(dino.model, device=dino.device, input_size=112), dim=64, phrase="stove")
     spec = scenes("test-1")
     scan_dir = tmp_path_factory.mktemp("score") / "scan"
     capture_scan(spec, scan_dir, positions=16, size=64, seed=0)
@@ -169,8 +171,9 @@ def test_cma_es_comparison_is_seeded(setup):
 def test_search_lands_closer_than_random_valid_poses(setup):
     """From four seeded start poses, BO (32 + 4 x 5) plus 6 rounds of local refinement: the median distance of
     the chosen poses to the training-relative pose is below the median distance of random valid poses (cone,
-    collision-free, stove in view). Per seed it is not always so: this 3-image bank gives K secondary modes
-    ~1.2 m along the counter (0.74-0.76 against 0.80 at the training pose; see NOTES)."""
+    collision-free, stove in view). Per seed it need not be so: this 3-image bank gives K secondary modes along
+    the counter. Measured at the bank's 112 px DINO input: chosen 0.15-0.55 m (median 0.20), random valid
+    medians 0.82-1.22 m."""
     from mobipi_pipeline.search.pipeline import random_valid_distances, run_search
 
     spec, scorer, _, floor = setup
@@ -246,8 +249,9 @@ def test_the_pipelined_scorer_gives_the_scores_of_one_render_then_one_dino_pass(
     capture_scan(spec, tmp_path / "scan", positions=12, size=48, seed=1)
     scan = read_scan(tmp_path / "scan")
     pts = dict(np.load(tmp_path / "scan" / "points.npz"))
+    keep = np.random.default_rng(0).choice(len(pts["xyz"]), min(8_000, len(pts["xyz"])), replace=False)
     params = {k: v.detach() for k, v in
-              init_params(pts["xyz"], pts["rgb"], pts["label"], len(scan.label_names)).items()}
+              init_params(pts["xyz"][keep], pts["rgb"][keep], pts["label"][keep], len(scan.label_names)).items()}
     renderer = SplatRenderer(params, scan.label_names, size=56, backend="torch")
     one = PoseScorer(plain.bank, renderer, plain.dino, plain.occ, start, spec.targets[TASK], floor_rect=floor)
     piped = PoseScorer(plain.bank, renderer, plain.dino, plain.occ, start, spec.targets[TASK], floor_rect=floor,
