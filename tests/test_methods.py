@@ -42,7 +42,7 @@ def ctx(scenes, tmp_path_factory):
     demos = write_dataset(root / "demos.hdf5", TASK, rep.episodes, camera_size=48)
     with DemoDataset(demos) as ds:
         frames = {k: np.stack(list(ds.first_frames(k).values())) for k in CAMERA_KEYS}
-    dino = DenseDino(load_dinov2())
+    dino = DenseDino(load_dinov2(), input_size=112)  # smoke's DINO side: 4x fewer patches than 224
     bank = build_bank(frames, dino, TASK, "open drawer", dim=32,
                       target_masks=demo_target_masks(demos, PLACEMENT_GRID, progress=False))
     cfg = with_steps(preset("bet", "tiny"), 5)
@@ -88,7 +88,8 @@ def test_cli_bank_build_and_search(ctx, tmp_path, capsys):
     from mobipi_pipeline.scans.occupancy import write_occupancy
 
     demos = ctx.policy_checkpoint.parent / "demos.hdf5"
-    assert main(["bank", "build", "--demos", str(demos), "--out", str(tmp_path / "bank.pt"), "--dim", "16"]) == 0
+    assert main(["bank", "build", "--demos", str(demos), "--out", str(tmp_path / "bank.pt"), "--dim", "16",
+                 "--dino-size", "112"]) == 0
     assert "wrote bank of close_drawer: 2 demos x 1 views x 2 cameras" in capsys.readouterr().out
     write_occupancy(ctx.occupancy, tmp_path / "occ")
     args = ["search", "--task", TASK, "--scene", "test-0", "--splat", str(ctx.splat_dir), "--occupancy",
