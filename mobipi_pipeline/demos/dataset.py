@@ -56,14 +56,21 @@ class Demo:
         return json.loads(self.attrs.get("episode_info", "{}"))
 
 
-def env_args(task: str, camera_size: int, cameras=IMAGE_KEYS) -> dict:
+def env_args(task: str, camera_size: int, scene: str, cameras=IMAGE_KEYS) -> dict:
+    """robomimic's env metadata (its ``get_env_metadata_from_dataset``): a robosuite environment (type 1) that
+    ``robosuite.make`` builds from ``env_kwargs`` once ``mobipi_pipeline.peers.robomimic_env`` is imported, in
+    ``scene`` (a file's first demo's; each demo's own scene is in its ``spec_json``). ``mobipi`` describes the
+    rest (robomimic reads the others)."""
+    from importlib.metadata import version
+
     from mobipi_pipeline.sim.tasks import CONTROL_FREQ, HORIZON
 
-    return {"env_name": "mobipi.KitchenTaskEnv", "type": "mobipi", "env_kwargs": {
-        "task": task, "camera_size": camera_size, "control_freq": CONTROL_FREQ, "horizon": HORIZON,
-        "robot": "PandaOmron", "arm_controller": "OSC_POSE delta in the base frame, +-0.05 m / +-0.5 rad per unit",
-        "gripper": "GRIP, -1 open / +1 closed", "cameras": [c.replace("_image", "") for c in cameras],
-        "scene_spec": "per demo: data/<demo>.attrs['spec_json']"}}
+    return {"env_name": "MobipiKitchen", "type": 1, "env_version": version("robosuite"), "env_kwargs": {
+        "scene": scene, "task": task, "camera_names": [c.replace("_image", "") for c in cameras],
+        "camera_size": camera_size}, "mobipi": {
+        "control_freq": CONTROL_FREQ, "horizon": HORIZON, "robot": "PandaOmron",
+        "arm_controller": "OSC_POSE delta in the base frame, +-0.05 m / +-0.5 rad per unit",
+        "gripper": "GRIP, -1 open / +1 closed", "scene_spec": "per demo: data/<demo>.attrs['spec_json']"}}
 
 
 def _write_next_obs(g, obs: dict) -> None:
@@ -128,7 +135,7 @@ def write_dataset(path: str | Path, task: str, episodes, camera_size: int = 128,
             data.attrs["total"] = total
             data.attrs["num_demos"] = len(names)
             data.attrs["task"] = task
-            data.attrs["env_args"] = json.dumps(env_args(task, camera_size))
+            data.attrs["env_args"] = json.dumps(env_args(task, camera_size, names[0][1] if names else ""))
             for k, v in (extra_attrs or {}).items():
                 data.attrs[k] = v if isinstance(v, (int, float, str)) else json.dumps(v)
             m = f.create_group("mask")
