@@ -79,7 +79,7 @@ def materialize_demos(context, data_lake: DataLakeResource, asset: str, num: int
     })
 
 
-@dg.asset(**catalogue("mujoco", "hdf5"), op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-v7-{PROFILE.tag}",
+@dg.asset(**catalogue("mujoco", "hdf5"), op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-v8-{PROFILE.tag}",
           deps=[dg.AssetDep(kitchen_scenes, partition_mapping=TRAIN_SCENE_MAPPING)],
           description="MimicGen-style demos (robomimic HDF5) of one task in the profile's training scenes.")
 def mimicgen_demos(context: dg.AssetExecutionContext, data_lake: DataLakeResource) -> dg.MaterializeResult:

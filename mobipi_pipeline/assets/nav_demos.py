@@ -17,7 +17,7 @@ ASSET = "mimicgen_nav_demos"
 PROFILE = get_profile()
 
 
-@dg.asset(**catalogue("mujoco", "hdf5"), op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-nav-v9-{PROFILE.tag}",
+@dg.asset(**catalogue("mujoco", "hdf5"), op_tags=step_tags("cpu"), partitions_def=task_partitions, group_name="demos", code_version=f"mimicgen-nav-v10-{PROFILE.tag}",
           deps=[dg.AssetDep(kitchen_scenes, partition_mapping=TRAIN_SCENE_MAPPING),
                 dg.AssetDep(occupancy_maps, partition_mapping=TRAIN_SCENE_MAPPING)],
           description="Mobile demos (navigation from a seeded start pose + manipulation, 10-D actions) for bc_with_nav.")
