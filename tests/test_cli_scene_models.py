@@ -33,7 +33,7 @@ def test_scan_splat_render_occupancy(tmp_path, capsys, reference_ply):
     reference_ply(params, ply, shift=(0.0, 0.0, 3.0))
     assert main(["splat", "import", str(ply), "--scan", str(scan), "--out", str(tmp_path / "moved")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "other_tool.ply" in err[0] and "not in the scan's frame" in err[0], err
+    assert len(err) == 1 and "other_tool.ply" in err[0] and "not in the scan's world frame" in err[0], err
     assert not (tmp_path / "moved").exists()
     png = tmp_path / "view.png"
     assert main(["splat", "render", "--splat", str(splat), "--pose", "2.0", "1.5", "1.57", "--camera", "agentview_left",

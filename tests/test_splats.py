@@ -242,7 +242,7 @@ def test_a_reference_3dgs_ply_imports_with_labels_voted_from_the_scan(trained, t
     assert import_ply(tmp_path / "own.ply", root / "scan", tmp_path / "own", backend="torch")["labels_from"] == "ply"
     moved = reference_ply(res.params, tmp_path / "moved.ply", shift=(0.0, 0.0, 2.5))
     with pytest.raises(InputError, match=r"moved.ply: \d+\.\d% of its Gaussians lie on a surface the scan .* not in "
-                                         r"the scan's frame"):
+                                         r"the scan's world frame"):
         import_ply(moved, root / "scan", tmp_path / "moved", backend="torch")
 
 

@@ -18,11 +18,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mobipi_pipeline.errors import InputError
 from mobipi_pipeline.io.manifest import file_sha256
 from mobipi_pipeline.scans.nerfstudio_format import Scan, read_scan
 from mobipi_pipeline.splats.model import get_rasterizer, gl_c2w_to_viewmat, save_splat
-from mobipi_pipeline.splats.ply import read_ply
+from mobipi_pipeline.splats.ply import not_in_frame, read_ply
 
 DEPTH_TOL_M = 0.03
 DEPTH_TOL_REL = 0.02
@@ -86,11 +85,8 @@ def import_ply(ply_path: Path, scan_dir: Path, out_dir: Path, backend: str = "au
     votes, seen = surface_votes(means, scan, len(names) if has_labels else 0)
     share = float(seen.mean())
     if share < MIN_ON_SURFACE:
-        lo, hi = means.min(0), means.max(0)
-        raise InputError(f"{ply_path}: {share:.1%} of its Gaussians lie on a surface the scan {scan_dir} saw (at "
-                         f"least {MIN_ON_SURFACE:.0%} expected); they span x {lo[0]:.1f}..{hi[0]:.1f}, y "
-                         f"{lo[1]:.1f}..{hi[1]:.1f}, z {lo[2]:.1f}..{hi[2]:.1f}: the splat is not in the scan's "
-                         "frame (transforms.json's; nerfstudio's dataparser_transforms.json maps its exports back)")
+        raise not_in_frame(ply_path, f"{share:.1%} of its Gaussians lie on a surface the scan {scan_dir} saw (at "
+                                     f"least {MIN_ON_SURFACE:.0%} expected)", means)
     if pmeta["labels"]:
         labels_from, names = "ply", pmeta["labels"]
     elif has_labels:

@@ -153,8 +153,14 @@ def check_frame(params: dict, spec, path, margin_m: float = 1.0, at_least: float
               & (xyz[:, 1] < spec.depth + margin_m) & (xyz[:, 2] > -margin_m) & (xyz[:, 2] < 3.0 + margin_m))
     share = float(inside.mean()) if len(inside) else 0.0
     if share < at_least:
-        lo, hi = xyz.min(0), xyz.max(0)
-        raise InputError(f"{path}: {share:.0%} of its Gaussians lie in scene {spec.key}'s room ({spec.width:.1f} x "
-                         f"{spec.depth:.1f} m); they span x {lo[0]:.1f}..{hi[0]:.1f}, y {lo[1]:.1f}..{hi[1]:.1f}, "
-                         f"z {lo[2]:.1f}..{hi[2]:.1f}: the splat is not in the scan's world frame "
-                         "(transforms.json's; nerfstudio's dataparser_transforms.json maps its exports back)")
+        raise not_in_frame(path, f"{share:.0%} of its Gaussians lie in scene {spec.key}'s room ({spec.width:.1f} x "
+                                 f"{spec.depth:.1f} m)", xyz)
+
+
+def not_in_frame(path, finding: str, xyz: np.ndarray) -> InputError:
+    """The one line for a splat in another frame than the scan's: ``finding``, where its Gaussians lie, and
+    the frame they must be in."""
+    lo, hi = xyz.min(0), xyz.max(0)
+    return InputError(f"{path}: {finding}; they span x {lo[0]:.1f}..{hi[0]:.1f}, y {lo[1]:.1f}..{hi[1]:.1f}, "
+                      f"z {lo[2]:.1f}..{hi[2]:.1f}: the splat is not in the scan's world frame "
+                      "(transforms.json's; nerfstudio's dataparser_transforms.json maps its exports back)")
