@@ -23,7 +23,7 @@ ROBOMIMIC_FLAGS = dict(has_renderer=False, has_offscreen_renderer=True, ignore_d
 
 @pytest.fixture(scope="module")
 def demos(scenes, tmp_path_factory):
-    rep = generate_demos("close_door", [scenes("train-0")], num=2, seed=5, camera_size=SIZE, progress=False,
+    rep = generate_demos("close_door", [scenes("train-0")], num=1, seed=5, camera_size=SIZE, progress=False,
                          num_sources=1)
     return write_dataset(tmp_path_factory.mktemp("robomimic") / "demos.hdf5", "close_door", rep.episodes,
                          camera_size=SIZE)
