@@ -86,9 +86,9 @@ if [ "$PEERS" = 1 ]; then
   # `python -m mobipi_pipeline.peers.robomimic_train` (robomimic's train script with rollouts in the kitchens)
   P=.peers/robomimic
   [ -x "$P/bin/python" ] || "$PY" -m venv "$P"
-  install_into "$P" torch==2.14.1 torchvision==0.29.1
-  install_into "$P" robomimic==0.3.0 six torch==2.14.1 torchvision==0.29.1 mujoco==3.3.7 robosuite==1.5.2 \
-    scipy==1.17.1 h5py==3.16.0 fast-simplification==0.2.0 tqdm==4.70.1
+  # every package pinned (scripts/robomimic-env.txt: robomimic 0.3.0 with torch 2.14.1, torchvision 0.29.1, the
+  # simulator's pins, as they resolved together)
+  install_into "$P" -r scripts/robomimic-env.txt
   install_into "$P" --no-deps -e .
   "$P/bin/python" -m compileall -q -j 0 "$P"/lib/python3.11/site-packages >/dev/null 2>&1 || true
   MUJOCO_GL=egl "$P/bin/python" -c "import robomimic, mobipi_pipeline.peers.robomimic_env; print('robomimic', robomimic.__version__, 'environment ok: .peers/robomimic')" 2>&1 | grep -v WARNING
