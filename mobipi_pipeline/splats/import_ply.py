@@ -21,7 +21,7 @@ import torch
 from mobipi_pipeline.io.manifest import file_sha256
 from mobipi_pipeline.scans.nerfstudio_format import Scan, read_scan
 from mobipi_pipeline.splats.model import get_rasterizer, gl_c2w_to_viewmat, save_splat
-from mobipi_pipeline.splats.ply import not_in_frame, read_ply
+from mobipi_pipeline.splats.ply import label_logits, not_in_frame, read_ply
 
 DEPTH_TOL_M = 0.03
 DEPTH_TOL_REL = 0.02
@@ -82,7 +82,7 @@ def import_ply(ply_path: Path, scan_dir: Path, out_dir: Path, backend: str = "au
     names = scan.label_names
     has_labels = bool(names) and any("label_file_path" in f for f in scan.frames)
     means = params["means"].numpy().astype(np.float64)
-    votes, seen = surface_votes(means, scan, len(names) if has_labels else 0)
+    votes, seen = surface_votes(means, scan, len(names) if has_labels and not pmeta["labels"] else 0)
     share = float(seen.mean())
     if share < MIN_ON_SURFACE:
         raise not_in_frame(ply_path, f"{share:.1%} of its Gaussians lie on a surface the scan {scan_dir} saw (at "
@@ -92,9 +92,7 @@ def import_ply(ply_path: Path, scan_dir: Path, out_dir: Path, backend: str = "au
     elif has_labels:
         labels_from = "scan vote"
         idx = np.where(votes.sum(1) > 0, votes.argmax(1), 0)
-        onehot = np.full((len(means), len(names)), -4.0, np.float32)
-        onehot[np.arange(len(means)), idx] = 4.0
-        params["labels"] = torch.tensor(onehot)
+        params["labels"] = torch.tensor(label_logits(idx, len(names)))
     else:
         labels_from, names = "none", []
     views = _views(scan, "cpu")

@@ -39,8 +39,9 @@ def init_params(xyz: np.ndarray, rgb: np.ndarray, labels: np.ndarray, n_labels: 
     d, _ = cKDTree(xyz).query(xyz, k=4)
     scale = np.clip(d[:, 1:].mean(1), 1e-3, 0.2)
     n = len(xyz)
-    onehot = np.full((n, n_labels), -4.0, np.float32)
-    onehot[np.arange(n), np.clip(labels, 0, n_labels - 1)] = 4.0
+    from mobipi_pipeline.splats.ply import label_logits
+
+    onehot = label_logits(labels, n_labels)
     rgbf = np.clip(rgb.astype(np.float32) / 255.0, 0.02, 0.98)
     p = {
         "means": torch.tensor(xyz, dtype=torch.float32),

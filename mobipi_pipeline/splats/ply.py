@@ -36,6 +36,15 @@ _LABELS = re.compile(r"^comment mobipi labels: (.*)$")
 _BACKGROUND = re.compile(r"^comment mobipi background: (.*)$")
 
 
+def label_logits(labels: np.ndarray, n_labels: int) -> np.ndarray:
+    """(n, n_labels) float32 label logits of one label index a Gaussian: +4 for its label (clipped into range),
+    -4 for the others (a softmax of 0.9997 on the label)."""
+    n = len(labels)
+    out = np.full((n, n_labels), -4.0, np.float32)
+    out[np.arange(n), np.clip(labels, 0, n_labels - 1)] = 4.0
+    return out
+
+
 def write_ply(params: dict, path: Path, label_names: list[str] | None = None, background=1.0) -> None:
     """``params`` (the project's splat parameters) as a standard 3DGS ``.ply`` at ``path``."""
     p = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in params.items()}
@@ -130,9 +139,7 @@ def read_ply(path: Path):
     norms = np.linalg.norm(quats, axis=1, keepdims=True)
     quats = np.where(norms > 0, quats / np.where(norms > 0, norms, 1), [1.0, 0, 0, 0])
     if "label" in v.dtype.names and label_names:
-        idx = np.clip(v["label"].astype(np.int64), 0, len(label_names) - 1)
-        labels = np.full((count, len(label_names)), -4.0, np.float32)
-        labels[np.arange(count), idx] = 4.0
+        labels = label_logits(v["label"].astype(np.int64), len(label_names))  # (indices clipped into range)
     else:
         label_names, labels = [], np.zeros((count, 0), np.float32)
     params = {"means": means, "scales": cols("scale_0", "scale_1", "scale_2"), "quats": quats,
