@@ -19,5 +19,9 @@ def unknown_choice(kind: str, value: object, valid: Iterable[object]) -> InputEr
     return InputError(f"unknown {kind} {value!r}; valid choices: {choices}")
 
 
+class CheckpointError(InputError):
+    """A policy checkpoint is missing, malformed, of an unknown format, or for another task."""
+
+
 class StepFailed(RuntimeError):
     """A step run through Dagster failed; the message names the step, its Dagster run and the cause."""

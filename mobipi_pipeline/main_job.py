@@ -121,15 +121,21 @@ class Ledger:
 
 def outside_inputs(profile, step: Step) -> list[str]:
     """What a step reads from outside the lake, as stamps: the SHA-256 of the standard 3DGS file a scene's splat is
-    imported from (``Profile.splat_files``), so a file rewritten under the same path makes its splat again."""
+    imported from (``Profile.splat_files``) or of the checkpoint a task's policy is imported from
+    (``Profile.policy_files``), so a file rewritten under the same path makes its asset again."""
     from mobipi_pipeline.io.manifest import file_sha256
 
-    ply = profile.splat_file(step.partition) if step.asset == "scene_splats" else None
-    if ply is None:
+    if step.asset == "scene_splats":
+        field, path = "splat_files", profile.splat_file(step.partition)
+    elif step.asset == f"{profile.policy_algo}_policy":
+        field, path = "policy_files", profile.policy_file(step.partition)
+    else:
         return []
-    if not os.path.isfile(ply):
-        raise InputError(f"profile {profile.name}: splat_files' {step.partition} = {ply}: no such file")
-    return [f"file:{ply}:{file_sha256(ply)}"]
+    if path is None:
+        return []
+    if not os.path.isfile(path):
+        raise InputError(f"profile {profile.name}: {field}' {step.partition} = {path}: no such file")
+    return [f"file:{path}:{file_sha256(path)}"]
 
 
 def expected_inputs(step: Step, code_version: str, ledger: Ledger, outside: list[str] = ()) -> str | None:

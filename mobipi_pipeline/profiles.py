@@ -52,6 +52,9 @@ class Profile:
     splat_files: tuple[str, ...] = ()  # "scene=/path/room.ply": that scene's splat imported from a standard 3DGS file
                                      # (another tool's reconstruction; splats/import_ply.py) instead of trained. A
                                      # profile file sets it as a table: [splat_files] test-0 = "room.ply"
+    policy_files: tuple[str, ...] = ()  # "task=/path/model.pth": that task's benchmarked policy (policy_algo's asset)
+                                     # imported from another library's checkpoint (a robomimic .pth; policies/foreign.py)
+                                     # instead of trained. A profile file: [policy_files] close_door = "model.pth"
     # pose search
     search_init: int = 64
     search_iterations: int = 4
@@ -119,6 +122,12 @@ class Profile:
                 raise InputError(f"profile {self.name!r}: splat_files entry {entry!r} is not 'scene=path.ply'")
             if scene not in scenes:
                 raise unknown_choice(f"scene of splat_files in profile {self.name!r}", scene, scenes)
+        for entry in self.policy_files:
+            task, sep, path = entry.partition("=")
+            if not sep or not path:
+                raise InputError(f"profile {self.name!r}: policy_files entry {entry!r} is not 'task=model.pth'")
+            if task not in self.tasks:
+                raise unknown_choice(f"task of policy_files in profile {self.name!r}", task, self.tasks)
         if not 0.0 < self.eval_horizon_scale <= 1.0:
             raise ValueError(f"profile {self.name!r}: eval_horizon_scale must be in (0, 1], got {self.eval_horizon_scale}")
 
@@ -142,6 +151,10 @@ class Profile:
         """The standard 3DGS file ``scene``'s splat is imported from (``splat_files``), or None: trained."""
         return dict(e.split("=", 1) for e in self.splat_files).get(scene)
 
+    def policy_file(self, task: str) -> str | None:
+        """Another library's checkpoint ``task``'s benchmarked policy is imported from (``policy_files``), or None."""
+        return dict(e.split("=", 1) for e in self.policy_files).get(task)
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
@@ -158,7 +171,7 @@ class Profile:
 
 
 # fields added after lakes were made, in the digest only where set: a profile that leaves them empty keeps its tag
-_DIGEST_IF_SET = ("splat_files",)
+_DIGEST_IF_SET = ("splat_files", "policy_files")
 
 _TRAIN = tuple(f"train-{i}" for i in range(5))
 _TEST = tuple(f"test-{i}" for i in range(5))
@@ -291,7 +304,7 @@ def load_profile_file(path: str | os.PathLike) -> Profile:
 
         hint = difflib.get_close_matches(unknown[0], list(fields), n=1)
         raise InputError(f"{path}: unknown profile field {unknown[0]!r}" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
-    values = {k: _splat_files(path, file, v) if k == "splat_files" else _field_value(str(path), fields[k], v)
+    values = {k: _file_table(path, file, k, v) if k in FILE_TABLES else _field_value(str(path), fields[k], v)
               for k, v in data.items()}
     if "description" not in values:  # what it changes, not its base's words
         changed = ", ".join(f"{k} = {v}" for k, v in values.items()) or "nothing changed"
@@ -305,20 +318,25 @@ def load_profile_file(path: str | os.PathLike) -> Profile:
     return profile
 
 
-def _splat_files(path, file: Path, table) -> tuple[str, ...]:
-    """A profile file's ``[splat_files]`` table (scene = "a .ply", relative to the profile file's folder) as the
-    field holds it: ("scene=/absolute/path.ply", ...); every file must exist and be a .ply."""
+# a profile file's tables of files: field -> (what a key names, an example entry, the suffix each file must have)
+FILE_TABLES = {"splat_files": ("scene", 'test-0 = "room.ply"', ".ply"),
+               "policy_files": ("task", 'close_door = "model_epoch_50.pth"', ".pth")}
+
+
+def _file_table(path, file: Path, field: str, table) -> tuple[str, ...]:
+    """A profile file's ``[splat_files]`` or ``[policy_files]`` table (key = "a file", relative to the profile
+    file's folder) as the field holds it: ("key=/absolute/path", ...); every file must exist, with its suffix."""
+    kind, example, suffix = FILE_TABLES[field]
     if not isinstance(table, dict) or not all(isinstance(v, str) for v in table.values()):
-        raise InputError(f"{path}: splat_files must be a table of scene = \"path.ply\" (e.g. [splat_files] "
-                         f"test-0 = \"room.ply\")")
+        raise InputError(f"{path}: {field} must be a table of {kind} = \"path{suffix}\" (e.g. [{field}] {example})")
     out = []
-    for scene, rel in sorted(table.items()):
-        ply = (file.parent / Path(rel).expanduser()).resolve()
-        if ply.suffix.lower() != ".ply":
-            raise InputError(f"{path}: splat_files.{scene} = {rel!r}: not a .ply file")
-        if not ply.is_file():
-            raise InputError(f"{path}: splat_files.{scene} = {rel!r}: no such file ({ply})")
-        out.append(f"{scene}={ply}")
+    for key, rel in sorted(table.items()):
+        f = (file.parent / Path(rel).expanduser()).resolve()
+        if f.suffix.lower() != suffix:
+            raise InputError(f"{path}: {field}.{key} = {rel!r}: not a {suffix} file")
+        if not f.is_file():
+            raise InputError(f"{path}: {field}.{key} = {rel!r}: no such file ({f})")
+        out.append(f"{key}={f}")
     return tuple(out)
 
 

@@ -193,6 +193,7 @@ def test_a_profile_file_sets_fields_over_its_base_and_travels_as_its_path(tmp_pa
     assert r.splat_file("test-1") == str(tmp_path / "scans" / "room.ply") and r.splat_file("test-0") is None
     assert r.tag != p.tag and smoke.tag == dataclasses.replace(smoke, splat_files=()).tag
     # mobipi run's ledger stamps the file's content: rewritten under the same path, test-1's splat is made again
+    from mobipi_pipeline.io.manifest import file_sha256
     from mobipi_pipeline.main_job import Ledger, expected_inputs, outside_inputs, plan
 
     step = next(s for s in plan(r) if (s.asset, s.partition) == ("scene_splats", "test-1"))
@@ -208,6 +209,14 @@ def test_a_profile_file_sets_fields_over_its_base_and_travels_as_its_path(tmp_pa
     (tmp_path / "scans" / "room.ply").unlink()
     with pytest.raises(InputError, match=r"profile imported: splat_files' test-1 = .*room.ply: no such file"):
         outside_inputs(r, step)
+    # a task's policy imported from another library's checkpoint: the same table, its file stamped the same way
+    (tmp_path / "model.pth").write_bytes(b"weights")
+    pol = tmp_path / "policy.toml"
+    pol.write_text('[policy_files]\nclose_door = "model.pth"\n')
+    m = get_profile(str(pol))
+    assert m.policy_file("close_door") == str(tmp_path / "model.pth") and m.tag != p.tag
+    step = next(s for s in plan(m) if (s.asset, s.partition) == (f"{m.policy_algo}_policy", "close_door"))
+    assert outside_inputs(m, step) == [f"file:{tmp_path / 'model.pth'}:{file_sha256(tmp_path / 'model.pth')}"]
     # a name of its own
     other = tmp_path / "other.toml"
     other.write_text('base = "small"\nname = "tweak"\neval_seeds = 1\n')
@@ -231,10 +240,14 @@ def test_a_profile_file_sets_fields_over_its_base_and_travels_as_its_path(tmp_pa
     ('[splat_files]\ntest-0 = "room.obj"\n', r"splat_files.test-0 = 'room.obj': not a .ply file"),
     ('[splat_files]\ntest-0 = "missing.ply"\n', r"splat_files.test-0 = 'missing.ply': no such file"),
     ('[splat_files]\ntest-7 = "room.ply"\n', r"unknown scene of splat_files in profile 'quick' 'test-7'; valid"),
+    ('[policy_files]\nclose_door = "room.ply"\n', r"policy_files.close_door = 'room.ply': not a .pth file"),
+    ('[policy_files]\nclose_door = "gone.pth"\n', r"policy_files.close_door = 'gone.pth': no such file"),
+    ('[policy_files]\nclose_drawer = "model.pth"\n', r"unknown task of policy_files in profile 'quick' 'close_drawer'"),
 ])
 def test_a_bad_profile_file_is_one_line_naming_the_file(tmp_path, file_profiles, text, message):
     path = tmp_path / "quick.toml"
     (tmp_path / "room.ply").write_bytes(b"ply\n")  # (what splat_files names; the import reads it, not the profile)
+    (tmp_path / "model.pth").write_bytes(b"weights")
     path.write_text(text)
     with pytest.raises(InputError, match=message) as e:
         get_profile(str(path))

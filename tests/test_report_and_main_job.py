@@ -25,7 +25,8 @@ def _records(task, scene, rates, seeds=(1, 2), episodes=5, rng=None):
                 rows.append({"task": task, "scene": scene, "method": m, "eval_seed": s, "eval_episode": e,
                              "success": ok, "base_x": 1.0 + e * 0.1, "base_y": 1.0, "base_yaw": 0.3,
                              "reached_x": 1.0 + e * 0.1, "reached_y": 1.02, "reached_yaw": 0.31, "start_x": 2.0,
-                             "start_y": 2.0, "start_yaw": 0.0})
+                             "start_y": 2.0, "start_yaw": 0.0,
+                             "policy": "bet" if m == "bc_with_nav" else "robomimic BC-RNN, model_epoch_2.pth"})
     return pd.DataFrame(rows)
 
 
@@ -46,7 +47,8 @@ def test_report_builds_from_stored_records(tmp_path, scenes):
         occ.to_npz(tmp / "occupancy.npz")
     out = build_report(lake, prof)
     md = out["markdown"]
-    assert "| close_drawer |" in md and "0.29 / 0.92" in md and "| mobipi_no_kid |" in md
+    assert "| close_drawer | robomimic BC-RNN, model_epoch_2.pth |" in md  # the policy the placements ran
+    assert "0.29 / 0.92" in md and "| mobipi_no_kid |" in md
     assert "0.150" in md and "0.206" in md and "0.120" in md  # phi ours / paper, S_v
     # a summary without recorded limits (written before they were recorded): the smoke profile's limits
     assert f"Episodes stop after {prof.eval_horizon(500)} steps (BC w/ Nav {prof.eval_horizon(800)})" in md

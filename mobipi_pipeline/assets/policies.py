@@ -58,6 +58,8 @@ def _policy_asset(algo: str, name: str | None = None, demos=mimicgen_demos, desc
         task = context.partition_key
         profile = get_profile(data_lake.profile)
         lake = data_lake.lake()
+        if name == f"{profile.policy_algo}_policy" and profile.policy_file(task) is not None:
+            return _imported(context, lake, mlflow, profile, name, task)
         demos_path = lake.require(demos_key, task, "demos.hdf5")
         cfg = with_steps(preset(algo, profile.policy_size), profile.policy_train_steps)
         cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, seed=partition_seed(name, task)))
@@ -85,6 +87,30 @@ def _policy_asset(algo: str, name: str | None = None, demos=mimicgen_demos, desc
             "loss_curve": md_images({"training loss (every 10th step)": loss_curve_png(losses, f"{name} {task}")}, 420)})
 
     return _asset
+
+
+def _imported(context, lake, mlflow, profile, name: str, task: str) -> dg.MaterializeResult:
+    """The task's policy imported from another library's checkpoint (``Profile.policy_files``)."""
+    import mlflow as mlf
+
+    from mobipi_pipeline.policies.foreign import import_policy
+
+    source = profile.policy_file(task)
+    context.log.info(f"{task}: importing {source} (policy_files) instead of training")
+    with mlflow.start_run("policies", run_name=f"{name} {task} (imported)", context=context,
+                          tags={"profile": profile.name, "task": task, "asset": name, "imported": "true"}) as run:
+        with lake.writing(name, task) as tmp:
+            meta = import_policy(source, tmp / "checkpoint", task)
+        mlf.log_params({"algo": meta["algo"], "task": task, "source": source, "source_sha256": meta["source_sha256"],
+                        "obs_keys": ",".join(meta["obs_keys"]), "frame_stack": meta["frame_stack"]})
+        url = mlflow.run_link(run)
+    ckpt = lake.path(name, task) / "checkpoint"
+    return dg.MaterializeResult(metadata={
+        "path": dg.MetadataValue.path(str(ckpt)), "algo": meta["algo"],
+        "imported_from": dg.MetadataValue.path(source), "source_sha256": meta["source_sha256"],
+        "library_version": str(meta.get("library_version")), "obs_keys": ", ".join(meta["obs_keys"]),
+        "frame_stack": meta["frame_stack"], "action_dim": meta["action_dim"], "camera_size": meta["camera_size"],
+        "mlflow_run": url})
 
 
 bet_policy = _policy_asset("bet")

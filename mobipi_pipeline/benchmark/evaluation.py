@@ -10,6 +10,7 @@ import contextlib
 import json
 import time
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 
@@ -158,6 +159,14 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
     return records
 
 
+def policy_label(meta: dict) -> str:
+    """A checkpoint's policy in the report's words: "bet", "diffusion", or another library's ("robomimic BC-RNN,
+    model_epoch_50.pth")."""
+    if meta.get("peer") is None:
+        return str(meta.get("algo", "policy"))
+    return f"{meta['algo']}, {Path(meta.get('source') or meta['file']).name}"
+
+
 def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, workers: int, log=print) -> dict:
     """The ``evaluation_runs`` partition (task, scene) from the lake's inputs: every method's episodes, S_v and
     a summary, written atomically to ``evaluation_runs/<scene>/<task>/``. Returns the summary."""
@@ -197,6 +206,12 @@ def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, work
                                         max_steps=horizons["policy"], mobile_max_steps=horizons["mobile"],
                                         placements=placements, robot_layer=profile.score_robot_layer,
                                         renderer=renderer)
+    from mobipi_pipeline.policies.checkpoint import read_policy_meta
+
+    label = policy_label(read_policy_meta(ckpt))
+    mobile_label = policy_label(read_policy_meta(mobile_ckpt)) if mobile else None
+    for r in records:  # which policy acted: the report names it beside its task
+        r["policy"] = mobile_label if r["method"] in MOBILE_METHODS else label
     s_v = visual_feasibility(spec, task, seed=partition_seed("visual_feasibility", task, scene))
     by_method: dict = {}
     for r in records:

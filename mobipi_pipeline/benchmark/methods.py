@@ -125,13 +125,13 @@ def mobipi_cls(ctx):
 
 @register("mobipi_policy_encoder")
 def mobipi_policy_encoder(ctx):
-    from mobipi_pipeline.benchmark.policy_features import PolicyEncoderFeatures
+    from mobipi_pipeline.benchmark.policy_features import policy_features
     from mobipi_pipeline.features.bank import build_bank
     from mobipi_pipeline.policies.checkpoint import load_policy
 
     if "policy_features" not in ctx.cache:
-        feats = PolicyEncoderFeatures(load_policy(ctx.policy_checkpoint, task=ctx.task))
-        dim = min(128, feats.trunk.pool.proj.in_channels)
+        feats = policy_features(load_policy(ctx.policy_checkpoint, task=ctx.task))
+        dim = min(128, feats.channels)
         ctx.cache["policy_features"] = feats
         ctx.cache["policy_bank"] = build_bank(ctx.bank_frames, feats, ctx.task, ctx.bank.phrases[0], dim=dim,
                                               demo_names=ctx.bank.demo_names[ctx.bank.recorded_views()],

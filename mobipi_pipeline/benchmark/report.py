@@ -109,10 +109,13 @@ def phi_cell(phi: float | None, sigmas=()) -> str:
 
 
 def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profile: str,
-             horizons: tuple[int | str, int | str] | None = None, renderer: str = "splat") -> str:
+             horizons: tuple[int | str, int | str] | None = None, renderer: str = "splat",
+             policies: dict[str, str] | None = None) -> str:
     """The report's text. ``horizons``: the episodes' step limits (policy, BC w/ Nav), stated when given (a
     number, or a range such as "300-500" where partitions ran with different limits). ``renderer``: what the
-    score's views were rendered from (``Profile.renderer_label``), stated under the title."""
+    score's views were rendered from (``Profile.renderer_label``), stated under the title. ``policies``: the
+    policy each task's placements ran (``bet``, ``robomimic BC-RNN, model.pth``), a column beside the task."""
+    policies = policies or {}
     present = set(table["method"])
     order = [m for m in method_names() if m in present]  # mobipi first, then the baselines, then the ablations
     methods = order + sorted(present - set(order))
@@ -125,8 +128,8 @@ def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profi
              "",
              "Success: successes/episodes = rate [Wilson 95 % interval], pooled over test scenes and evaluation "
              "seeds; mobipi's cell also gives its ratio to policy_default's rate. Paper: Ours / policy at its "
-             f"default pose.{limit}", "", "| task | " + " | ".join(methods) + " | paper (Ours / default) |",
-             "|---|" + "---|" * (len(methods) + 1)]
+             f"default pose.{limit}", "", "| task | policy | " + " | ".join(methods) + " | paper (Ours / default) |",
+             "|---|---|" + "---|" * (len(methods) + 1)]
     for task in sorted(table["task"].unique()):
         cells = []
         for m in methods:
@@ -136,7 +139,7 @@ def markdown(table: pd.DataFrame, phi: dict, s_v: dict, flags: list[dict], profi
             cells.append(cell + ("" if ratio is None else f", {ratio:.2f} × policy_default"))
         ps = PAPER_SUCCESS.get(task)
         paper = f"{ps[0]:.2f} / {ps[1]:.2f} ({ps[0] / ps[1]:.2f} ×)" if ps else "—"
-        lines.append(f"| {task} | " + " | ".join(cells) + f" | {paper} |")
+        lines.append(f"| {task} | {policies.get(task, '—')} | " + " | ".join(cells) + f" | {paper} |")
     lines += ["", "| task | φ (ours) | φ (paper) | S_v (ours) |", "|---|---|---|---|"]
     for task in sorted(table["task"].unique()):
         f = phi.get(task)

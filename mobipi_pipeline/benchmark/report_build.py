@@ -38,6 +38,15 @@ def load_records(lake, profile) -> tuple[pd.DataFrame, list[tuple[str, str]], di
     return pd.concat(frames, ignore_index=True), parts, {t: sum(v) / len(v) for t, v in s_v.items()}, limits
 
 
+def placed_policies(records: pd.DataFrame) -> dict[str, str]:
+    """{task: the policy its placed episodes ran} from the records' ``policy`` column (absent in records written
+    before it was recorded: no entry)."""
+    if "policy" not in records:
+        return {}
+    placed = records[~records["method"].isin(MOBILE_METHODS) & records["policy"].notna()]
+    return {t: " / ".join(sorted(set(g["policy"]))) for t, g in placed.groupby("task")}
+
+
 def _span(values) -> str:
     """One value as "300", several as "300-500"."""
     lo, hi = min(values), max(values)
@@ -61,7 +70,8 @@ def build_report(lake, profile) -> dict:
     previous = pd.read_csv(old) if old.is_file() else None
     flags = drift_flags(table, previous)
     horizons = (_span([p for p, _ in limits]), _span([m for _, m in limits]))  # what the partitions ran with
-    md = markdown(table, phi, s_v, flags, profile.name, horizons, renderer=profile.renderer_label)
+    md = markdown(table, phi, s_v, flags, profile.name, horizons, renderer=profile.renderer_label,
+                  policies=placed_policies(records))
     placed = [m for m in method_names() if m in set(records["method"]) and m not in MOBILE_METHODS]
     md += "\n" + diagnosis_markdown(records[records["method"].isin(placed)], placed)
     chart = bar_chart(table)

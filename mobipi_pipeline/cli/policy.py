@@ -26,7 +26,8 @@ def add_parsers(sub, parser_class) -> None:
     t.add_argument("--shift-pad", type=int, default=None, help="pixels of the 'shift' augmentation")
     t.add_argument("--no-mlflow", action="store_true", help="do not log to MLflow")
     e = psub.add_parser("eval", help="roll a checkpoint out in a scene; prints the success rate, writes records")
-    e.add_argument("--checkpoint", required=True)
+    e.add_argument("--checkpoint", required=True,
+                   help="a checkpoint folder (`mobipi policy train`), or a robomimic .pth (robomimic's train script)")
     e.add_argument("--task", required=True)
     e.add_argument("--scene", required=True)
     e.add_argument("--episodes", type=int, required=True)
@@ -109,7 +110,9 @@ def _eval(args) -> int:
     meta = read_policy_meta(args.checkpoint)
     if meta["task"] != args.task:
         raise InputError(f"checkpoint {args.checkpoint} is a {meta['task']!r} policy, not {args.task!r}")
-    out = Path(args.out) if args.out else Path(args.checkpoint) / "eval" / f"{args.scene}_s{args.perturb:g}.parquet"
+    ck = Path(args.checkpoint)
+    name = f"{args.scene}_s{args.perturb:g}.parquet"  # beside a checkpoint file (a robomimic .pth): <stem>_<name>
+    out = Path(args.out) if args.out else (ck / "eval" / name if ck.is_dir() else ck.parent / "eval" / f"{ck.stem}_{name}")
     if out.suffix != ".parquet":
         raise InputError(f"--out {args.out!r} must end in .parquet")
     from mobipi_pipeline.io.data_lake import check_writable
@@ -122,7 +125,8 @@ def _eval(args) -> int:
                     video_dir=args.videos, extra=[{"sigma": args.perturb}] * args.episodes)
     write_records(recs, out)
     k = sum(r["success"] for r in recs)
-    print(f"{args.task} in {spec.key}, sigma {args.perturb:g}: success {k}/{len(recs)} = {k / len(recs):.0%} -> {out}")
+    print(f"{meta.get('algo', 'policy')} {args.task} in {spec.key}, sigma {args.perturb:g}: success {k}/{len(recs)} = "
+          f"{k / len(recs):.0%} -> {out}")
     return 0
 
 

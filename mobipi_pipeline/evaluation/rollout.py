@@ -49,8 +49,19 @@ def _policy(path: str, task: str, device: str):
     if key not in _CACHE:
         from mobipi_pipeline.policies.checkpoint import load_policy
 
-        _CACHE[key] = load_policy(path, task=task, device=device)
+        _CACHE[key] = policy = load_policy(path, task=task, device=device)
+        if hasattr(policy, "close"):  # another library's policy server: ended as this worker exits
+            from multiprocessing.util import Finalize
+
+            Finalize(policy, policy.close, exitpriority=10)
     return _CACHE[key]
+
+
+def _release_servers() -> None:
+    """End the policy servers this process started (another library's policies): an evaluation in this process
+    leaves none behind it."""
+    for k in [k for k in _CACHE if k[0] == "policy" and hasattr(_CACHE[k], "close")]:
+        _CACHE.pop(k).close()
 
 
 def _env(scene_json: str, task: str, size: int):
@@ -68,12 +79,12 @@ def _env(scene_json: str, task: str, size: int):
 
 def run_episode(checkpoint: str, task: str, ep: Episode, max_steps: int | None, video_dir: str | None,
                 device: str = "cpu") -> dict:
-    from mobipi_pipeline.policies.runner import PolicyRunner
-    from mobipi_pipeline.sim.observations import robot_observation
+    from mobipi_pipeline.policies.runner import runner_for
+    from mobipi_pipeline.sim.observations import object_state, robot_observation
 
     t0 = time.perf_counter()
     policy = _policy(checkpoint, task, device)
-    size = int(policy.meta.get("camera_size", policy.cfg.encoder.image_size))
+    size = int(policy.meta.get("camera_size") or policy.cfg.encoder.image_size)
     env = _env(ep.scene_json, task, size)
     horizon = int(max_steps or env.task.horizon)  # recorded in every record, an unreachable episode's too
     nav = {}
@@ -86,7 +97,7 @@ def run_episode(checkpoint: str, task: str, ep: Episode, max_steps: int | None, 
         collides = nav["nav_collision"]
         if nav["nav_unreachable"]:  # an unreachable choice is a failed episode, not a skipped one
             return _record(task, ep, env, collides, False, 0, horizon, None, t0, nav)
-    runner = PolicyRunner(policy, device)
+    runner = runner_for(policy, device)
     runner.reset(ep.seed, env.episode_info)
     frames = []
     success, steps = False, 0
@@ -94,6 +105,8 @@ def run_episode(checkpoint: str, task: str, ep: Episode, max_steps: int | None, 
         obs = None  # a frame no plan will read is not rendered (``PolicyRunner.needs_observation``)
         if video_dir or runner.needs_observation():
             obs = robot_observation(env, policy.cameras, size)
+            if getattr(policy, "needs_object_state", False):  # (a robomimic policy's object-state)
+                obs["object-state"] = object_state(env)
         if video_dir:
             frames.append(np.concatenate([obs[f"{c}_image"] for c in policy.cameras], axis=1))
         env.step_policy_action(runner.act(obs))
@@ -240,9 +253,12 @@ def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, 
         pool.close()
         pool.join()
     else:
-        for j in jobs:
-            records.append(_run(j))
-            bar.update(1)
+        try:
+            for j in jobs:
+                records.append(_run(j))
+                bar.update(1)
+        finally:
+            _release_servers()
     bar.close()
     return sorted(records, key=lambda r: r["episode"])
 

@@ -15,6 +15,8 @@ module is what makes ``robosuite.make("MobipiKitchen", ...)`` work):
   are handed over bottom row first: robomimic 0.3.0 flips every image it gets (robosuite's OpenGL convention
   before 1.5), which turns them back into the demos' right-way-up images;
 - a 7-D action is the demos' (arm delta + gripper, the base still), a 10-D one the mobile demos' (+ the base);
+  its ``action_spec`` is the 7-D one (robomimic's frame-stack wrapper records a zero action of that size at a
+  reset, beside the 7-D actions a policy then takes);
 - each reset starts the next episode seed (0, 1, 2, ...), so a run's rollouts differ and repeat run to run.
 """
 
@@ -23,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from mobipi_pipeline.sim.kitchen_env import MOBILE_ACTION_DIM, KitchenTaskEnv
-from mobipi_pipeline.sim.observations import robot_observation
+from mobipi_pipeline.sim.observations import object_state, robot_observation
 
 
 class MobipiKitchen(KitchenTaskEnv):
@@ -55,8 +57,12 @@ class MobipiKitchen(KitchenTaskEnv):
         obs = robot_observation(self, self._obs_cameras, self._obs_size)
         for c in self._obs_cameras:
             obs[f"{c}_image"] = np.ascontiguousarray(obs[f"{c}_image"][::-1])
-        obs["object-state"] = np.asarray(list(self.fixture_state().values()), np.float32)
+        obs["object-state"] = object_state(self)
         return obs
+
+    @property
+    def action_spec(self):
+        return -np.ones(7), np.ones(7)
 
     def step(self, action):
         a = np.asarray(action, dtype=float).reshape(-1)

@@ -1,6 +1,10 @@
 """Self-describing policy checkpoints: a folder with ``policy.json`` (format, algorithm, task, config, the
 normalisation statistics, the training data and summary) and ``weights.pt`` (the state dict; the EMA weights
-for Diffusion Policy). Written to a temp folder and renamed, so a crash never leaves half a checkpoint."""
+for Diffusion Policy). Written to a temp folder and renamed, so a crash never leaves half a checkpoint.
+
+``read_policy_meta`` and ``load_policy`` also take another library's policy: a robomimic ``.pth``
+(``policies/robomimic.py``), or a folder that imported one (``policies/foreign.py``: its ``policy.json`` says
+``mobipi-policy/import`` and names the file beside it)."""
 
 from __future__ import annotations
 
@@ -11,17 +15,16 @@ from pathlib import Path
 
 import torch
 
-from mobipi_pipeline.errors import InputError
+from mobipi_pipeline.errors import CheckpointError
 from mobipi_pipeline.policies.config import config_from_dict, config_to_dict
 from mobipi_pipeline.policies.normalizer import Normalizer
 
 FORMAT = "mobipi-policy/2"
 # /1: trained on the recorded quaternion signs (before sim.geometry.hemisphere_quat); still loaded, and run so
 RAW_QUAT_FORMATS = ("mobipi-policy/1",)
-
-
-class CheckpointError(InputError):
-    """A checkpoint folder is missing, malformed, or for another task."""
+IMPORT_FORMAT = "mobipi-policy/import"  # a folder holding another library's checkpoint (policies/foreign.py)
+UNKNOWN = ("expected a checkpoint folder (policy.json and weights.pt inside, as `mobipi policy train` writes) or a "
+           "robomimic .pth")
 
 
 def build_policy(cfg, task: str, action_norm: Normalizer, lowdim_norm: Normalizer):
@@ -57,11 +60,33 @@ def save_policy(policy, out_dir: str | Path, extra: dict | None = None) -> Path:
 
 def read_policy_meta(path: str | Path) -> dict:
     path = Path(path)
+    if path.is_file():
+        if path.suffix != ".pth":
+            raise CheckpointError(f"checkpoint {path}: unknown format ({UNKNOWN})")
+        from mobipi_pipeline.policies.robomimic import read_robomimic_meta
+
+        return read_robomimic_meta(path)
     if not path.is_dir():
         raise CheckpointError(f"checkpoint {path} is not a folder (expected policy.json and weights.pt inside)")
+    if not (path / "policy.json").is_file():
+        raise CheckpointError(f"checkpoint {path} has no policy.json ({UNKNOWN})")
+    meta = _read_json(path)
+    if meta.get("format") == IMPORT_FORMAT:
+        if not isinstance(meta.get("file"), str) or not (path / meta["file"]).is_file():
+            raise CheckpointError(f"checkpoint {path}/policy.json names a file {meta.get('file')!r} it does not hold")
+        return {**meta, "file": str((path / meta["file"]).resolve())}
     for name in ("policy.json", "weights.pt"):
         if not (path / name).is_file():
             raise CheckpointError(f"checkpoint {path} has no {name}")
+    if meta.get("format") not in (FORMAT, *RAW_QUAT_FORMATS):
+        raise CheckpointError(f"checkpoint {path}: format {meta.get('format')!r}, expected {FORMAT!r}")
+    missing = [k for k in ("task", "config", "action_norm", "lowdim_norm") if k not in meta]
+    if missing:
+        raise CheckpointError(f"checkpoint {path}/policy.json lacks {', '.join(missing)}")
+    return meta
+
+
+def _read_json(path: Path) -> dict:
     try:
         meta = json.loads((path / "policy.json").read_text(encoding="utf-8"))
     except UnicodeDecodeError as e:
@@ -71,20 +96,20 @@ def read_policy_meta(path: str | Path) -> dict:
         raise CheckpointError(f"checkpoint {path}/policy.json is not valid JSON: {e}") from None
     if not isinstance(meta, dict):
         raise CheckpointError(f"checkpoint {path}/policy.json holds a JSON {type(meta).__name__}, expected an object")
-    if meta.get("format") not in (FORMAT, *RAW_QUAT_FORMATS):
-        raise CheckpointError(f"checkpoint {path}: format {meta.get('format')!r}, expected {FORMAT!r}")
-    missing = [k for k in ("task", "config", "action_norm", "lowdim_norm") if k not in meta]
-    if missing:
-        raise CheckpointError(f"checkpoint {path}/policy.json lacks {', '.join(missing)}")
     return meta
 
 
 def load_policy(path: str | Path, task: str | None = None, device: str | torch.device = "cpu"):
-    """Load a checkpoint folder; ``task`` (when given) must be the task the policy was trained for."""
+    """Load a checkpoint (folder, or another library's file); ``task`` (when given) must be the task the policy was
+    trained for."""
     path = Path(path).expanduser()
     meta = read_policy_meta(path)
     if task is not None and meta["task"] != task:
         raise CheckpointError(f"checkpoint {path} is a {meta['task']!r} policy, not {task!r}")
+    if meta.get("peer") == "robomimic":
+        from mobipi_pipeline.policies.robomimic import RobomimicPolicy
+
+        return RobomimicPolicy(meta["file"], meta, device=str(device))
     try:
         cfg = config_from_dict(meta["config"])
         policy = build_policy(cfg, meta["task"], Normalizer.from_dict(meta["action_norm"]),

@@ -12,6 +12,14 @@ import torch
 from mobipi_pipeline.policies.data import condition_vector, lowdim_vector
 
 
+def runner_for(policy, device: str | torch.device = "cpu"):
+    """The closed-loop runner of a loaded policy: the project's own (``PolicyRunner``), or the one another
+    library's policy brings (``policy.runner()``: a robomimic policy's)."""
+    if hasattr(policy, "runner"):
+        return policy.runner()
+    return PolicyRunner(policy, device)
+
+
 class PolicyRunner:
     def __init__(self, policy, device: str | torch.device = "cpu"):
         self.policy = policy.eval()

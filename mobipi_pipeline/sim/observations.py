@@ -2,7 +2,9 @@
 
 Keys (names as in the demo datasets): ``<camera>_image`` (H, W, 3) uint8 for each requested camera,
 ``robot0_eef_pos_base`` (3,), ``robot0_eef_quat_base`` (4, xyzw) and ``robot0_gripper_qpos`` (2,), float32.
-Proprioception is in the base frame: the world-frame base pose is never part of an observation.
+Proprioception is in the base frame: the world-frame base pose is never part of an observation. Policies of
+robomimic's may also read ``object-state`` (the fixtures' joint values, :func:`object_state`), the vector
+robomimic's robosuite wrapper requires of every environment.
 """
 
 from __future__ import annotations
@@ -21,3 +23,8 @@ def robot_observation(env, cameras, size: int) -> dict[str, np.ndarray]:
     obs["robot0_eef_quat_base"] = np.asarray(p[3:], np.float32)
     obs["robot0_gripper_qpos"] = np.asarray(env.sim.data.qpos[g_idx], np.float32)
     return obs
+
+
+def object_state(env) -> np.ndarray:
+    """The fixtures' joint values, in the env's fixture order (robomimic's ``object-state``)."""
+    return np.asarray(list(env.fixture_state().values()), np.float32)

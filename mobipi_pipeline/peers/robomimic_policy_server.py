@@ -1,0 +1,146 @@
+"""A robomimic 0.3.0 policy checkpoint served to this project from robomimic's own environment.
+
+    <robomimic environment>/bin/python -m mobipi_pipeline.peers.robomimic_policy_server MODEL.pth [--device cpu]
+                                                                                           [--threads 1]
+
+The project's rollouts run in its own environment, where robomimic cannot be imported (its torchvision and the
+project's torch do not load together, ``scripts/setup.sh``); ``policies/robomimic.py`` starts this server and
+talks to it over its stdin and stdout (``peers/wire.py``). Everything robomimic prints goes to stderr. The policy
+is robomimic's own: ``FileUtils.policy_from_checkpoint`` builds it (algorithm, observation keys and encoders,
+GMM heads, RNN state), observations are processed by robomimic's ``ObsUtils.process_obs`` and frames stacked as
+robomimic's ``FrameStackWrapper`` stacks them for a rollout (the first frame repeated at a reset).
+
+Requests (dicts with ``op``): ``reset`` (``seed``: seeds torch's generator, which robomimic's GMM and Gaussian
+heads sample from, and starts robomimic's episode), ``act`` (``obs``: one observation, the demos' keys and image
+orientation) -> ``action``, ``tokens`` (``key``, ``images`` (B, H, W, 3) uint8) -> the image encoder's backbone
+feature map as (B, 1 + h*w, C) tokens (their mean first), ``close``. The first reply describes the checkpoint;
+a failed request gets ``{"error": one line}``. The server exits when its stdin closes or its parent is gone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections import deque
+
+import numpy as np
+
+from mobipi_pipeline.peers.wire import recv, send
+from mobipi_pipeline.process_control import follow_parent
+
+
+def one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+class RobomimicServer:
+    def __init__(self, path: str, device: str = "cpu", threads: int = 1):
+        import torch
+
+        from mobipi_pipeline.peers.robomimic_train import _mujoco_py_for_robomimic
+
+        torch.set_num_threads(max(1, int(threads)))
+        _mujoco_py_for_robomimic()  # (robomimic's env utils import it; no env is built here)
+        import robomimic
+        import robomimic.utils.file_utils as FileUtils
+        import robomimic.utils.obs_utils as ObsUtils
+        from robomimic.models.obs_nets import ObservationEncoder
+
+        self.torch, self.ObsUtils = torch, ObsUtils
+        self.device = torch.device(device)
+        self.policy, ckpt = FileUtils.policy_from_checkpoint(device=self.device, ckpt_path=path)
+        cfg = json.loads(ckpt["config"])
+        shape = ckpt["shape_metadata"]
+        self.keys = list(shape["all_obs_keys"])
+        self.frame_stack = int(cfg["train"].get("frame_stack", 1))
+        self.encoder = next((m for m in self.policy.policy.nets.modules() if isinstance(m, ObservationEncoder)),
+                            None)
+        rgb = [k for k in self.keys if ObsUtils.key_is_obs_modality(key=k, obs_modality="rgb")]
+        self.history: dict[str, deque] | None = None
+        channels = {}
+        for k in rgb:
+            net = self.encoder.obs_nets[k] if self.encoder is not None else None
+            backbone = getattr(net, "backbone", None)
+            if backbone is not None:
+                channels[k] = int(backbone.output_shape(list(shape["all_shapes"][k]))[0])
+        self.info = {"robomimic": robomimic.__version__, "algo_name": ckpt["algo_name"],
+                     "env_metadata": ckpt.get("env_metadata", {}), "obs_keys": self.keys, "rgb_keys": rgb,
+                     "shapes": {k: list(v) for k, v in shape["all_shapes"].items()}, "ac_dim": int(shape["ac_dim"]),
+                     "frame_stack": self.frame_stack, "seq_length": int(cfg["train"].get("seq_length", 1)),
+                     "encoder_channels": channels}
+
+    def op_reset(self, seed: int) -> dict:
+        self.torch.manual_seed(int(seed))
+        self.policy.start_episode()
+        self.history = None
+        return {}
+
+    def op_act(self, obs: dict) -> dict:
+        missing = [k for k in self.keys if k not in obs]
+        if missing:
+            raise KeyError(f"the observation lacks {', '.join(missing)}")
+        ob = {k: self.ObsUtils.process_obs(obs=np.asarray(obs[k]), obs_key=k) for k in self.keys}
+        if self.frame_stack > 1:
+            if self.history is None:  # robomimic's FrameStackWrapper at a reset: the first frame, repeated
+                self.history = {k: deque([v] * self.frame_stack, maxlen=self.frame_stack) for k, v in ob.items()}
+            else:
+                for k, v in ob.items():
+                    self.history[k].append(v)
+            ob = {k: np.stack(list(h)) for k, h in self.history.items()}
+        with self.torch.no_grad():
+            action = self.policy(ob)
+        return {"action": np.asarray(action, np.float64)}
+
+    def op_tokens(self, key: str, images: np.ndarray) -> dict:
+        torch = self.torch
+        if key not in self.info["encoder_channels"]:
+            raise KeyError(f"no convolutional image encoder for {key!r} (encoded: "
+                           f"{', '.join(self.info['encoder_channels']) or 'none'})")
+        x = torch.as_tensor(self.ObsUtils.process_obs(obs=np.asarray(images), obs_key=key)).float().to(self.device)
+        with torch.no_grad():
+            rnd = self.encoder.obs_randomizers[key]
+            if rnd is not None:
+                x = rnd.forward_in(x)  # eval mode: robomimic's test-time crop
+            f = self.encoder.obs_nets[key].backbone(x)  # (B, C, h, w)
+            tok = f.flatten(2).transpose(1, 2)
+            out = torch.cat([tok.mean(1, keepdim=True), tok], 1)
+        return {"tokens": out.float().cpu().numpy()}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m mobipi_pipeline.peers.robomimic_policy_server")
+    p.add_argument("checkpoint")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args(argv)
+    out = os.fdopen(os.dup(1), "wb")  # replies go on the original stdout; all printing goes to stderr
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
+    inp = sys.stdin.buffer
+    follow_parent()
+    try:
+        server = RobomimicServer(args.checkpoint, args.device, args.threads)
+    except Exception as e:
+        send(out, {"error": f"{type(e).__name__}: {one_line(e)}"})
+        return 1
+    send(out, {"info": server.info})
+    while True:
+        try:
+            req = recv(inp)
+        except EOFError:
+            return 0
+        op = req.get("op")
+        if op == "close":
+            send(out, {})
+            return 0
+        try:
+            reply = getattr(server, f"op_{op}")(**req.get("args", {}))
+        except Exception as e:
+            reply = {"error": f"{type(e).__name__}: {one_line(e)}"}
+        send(out, reply)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
