@@ -123,7 +123,7 @@ def outside_inputs(profile, step: Step) -> list[str]:
     """What a step reads from outside the lake, as stamps: the SHA-256 of the standard 3DGS file a scene's splat is
     imported from (``Profile.splat_files``) or of the checkpoint a task's policy is imported from
     (``Profile.policy_files``), so a file rewritten under the same path makes its asset again."""
-    from mobipi_pipeline.io.manifest import file_sha256
+    from mobipi_pipeline.io.manifest import tree_sha256
 
     if step.asset == "scene_splats":
         field, path = "splat_files", profile.splat_file(step.partition)
@@ -133,9 +133,9 @@ def outside_inputs(profile, step: Step) -> list[str]:
         return []
     if path is None:
         return []
-    if not os.path.isfile(path):
+    if not os.path.exists(path):
         raise InputError(f"profile {profile.name}: {field}' {step.partition} = {path}: no such file")
-    return [f"file:{path}:{file_sha256(path)}"]
+    return [f"file:{path}:{tree_sha256(path)}"]
 
 
 def expected_inputs(step: Step, code_version: str, ledger: Ledger, outside: list[str] = ()) -> str | None:

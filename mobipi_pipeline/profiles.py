@@ -53,8 +53,9 @@ class Profile:
                                      # (another tool's reconstruction; splats/import_ply.py) instead of trained. A
                                      # profile file sets it as a table: [splat_files] test-0 = "room.ply"
     policy_files: tuple[str, ...] = ()  # "task=/path/model.pth": that task's benchmarked policy (policy_algo's asset)
-                                     # imported from another library's checkpoint (a robomimic .pth; policies/foreign.py)
-                                     # instead of trained. A profile file: [policy_files] close_door = "model.pth"
+                                     # imported from another library's checkpoint (a robomimic .pth, a LeRobot
+                                     # pretrained_model folder; policies/foreign.py) instead of trained. A profile
+                                     # file: [policy_files] close_door = "model.pth"
     # pose search
     search_init: int = 64
     search_iterations: int = 4
@@ -320,7 +321,7 @@ def load_profile_file(path: str | os.PathLike) -> Profile:
 
 # a profile file's tables of files: field -> (what a key names, an example entry, the suffix each file must have)
 FILE_TABLES = {"splat_files": ("scene", 'test-0 = "room.ply"', ".ply"),
-               "policy_files": ("task", 'close_door = "model_epoch_50.pth"', ".pth")}
+               "policy_files": ("task", 'close_door = "model_epoch_50.pth"', ".pth")}  # or a LeRobot folder
 
 
 def _file_table(path, file: Path, field: str, table) -> tuple[str, ...]:
@@ -332,8 +333,12 @@ def _file_table(path, file: Path, field: str, table) -> tuple[str, ...]:
     out = []
     for key, rel in sorted(table.items()):
         f = (file.parent / Path(rel).expanduser()).resolve()
+        if field == "policy_files" and f.is_dir():
+            out.append(f"{key}={f}")  # a LeRobot pretrained_model folder (the import checks what it holds)
+            continue
         if f.suffix.lower() != suffix:
-            raise InputError(f"{path}: {field}.{key} = {rel!r}: not a {suffix} file")
+            raise InputError(f"{path}: {field}.{key} = {rel!r}: not a {suffix} file"
+                             + (" or a LeRobot pretrained_model folder" if field == "policy_files" else ""))
         if not f.is_file():
             raise InputError(f"{path}: {field}.{key} = {rel!r}: no such file ({f})")
         out.append(f"{key}={f}")

@@ -3,14 +3,14 @@
 # torch goes first, pinned, so the installer takes the CPU build on disk instead of a multi-GB CUDA build.
 # --no-compile: pip would byte-compile every module serially as it installs (half of the install time on 2 cores);
 # compileall does it once after the installs, on every core (below).
-# --peers: also robomimic 0.3.0's own environment at .peers/robomimic (below).
+# --peers: also robomimic 0.3.0's and lerobot 0.4.4's own environments at .peers/robomimic and .peers/lerobot (below).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PEERS=0
 for a in "$@"; do
   case "$a" in
     --peers) PEERS=1 ;;
-    *) echo "setup.sh: unknown argument '$a' (--peers: robomimic's environment too)" >&2; exit 2 ;;
+    *) echo "setup.sh: unknown argument '$a' (--peers: robomimic's and lerobot's environments too)" >&2; exit 2 ;;
   esac
 done
 # Debian packages: chromium for the browser tests (tests/test_browser.py: Playwright drives it and never
@@ -92,5 +92,14 @@ if [ "$PEERS" = 1 ]; then
   install_into "$P" --no-deps -e .
   "$P/bin/python" -m compileall -q -j 0 "$P"/lib/python3.11/site-packages >/dev/null 2>&1 || true
   MUJOCO_GL=egl "$P/bin/python" -c "import robomimic, mobipi_pipeline.peers.robomimic_env; print('robomimic', robomimic.__version__, 'environment ok: .peers/robomimic')" 2>&1 | grep -v WARNING
+  # lerobot 0.4.4 (lerobot-train; `mobipi policy eval` of its policies): its requirements pinned, with the same torch
+  # 2.14.1 build (lerobot's own pins, torch < 2.11, name builds no index here holds), lerobot itself without them
+  P=.peers/lerobot
+  [ -x "$P/bin/python" ] || "$PY" -m venv "$P"
+  install_into "$P" -r scripts/lerobot-env.txt
+  install_into "$P" --no-deps lerobot==0.4.4
+  install_into "$P" --no-deps -e .
+  "$P/bin/python" -m compileall -q -j 0 "$P"/lib/python3.11/site-packages >/dev/null 2>&1 || true
+  "$P/bin/python" -c "import lerobot, lerobot.policies.factory, mobipi_pipeline.peers.lerobot_policy_server; print('lerobot', lerobot.__version__, 'environment ok: .peers/lerobot')"
 fi
 echo "mobipi setup complete: source .venv/bin/activate"

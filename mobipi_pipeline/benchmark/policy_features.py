@@ -1,7 +1,8 @@
 """The policy's own image encoder as a dense feature extractor (the "policy encoder instead of DINO" ablation):
 the last ResNet stage's feature map as patch tokens, their mean as the global token, same ``tokens`` interface
-as ``features.dense.DenseDino``. A robomimic policy's encoder is its visual core's backbone (ResNet-18 conv
-stages by default), after robomimic's test-time crop, run by the policy's server (``policies/robomimic.py``)."""
+as ``features.dense.DenseDino``. Another library's policy (robomimic, LeRobot) runs its own encoder's backbone
+(ResNet-18 conv stages by default) in its server, after its own test-time crop and normalisation
+(``policies/peer_policy.py``)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,9 @@ from mobipi_pipeline.policies.encoder import crop_images, resize_uint8
 
 
 def policy_features(policy, camera: str | None = None):
-    """The encoder features of a loaded policy: the project's own, or a robomimic policy's."""
-    if getattr(policy, "peer", None) == "robomimic":
-        return RobomimicEncoderFeatures(policy, camera)
+    """The encoder features of a loaded policy: the project's own, or another library's (robomimic, LeRobot)."""
+    if getattr(policy, "peer", None):
+        return PeerEncoderFeatures(policy, camera)
     return PolicyEncoderFeatures(policy, camera)
 
 
@@ -50,17 +51,17 @@ class PolicyEncoderFeatures:
         return torch.cat(out)
 
 
-class RobomimicEncoderFeatures:
+class PeerEncoderFeatures:
     def __init__(self, policy, camera: str | None = None, batch_size: int = 64):
         self.policy = policy
         self.camera = camera or policy.cameras[0]
-        self.key = f"{self.camera}_image"
         self.batch_size = batch_size
         self.input_size = int(policy.meta["camera_size"])
         channels = policy.server_info()["encoder_channels"]
-        if self.key not in channels:
-            raise ValueError(f"robomimic policy {policy.path.name} has no convolutional encoder for {self.key}")
-        self.channels = int(channels[self.key])
+        if self.camera not in channels:
+            raise ValueError(f"{policy.peer} policy {policy.path.name} has no convolutional encoder for camera "
+                             f"{self.camera}")
+        self.channels = int(channels[self.camera])
 
     @torch.no_grad()
     def tokens(self, images, input_size: int | None = None) -> torch.Tensor:
@@ -70,5 +71,5 @@ class RobomimicEncoderFeatures:
             x = torch.as_tensor(images[i:i + self.batch_size])
             if x.shape[1] != self.input_size:
                 x = resize_uint8(x, self.input_size)
-            out.append(torch.as_tensor(self.policy.tokens(self.key, x.cpu().numpy())))
+            out.append(torch.as_tensor(self.policy.tokens(self.camera, x.cpu().numpy())))
         return torch.cat(out)

@@ -27,7 +27,8 @@ def add_parsers(sub, parser_class) -> None:
     t.add_argument("--no-mlflow", action="store_true", help="do not log to MLflow")
     e = psub.add_parser("eval", help="roll a checkpoint out in a scene; prints the success rate, writes records")
     e.add_argument("--checkpoint", required=True,
-                   help="a checkpoint folder (`mobipi policy train`), or a robomimic .pth (robomimic's train script)")
+                   help="a checkpoint folder (`mobipi policy train`), a robomimic .pth (robomimic's train script) "
+                        "or a LeRobot pretrained_model folder (lerobot-train)")
     e.add_argument("--task", required=True)
     e.add_argument("--scene", required=True)
     e.add_argument("--episodes", type=int, required=True)
@@ -100,7 +101,7 @@ def _eval(args) -> int:
     from mobipi_pipeline import scene_registry
     from mobipi_pipeline.evaluation.feasibility import perturbed_poses
     from mobipi_pipeline.evaluation.rollout import evaluate, write_records
-    from mobipi_pipeline.policies.checkpoint import read_policy_meta
+    from mobipi_pipeline.policies.checkpoint import check_task, read_policy_meta
     from mobipi_pipeline.sim.tasks import TASKS, training_base_pose
 
     checks.choice("task", args.task, TASKS)
@@ -108,8 +109,7 @@ def _eval(args) -> int:
     checks.within("--perturb", args.perturb, 0.0, 1.0)
     checks.at_least("--workers", args.workers, 1)
     meta = read_policy_meta(args.checkpoint)
-    if meta["task"] != args.task:
-        raise InputError(f"checkpoint {args.checkpoint} is a {meta['task']!r} policy, not {args.task!r}")
+    check_task(args.checkpoint, meta, args.task)
     ck = Path(args.checkpoint)
     name = f"{args.scene}_s{args.perturb:g}.parquet"  # beside a checkpoint file (a robomimic .pth): <stem>_<name>
     out = Path(args.out) if args.out else (ck / "eval" / name if ck.is_dir() else ck.parent / "eval" / f"{ck.stem}_{name}")

@@ -190,7 +190,7 @@ def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, 
     chosen when the queue reaches it."""
     from tqdm import tqdm
 
-    from mobipi_pipeline.policies.checkpoint import read_policy_meta
+    from mobipi_pipeline.policies.checkpoint import check_task, read_policy_meta
     from mobipi_pipeline.scene_registry import load_scene
 
     entries = list(base_poses) if isinstance(base_poses, (list, tuple)) else []
@@ -201,9 +201,7 @@ def evaluate(checkpoint, task: str, scene, base_poses, seeds, workers: int = 1, 
     ckpts = [str(Path(c).expanduser().resolve()) for c in _per_episode(checkpoint, n, "checkpoints")]
     steps = _per_episode(max_steps, n, "step limits")
     for c in sorted(set(ckpts)):
-        meta = read_policy_meta(c)
-        if meta["task"] != task:
-            raise InputError(f"checkpoint {c} is a {meta['task']!r} policy, not {task!r}")
+        check_task(c, read_policy_meta(c), task)
     seeds = np.broadcast_to(np.asarray(seeds, dtype=np.int64), (n,))
     scenes = _per_episode(scene, n, "scenes")
     extras = _per_episode(extra if extra is not None else {}, n, "extra dicts")

@@ -22,6 +22,17 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def tree_sha256(path: Path) -> str:
+    """One SHA-256 of a file, or of a folder's every file (their relative paths and contents, in order)."""
+    path = Path(path)
+    if path.is_file():
+        return file_sha256(path)
+    h = hashlib.sha256()
+    for rel, (_, digest) in manifest(path).items():
+        h.update(f"{rel}\0{digest}\n".encode())
+    return h.hexdigest()
+
+
 def manifest(folder: Path) -> dict[str, list]:
     """``{path relative to folder: [size in bytes, sha256 hex]}`` of every file under ``folder`` (a file: itself)."""
     folder = Path(folder)

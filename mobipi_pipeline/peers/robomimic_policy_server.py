@@ -12,27 +12,20 @@ robomimic's ``FrameStackWrapper`` stacks them for a rollout (the first frame rep
 
 Requests (dicts with ``op``): ``reset`` (``seed``: seeds torch's generator, which robomimic's GMM and Gaussian
 heads sample from, and starts robomimic's episode), ``act`` (``obs``: one observation, the demos' keys and image
-orientation) -> ``action``, ``tokens`` (``key``, ``images`` (B, H, W, 3) uint8) -> the image encoder's backbone
-feature map as (B, 1 + h*w, C) tokens (their mean first), ``close``. The first reply describes the checkpoint;
-a failed request gets ``{"error": one line}``. The server exits when its stdin closes or its parent is gone.
+orientation) -> ``action``, ``tokens`` (``camera``, ``images`` (B, H, W, 3) uint8) -> the image encoder's backbone
+feature map as (B, 1 + h*w, C) tokens (their mean first), ``close`` (the loop: ``peers/serve.py``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from collections import deque
 
 import numpy as np
 
-from mobipi_pipeline.peers.wire import recv, send
-from mobipi_pipeline.process_control import follow_parent
-
-
-def one_line(e: BaseException) -> str:
-    return " ".join(str(e).split()) or type(e).__name__
+from mobipi_pipeline.peers.serve import serve
 
 
 class RobomimicServer:
@@ -63,8 +56,8 @@ class RobomimicServer:
         for k in rgb:
             net = self.encoder.obs_nets[k] if self.encoder is not None else None
             backbone = getattr(net, "backbone", None)
-            if backbone is not None:
-                channels[k] = int(backbone.output_shape(list(shape["all_shapes"][k]))[0])
+            if backbone is not None:  # by camera
+                channels[k[: -len("_image")]] = int(backbone.output_shape(list(shape["all_shapes"][k]))[0])
         self.info = {"robomimic": robomimic.__version__, "algo_name": ckpt["algo_name"],
                      "env_metadata": ckpt.get("env_metadata", {}), "obs_keys": self.keys, "rgb_keys": rgb,
                      "shapes": {k: list(v) for k, v in shape["all_shapes"].items()}, "ac_dim": int(shape["ac_dim"]),
@@ -93,11 +86,12 @@ class RobomimicServer:
             action = self.policy(ob)
         return {"action": np.asarray(action, np.float64)}
 
-    def op_tokens(self, key: str, images: np.ndarray) -> dict:
+    def op_tokens(self, camera: str, images: np.ndarray) -> dict:
         torch = self.torch
-        if key not in self.info["encoder_channels"]:
-            raise KeyError(f"no convolutional image encoder for {key!r} (encoded: "
+        if camera not in self.info["encoder_channels"]:
+            raise KeyError(f"no convolutional image encoder for camera {camera!r} (encoded: "
                            f"{', '.join(self.info['encoder_channels']) or 'none'})")
+        key = f"{camera}_image"
         x = torch.as_tensor(self.ObsUtils.process_obs(obs=np.asarray(images), obs_key=key)).float().to(self.device)
         with torch.no_grad():
             rnd = self.encoder.obs_randomizers[key]
@@ -115,31 +109,7 @@ def main(argv=None) -> int:
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
-    out = os.fdopen(os.dup(1), "wb")  # replies go on the original stdout; all printing goes to stderr
-    os.dup2(2, 1)
-    sys.stdout = sys.stderr
-    inp = sys.stdin.buffer
-    follow_parent()
-    try:
-        server = RobomimicServer(args.checkpoint, args.device, args.threads)
-    except Exception as e:
-        send(out, {"error": f"{type(e).__name__}: {one_line(e)}"})
-        return 1
-    send(out, {"info": server.info})
-    while True:
-        try:
-            req = recv(inp)
-        except EOFError:
-            return 0
-        op = req.get("op")
-        if op == "close":
-            send(out, {})
-            return 0
-        try:
-            reply = getattr(server, f"op_{op}")(**req.get("args", {}))
-        except Exception as e:
-            reply = {"error": f"{type(e).__name__}: {one_line(e)}"}
-        send(out, reply)
+    return serve(lambda: RobomimicServer(args.checkpoint, args.device, args.threads))
 
 
 if __name__ == "__main__":

@@ -3,8 +3,9 @@ normalisation statistics, the training data and summary) and ``weights.pt`` (the
 for Diffusion Policy). Written to a temp folder and renamed, so a crash never leaves half a checkpoint.
 
 ``read_policy_meta`` and ``load_policy`` also take another library's policy: a robomimic ``.pth``
-(``policies/robomimic.py``), or a folder that imported one (``policies/foreign.py``: its ``policy.json`` says
-``mobipi-policy/import`` and names the file beside it)."""
+(``policies/robomimic.py``), a LeRobot ``pretrained_model`` folder (``policies/lerobot.py``), or a folder that
+imported one (``policies/foreign.py``: its ``policy.json`` says ``mobipi-policy/import`` and names the file or
+folder beside it). A LeRobot policy whose training set has moved does not know its task (``task`` None)."""
 
 from __future__ import annotations
 
@@ -23,8 +24,8 @@ FORMAT = "mobipi-policy/2"
 # /1: trained on the recorded quaternion signs (before sim.geometry.hemisphere_quat); still loaded, and run so
 RAW_QUAT_FORMATS = ("mobipi-policy/1",)
 IMPORT_FORMAT = "mobipi-policy/import"  # a folder holding another library's checkpoint (policies/foreign.py)
-UNKNOWN = ("expected a checkpoint folder (policy.json and weights.pt inside, as `mobipi policy train` writes) or a "
-           "robomimic .pth")
+UNKNOWN = ("expected a checkpoint folder (policy.json and weights.pt inside, as `mobipi policy train` writes), a "
+           "robomimic .pth or a LeRobot pretrained_model folder")
 
 
 def build_policy(cfg, task: str, action_norm: Normalizer, lowdim_norm: Normalizer):
@@ -69,10 +70,14 @@ def read_policy_meta(path: str | Path) -> dict:
     if not path.is_dir():
         raise CheckpointError(f"checkpoint {path} is not a folder (expected policy.json and weights.pt inside)")
     if not (path / "policy.json").is_file():
+        from mobipi_pipeline.policies.lerobot import is_lerobot_folder, lerobot_model_dir, read_lerobot_meta
+
+        if is_lerobot_folder(lerobot_model_dir(path)):
+            return read_lerobot_meta(path)
         raise CheckpointError(f"checkpoint {path} has no policy.json ({UNKNOWN})")
     meta = _read_json(path)
     if meta.get("format") == IMPORT_FORMAT:
-        if not isinstance(meta.get("file"), str) or not (path / meta["file"]).is_file():
+        if not isinstance(meta.get("file"), str) or not (path / meta["file"]).exists():
             raise CheckpointError(f"checkpoint {path}/policy.json names a file {meta.get('file')!r} it does not hold")
         return {**meta, "file": str((path / meta["file"]).resolve())}
     for name in ("policy.json", "weights.pt"):
@@ -99,17 +104,26 @@ def _read_json(path: Path) -> dict:
     return meta
 
 
+def check_task(path, meta: dict, task: str | None) -> None:
+    """``task`` (when given) must be the one the checkpoint was trained for (where it knows it)."""
+    if task is not None and meta.get("task") not in (None, task):
+        raise CheckpointError(f"checkpoint {path} is a {meta['task']!r} policy, not {task!r}")
+
+
 def load_policy(path: str | Path, task: str | None = None, device: str | torch.device = "cpu"):
     """Load a checkpoint (folder, or another library's file); ``task`` (when given) must be the task the policy was
     trained for."""
     path = Path(path).expanduser()
     meta = read_policy_meta(path)
-    if task is not None and meta["task"] != task:
-        raise CheckpointError(f"checkpoint {path} is a {meta['task']!r} policy, not {task!r}")
+    check_task(path, meta, task)
     if meta.get("peer") == "robomimic":
         from mobipi_pipeline.policies.robomimic import RobomimicPolicy
 
         return RobomimicPolicy(meta["file"], meta, device=str(device))
+    if meta.get("peer") == "lerobot":
+        from mobipi_pipeline.policies.lerobot import LerobotPolicy
+
+        return LerobotPolicy(meta["file"], meta, device=str(device), task=task)
     try:
         cfg = config_from_dict(meta["config"])
         policy = build_policy(cfg, meta["task"], Normalizer.from_dict(meta["action_norm"]),
