@@ -171,6 +171,10 @@ def step_cost(step, profile, machine: Machine, jobs: int) -> StepCost:
         ratio = 1.0 if a == "mimicgen_demos" else NAV_DEMO_RATIO
         px = (p.camera_size / 128) ** 2 * 0.5 + 0.5
         return StepCost(cpu(n * ratio * px * m.demo_core_s), "cpu", f"{n} demos")
+    if a == f"{p.policy_algo}_policy" and p.policy_file(step.partition):  # another library's, copied in
+        return StepCost(m.run_s, "cpu", "1 imported policy")
+    if a == "scene_splats" and p.splat_file(step.partition):  # a .ply read, its labels voted from the scan
+        return StepCost(m.run_s, "cpu", "1 imported splat")
     if a.endswith("_policy"):
         algo = a.removesuffix("_policy")
         per_step = policy_step_seconds(m, p.policy_size) * policy_ratio(algo, p.policy_size)

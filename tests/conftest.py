@@ -48,3 +48,31 @@ def reference_ply():
         return path
 
     return write
+
+
+@pytest.fixture()
+def imported_policy(tmp_path, monkeypatch):
+    """Materialises smoke's benchmarked policy asset (bet_policy, close_door) through Dagster under a profile
+    ``name`` whose policy_files names ``file``; returns its metadata and the lake's checkpoint folder."""
+    import dataclasses
+
+    import dagster as dg
+
+    from mobipi_pipeline import profiles
+    from mobipi_pipeline.assets.policies import bet_policy
+    from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
+
+    def run(name, file):
+        prof = dataclasses.replace(profiles.PROFILES["smoke"], name=name, policy_files=(f"close_door={file}",))
+        monkeypatch.setitem(profiles.PROFILES, name, prof)
+        assert prof.tag != dataclasses.replace(prof, policy_files=()).tag
+        res = {"data_lake": DataLakeResource(root=str(tmp_path), profile=name),
+               "mlflow": MlflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}",
+                                        data_lake_root=str(tmp_path))}
+        with dg.instance_for_test() as instance:
+            result = dg.materialize([bet_policy], partition_key="close_door", resources=res, instance=instance)
+        assert result.success
+        md = result.asset_materializations_for_node("bet_policy")[0].metadata
+        return md, tmp_path / name / "bet_policy" / "close_door" / "checkpoint"
+
+    return run

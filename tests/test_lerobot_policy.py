@@ -3,7 +3,6 @@ environment) on ``mobipi demos export-lerobot``'s dataset act here as LeRobot's 
 from the state the export wrote, through `mobipi policy eval`, the lake (a profile's policy_files, through
 Dagster) and the policy-encoder ablation's features."""
 
-import dataclasses
 import json
 import os
 import subprocess
@@ -132,35 +131,22 @@ def test_lerobot_policies_act_here_as_in_lerobots_own_evaluation_path(lerobot_mo
         env.close()
 
 
-def test_a_lerobot_policy_in_policy_eval_the_lake_and_the_encoder_ablation(lerobot_models, tmp_path, monkeypatch,
-                                                                           capsys):
-    import dagster as dg
-
-    from mobipi_pipeline import profiles
-    from mobipi_pipeline.assets.policies import bet_policy
+def test_a_lerobot_policy_in_policy_eval_the_lake_and_the_encoder_ablation(lerobot_models, tmp_path,
+                                                                           imported_policy, capsys):
     from mobipi_pipeline.benchmark.policy_features import policy_features
     from mobipi_pipeline.cli import main
     from mobipi_pipeline.evaluation.rollout import evaluate
     from mobipi_pipeline.policies.checkpoint import load_policy
-    from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 
     out = tmp_path / "eval.parquet"
     assert main(["policy", "eval", "--checkpoint", str(lerobot_models["diffusion"]), "--task", "close_door",
                  "--scene", "test-0", "--episodes", "1", "--max-steps", "6", "--out", str(out)]) == 0
     line = capsys.readouterr().out.strip().splitlines()[-1]
     assert line.startswith("lerobot Diffusion Policy close_door in test-0, sigma 0: success 0/1") and out.is_file()
-    # the lake: a profile's policy_files names lerobot-train's checkpoint folder; its pretrained_model is copied
-    prof = dataclasses.replace(profiles.PROFILES["smoke"], name="lrobot",
-                               policy_files=(f"close_door={lerobot_models['act']}",))
-    monkeypatch.setitem(profiles.PROFILES, "lrobot", prof)
-    res = {"data_lake": DataLakeResource(root=str(tmp_path), profile="lrobot"),
-           "mlflow": MlflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}", data_lake_root=str(tmp_path))}
-    with dg.instance_for_test() as instance:
-        run = dg.materialize([bet_policy], partition_key="close_door", resources=res, instance=instance)
-    assert run.success
-    md = run.asset_materializations_for_node("bet_policy")[0].metadata
+    # the lake: a profile's policy_files names lerobot-train's output folder; its latest checkpoint's
+    # pretrained_model is copied
+    md, ckpt = imported_policy("lrobot", lerobot_models["act"].parents[1])
     assert md["algo"].value == "lerobot ACT" and md["library_version"].value == "0.4.4"
-    ckpt = tmp_path / "lrobot" / "bet_policy" / "close_door" / "checkpoint"
     assert json.loads((ckpt / "policy.json").read_text())["file"] == "model"
     assert (ckpt / "model" / "model.safetensors").read_bytes() == \
         (lerobot_models["act"] / "pretrained_model" / "model.safetensors").read_bytes()

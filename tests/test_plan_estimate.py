@@ -45,6 +45,22 @@ def test_the_smoke_estimate_reproduces_its_reference_run_and_small_fits_20_minut
     assert estimate(main_job.plan(get_profile("paper")), get_profile("paper"), GPU_16CORE).seconds > gpu.seconds
 
 
+def test_imported_policies_and_splats_are_planned_as_imports_not_training(tmp_path):
+    import dataclasses
+
+    smoke = get_profile("smoke")
+    (tmp_path / "model.pth").write_bytes(b"")
+    (tmp_path / "room.ply").write_bytes(b"")
+    mine = dataclasses.replace(smoke, name="imports", policy_files=(f"close_door={tmp_path / 'model.pth'}",),
+                               splat_files=(f"test-0={tmp_path / 'room.ply'}",))
+    trained, imported = (estimate(main_job.plan(p), p, CPU_2CORE) for p in (smoke, mine))
+    policy, splat0, splat1 = ("bet_policy", "close_door"), ("scene_splats", "test-0"), ("scene_splats", "test-1")
+    assert imported.costs[policy].seconds < 0.1 * trained.costs[policy].seconds
+    assert imported.costs[splat0].seconds < 0.1 * trained.costs[splat0].seconds
+    assert imported.costs[splat1].seconds == trained.costs[splat1].seconds  # test-1's splat is still trained
+    assert imported.seconds < trained.seconds
+
+
 def _mobipi(args, tmp_path):
     env = dict(os.environ, DAGSTER_HOME=str(tmp_path / "home"), MOBIPI_DATA_LAKE=str(tmp_path / "lake"),
                PYTHONWARNINGS="ignore")

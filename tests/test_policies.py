@@ -150,6 +150,14 @@ def test_performance_summary_of_one_sigma_has_no_fit_but_keeps_the_counts():
         every, png = summarise([{"split": "train", "sigma": 0.0, "success": i < k} for i in range(20)], "close_drawer",
                                [0.0])
         assert every["success_training_pose"] == k / 20 and png[:4] == b"\x89PNG"
+    # all at sigma 0, none at 0.1: gamma ~1e108, whose 109 digits in the legend made matplotlib warn on the console
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        steep, png = summarise([{"split": "train", "sigma": s, "success": s == 0.0} for s in (0.0, 0.0, 0.1, 0.1)],
+                               "close_door", [0.0, 0.1])
+    assert steep["fit"]["gamma"] > 1e6 and png[:4] == b"\x89PNG"
 
 
 def test_perturbed_poses_are_seeded_and_scaled():

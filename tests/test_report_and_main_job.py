@@ -48,6 +48,13 @@ def test_report_builds_from_stored_records(tmp_path, scenes):
     out = build_report(lake, prof)
     md = out["markdown"]
     assert "| close_drawer | robomimic BC-RNN, model_epoch_2.pth |" in md  # the policy the placements ran
+    from mobipi_pipeline.benchmark.evaluation import policy_label
+
+    assert policy_label({"algo": "bet"}) == "bet"  # the project's own, and another library's by its file or step
+    assert policy_label({"peer": "robomimic", "algo": "robomimic BC", "source": "/r/models/model_epoch_20.pth",
+                         "file": "model.pth"}) == "robomimic BC, model_epoch_20.pth"
+    assert policy_label({"peer": "lerobot", "algo": "lerobot ACT", "file": "model",
+                         "source": "/o/checkpoints/000200/pretrained_model"}) == "lerobot ACT, checkpoint 000200"
     assert "0.29 / 0.92" in md and "| mobipi_no_kid |" in md
     assert "0.150" in md and "0.206" in md and "0.120" in md  # phi ours / paper, S_v
     # a summary without recorded limits (written before they were recorded): the smoke profile's limits

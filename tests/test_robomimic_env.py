@@ -4,7 +4,6 @@ in its own environment, evaluates its policy there with rollouts on; and the pol
 BC-Transformer-GMM) act here as robomimic's own rollout loop has them act, through `mobipi policy eval`, the
 lake (a profile's policy_files, through Dagster) and the policy-encoder ablation's features."""
 
-import dataclasses
 import json
 import os
 import subprocess
@@ -224,16 +223,11 @@ def _server_count() -> int:
 
 
 def test_a_robomimic_policy_in_policy_eval_the_lake_and_the_encoder_ablation(robomimic_models, tmp_path,
-                                                                             monkeypatch, capsys):
-    import dagster as dg
-
-    from mobipi_pipeline import profiles
-    from mobipi_pipeline.assets.policies import bet_policy
+                                                                             imported_policy, capsys):
     from mobipi_pipeline.benchmark.policy_features import policy_features
     from mobipi_pipeline.cli import main
     from mobipi_pipeline.evaluation.rollout import evaluate
     from mobipi_pipeline.policies.checkpoint import load_policy
-    from mobipi_pipeline.resources import DataLakeResource, MlflowTracking
 
     pth = robomimic_models["bc_rnn"]
     out = tmp_path / "eval.parquet"
@@ -244,17 +238,8 @@ def test_a_robomimic_policy_in_policy_eval_the_lake_and_the_encoder_ablation(rob
     assert _server_count() == 0  # each worker's policy server ended with its worker
     # a profile's policy_files: the benchmarked policy asset imports the .pth through Dagster, and the lake's
     # checkpoint folder is what rollouts and the encoder ablation read
-    prof = dataclasses.replace(profiles.PROFILES["smoke"], name="rmimic", policy_files=(f"close_door={pth}",))
-    monkeypatch.setitem(profiles.PROFILES, "rmimic", prof)
-    assert prof.tag != dataclasses.replace(prof, policy_files=()).tag
-    res = {"data_lake": DataLakeResource(root=str(tmp_path), profile="rmimic"),
-           "mlflow": MlflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}", data_lake_root=str(tmp_path))}
-    with dg.instance_for_test() as instance:
-        run = dg.materialize([bet_policy], partition_key="close_door", resources=res, instance=instance)
-    assert run.success
-    md = run.asset_materializations_for_node("bet_policy")[0].metadata
+    md, ckpt = imported_policy("rmimic", pth)
     assert md["algo"].value == "robomimic BC-RNN" and md["library_version"].value == "0.3.0"
-    ckpt = tmp_path / "rmimic" / "bet_policy" / "close_door" / "checkpoint"
     stored = json.loads((ckpt / "policy.json").read_text())
     assert stored["format"] == "mobipi-policy/import" and stored["source"] == str(pth)
     assert (ckpt / "model.pth").read_bytes() == pth.read_bytes()

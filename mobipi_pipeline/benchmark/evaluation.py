@@ -161,10 +161,13 @@ def run_mobile_evaluation(task: str, spec, checkpoint, occupancy, occupancy_path
 
 def policy_label(meta: dict) -> str:
     """A checkpoint's policy in the report's words: "bet", "diffusion", or another library's ("robomimic BC-RNN,
-    model_epoch_50.pth")."""
+    model_epoch_50.pth"; "lerobot ACT, checkpoint 000200", a LeRobot checkpoint by its step)."""
     if meta.get("peer") is None:
         return str(meta.get("algo", "policy"))
-    return f"{meta['algo']}, {Path(meta.get('source') or meta['file']).name}"
+    source = Path(meta.get("source") or meta["file"])
+    if source.name == "pretrained_model":  # lerobot-train's checkpoints/<step>/pretrained_model
+        return f"{meta['algo']}, checkpoint {source.parent.name}"
+    return f"{meta['algo']}, {source.name}"
 
 
 def evaluate_partition(lake, profile, task: str, scene: str, methods, dino, workers: int, log=print) -> dict:

@@ -93,7 +93,7 @@ def feasibility_plot(sigmas, successes, trials, fit: FeasibilityFit | None, titl
     ax.errorbar(s, p, yerr=np.vstack([p - lo, hi - p]), fmt="o", capsize=3, label="success (Wilson ±1 s.e.)")
     xs = np.linspace(0, max(s.max(), 0.3), 200)
     if fit is not None and math.isfinite(fit.gamma):
-        ax.plot(xs, fit.predict(xs), "-", label=f"C0 e^(-γσ): C0={fit.c0:.2f}, γ={fit.gamma:.1f}, φ={fit.phi:.3f}")
+        ax.plot(xs, fit.predict(xs), "-", label=f"C0 e^(-γσ): C0={fit.c0:.2f}, γ={fit.gamma:.3g}, φ={fit.phi:.3g}")
     ax.set_xlabel("σ of base-pose noise (m, rad)")
     ax.set_ylabel("success rate")
     ax.set_ylim(-0.03, 1.03)

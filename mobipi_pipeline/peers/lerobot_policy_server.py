@@ -17,12 +17,11 @@ Diffusion's noise is drawn from; ``language``), ``act`` (``obs``: those keys as 
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
 
-from mobipi_pipeline.peers.serve import serve
+from mobipi_pipeline.peers.serve import server_main, with_mean_token
 
 IMAGES = "observation.images."
 
@@ -105,18 +104,12 @@ class LerobotServer:
             batch[key] = x
             batch["task"] = [self.language] * len(x)
             f = self._backbone(camera, self.pre(batch)[key])
-            tok = f.flatten(2).transpose(1, 2)
-            out = torch.cat([tok.mean(1, keepdim=True), tok], 1)
-        return {"tokens": out.float().cpu().numpy()}
+            out = with_mean_token(f)
+        return {"tokens": out}
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mobipi_pipeline.peers.lerobot_policy_server")
-    p.add_argument("checkpoint")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=1)
-    args = p.parse_args(argv)
-    return serve(lambda: LerobotServer(args.checkpoint, args.device, args.threads))
+    return server_main(LerobotServer, "mobipi_pipeline.peers.lerobot_policy_server", argv)
 
 
 if __name__ == "__main__":

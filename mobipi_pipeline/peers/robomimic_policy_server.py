@@ -18,14 +18,13 @@ feature map as (B, 1 + h*w, C) tokens (their mean first), ``close`` (the loop: `
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections import deque
 
 import numpy as np
 
-from mobipi_pipeline.peers.serve import serve
+from mobipi_pipeline.peers.serve import server_main, with_mean_token
 
 
 class RobomimicServer:
@@ -98,18 +97,12 @@ class RobomimicServer:
             if rnd is not None:
                 x = rnd.forward_in(x)  # eval mode: robomimic's test-time crop
             f = self.encoder.obs_nets[key].backbone(x)  # (B, C, h, w)
-            tok = f.flatten(2).transpose(1, 2)
-            out = torch.cat([tok.mean(1, keepdim=True), tok], 1)
-        return {"tokens": out.float().cpu().numpy()}
+            out = with_mean_token(f)
+        return {"tokens": out}
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mobipi_pipeline.peers.robomimic_policy_server")
-    p.add_argument("checkpoint")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=1)
-    args = p.parse_args(argv)
-    return serve(lambda: RobomimicServer(args.checkpoint, args.device, args.threads))
+    return server_main(RobomimicServer, "mobipi_pipeline.peers.robomimic_policy_server", argv)
 
 
 if __name__ == "__main__":

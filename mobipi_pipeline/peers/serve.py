@@ -44,3 +44,24 @@ def serve(make_server) -> int:
         except Exception as e:
             reply = {"error": one_line(e)}
         send(out, reply)
+
+
+def server_main(server_class, module: str, argv=None) -> int:
+    """A policy server's command line (``python -m <module> CHECKPOINT [--device D] [--threads N]``): serve
+    ``server_class(checkpoint, device, threads)``."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog=f"python -m {module}")
+    p.add_argument("checkpoint")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args(argv)
+    return serve(lambda: server_class(args.checkpoint, args.device, args.threads))
+
+
+def with_mean_token(features):
+    """(B, C, h, w) backbone features as (B, 1 + h*w, C) tokens, their mean first (as DINO's CLS stands first)."""
+    import torch
+
+    tok = features.flatten(2).transpose(1, 2)
+    return torch.cat([tok.mean(1, keepdim=True), tok], 1).float().cpu().numpy()

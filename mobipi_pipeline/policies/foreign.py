@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import uuid
 from pathlib import Path
 
 from mobipi_pipeline.errors import CheckpointError
@@ -17,8 +16,8 @@ from mobipi_pipeline.policies.checkpoint import IMPORT_FORMAT, check_task, load_
 
 def import_policy(source: str | Path, out_dir: str | Path, task: str) -> dict:
     """Check ``source`` (a robomimic .pth or a LeRobot folder of ``task``), load it once with its library, and
-    write ``out_dir``;
-    returns the folder's ``policy.json``."""
+    write ``out_dir`` (a temp folder, then renamed); returns the folder's ``policy.json``."""
+    from mobipi_pipeline.io.data_lake import atomic_output_dir
     from mobipi_pipeline.io.manifest import file_sha256, tree_sha256
 
     source = Path(source).expanduser().resolve()
@@ -33,12 +32,8 @@ def import_policy(source: str | Path, out_dir: str | Path, task: str) -> dict:
         info = policy.server_info()  # its own library loads it here, not first in a rollout worker
     finally:
         policy.close()
-    out = Path(out_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{uuid.uuid4().hex[:8]}")
-    tmp.mkdir()
-    try:
-        src = Path(meta["file"])  # (a LeRobot checkpoint folder: its pretrained_model)
+    src = Path(meta["file"])  # (a LeRobot checkpoint folder: its pretrained_model)
+    with atomic_output_dir(out_dir) as tmp:
         if src.is_dir():
             name = "model"
             shutil.copytree(src, tmp / name)
@@ -50,10 +45,4 @@ def import_policy(source: str | Path, out_dir: str | Path, task: str) -> dict:
         stored = {**meta, "format": IMPORT_FORMAT, "file": name, "source": str(src), "source_sha256": digest,
                   "library_version": info.get(meta["peer"])}
         (tmp / "policy.json").write_text(json.dumps(stored, indent=2, sort_keys=True) + "\n")
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
     return stored

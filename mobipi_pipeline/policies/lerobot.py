@@ -33,11 +33,15 @@ def is_lerobot_folder(path: Path) -> bool:
 
 
 def lerobot_model_dir(path: str | Path) -> Path:
-    """``path`` itself where it is a ``pretrained_model`` folder, or the one inside it (a ``lerobot-train``
-    checkpoint folder such as ``checkpoints/000500``)."""
+    """``path`` itself where it is a ``pretrained_model`` folder, else the one inside it: a ``lerobot-train``
+    checkpoint folder (``checkpoints/000500``) or its output folder (its latest checkpoint, ``checkpoints/last``)."""
     path = Path(path)
-    return path / "pretrained_model" if not is_lerobot_folder(path) and is_lerobot_folder(
-        path / "pretrained_model") else path
+    if is_lerobot_folder(path):
+        return path
+    for inner in (path / "pretrained_model", path / "checkpoints" / "last" / "pretrained_model"):
+        if is_lerobot_folder(inner):
+            return inner
+    return path
 
 
 def _json(path: Path, what: str) -> dict:
