@@ -100,6 +100,7 @@ def test_lerobot_policies_act_here_as_in_lerobots_own_evaluation_path(lerobot_mo
     steps = 5
     spec = scenes("train-0")
     env = KitchenTaskEnv(spec, "close_door", camera_names=(), use_camera_obs=False, camera_size=SIZE)
+    refs = {}
     try:
         for kind, want in {"act": "lerobot ACT", "diffusion": "lerobot Diffusion Policy"}.items():
             policy = load_policy(lerobot_models[kind], task="close_door")
@@ -120,15 +121,23 @@ def test_lerobot_policies_act_here_as_in_lerobots_own_evaluation_path(lerobot_mo
             frames = tmp_path / f"{kind}.npz"
             np.savez(frames, state=np.stack([o["observation.state"] for o in sent]),
                      **{f"img_{c}": np.stack([o[f"observation.images.{c}"] for o in sent]) for c in policy.cameras})
-            ref = subprocess.run([str(PEER / "python"), "-c", REFERENCE_LOOP, str(policy.path), str(frames),
-                                  env.episode_info["language"]], env=_peer_env(), capture_output=True, text=True,
-                                 timeout=300, cwd=ROOT)
-            assert ref.returncode == 0, ref.stderr[-3000:]
-            theirs = np.array(json.loads(ref.stdout.split("ACTIONS ")[1]))
+            # LeRobot's own loop on the same frames, beside the next policy's steps
+            refs[kind] = (ours, subprocess.Popen(
+                [str(PEER / "python"), "-c", REFERENCE_LOOP, str(policy.path), str(frames),
+                 env.episode_info["language"]], env=_peer_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                text=True, cwd=ROOT))
+        for kind, (ours, ref) in refs.items():
+            out, err = ref.communicate(timeout=300)
+            assert ref.returncode == 0, err[-3000:]
+            theirs = np.array(json.loads(out.split("ACTIONS ")[1]))
             assert theirs.shape == (steps, 7)
             np.testing.assert_allclose(np.array(ours), theirs, atol=1e-5, err_msg=kind)
     finally:
         env.close()
+        for _, ref in refs.values():
+            if ref.poll() is None:
+                ref.kill()
+                ref.wait()
 
 
 def test_a_lerobot_policy_in_policy_eval_the_lake_and_the_encoder_ablation(lerobot_models, tmp_path,
