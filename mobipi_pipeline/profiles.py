@@ -117,18 +117,14 @@ class Profile:
             raise ValueError(f"profile {self.name!r}: feasibility_test_episodes must be >= 0, got "
                              f"{self.feasibility_test_episodes}")
         scenes = (*self.train_scenes, *self.test_scenes)
-        for entry in self.splat_files:
-            scene, sep, path = entry.partition("=")
-            if not sep or not path:
-                raise InputError(f"profile {self.name!r}: splat_files entry {entry!r} is not 'scene=path.ply'")
-            if scene not in scenes:
-                raise unknown_choice(f"scene of splat_files in profile {self.name!r}", scene, scenes)
-        for entry in self.policy_files:
-            task, sep, path = entry.partition("=")
-            if not sep or not path:
-                raise InputError(f"profile {self.name!r}: policy_files entry {entry!r} is not 'task=model.pth'")
-            if task not in self.tasks:
-                raise unknown_choice(f"task of policy_files in profile {self.name!r}", task, self.tasks)
+        for field, kind, choices, form in (("splat_files", "scene", scenes, "scene=path.ply"),
+                                           ("policy_files", "task", self.tasks, "task=model.pth")):
+            for entry in getattr(self, field):
+                key, sep, path = entry.partition("=")
+                if not sep or not path:
+                    raise InputError(f"profile {self.name!r}: {field} entry {entry!r} is not '{form}'")
+                if key not in choices:
+                    raise unknown_choice(f"{kind} of {field} in profile {self.name!r}", key, choices)
         if not 0.0 < self.eval_horizon_scale <= 1.0:
             raise ValueError(f"profile {self.name!r}: eval_horizon_scale must be in (0, 1], got {self.eval_horizon_scale}")
 
@@ -150,11 +146,15 @@ class Profile:
 
     def splat_file(self, scene: str) -> str | None:
         """The standard 3DGS file ``scene``'s splat is imported from (``splat_files``), or None: trained."""
-        return dict(e.split("=", 1) for e in self.splat_files).get(scene)
+        return self._file_of("splat_files", scene)
 
     def policy_file(self, task: str) -> str | None:
         """Another library's checkpoint ``task``'s benchmarked policy is imported from (``policy_files``), or None."""
-        return dict(e.split("=", 1) for e in self.policy_files).get(task)
+        return self._file_of("policy_files", task)
+
+    def _file_of(self, field: str, key: str) -> str | None:
+        """The path ``key`` names in a files field (``splat_files``, ``policy_files``: "key=path" entries)."""
+        return dict(e.split("=", 1) for e in getattr(self, field)).get(key)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
