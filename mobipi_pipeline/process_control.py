@@ -76,9 +76,18 @@ def run_owner() -> str:
 
 
 def follow_parent(poll_s: float = 1.0) -> None:
-    """In a worker process: ignore SIGINT (the parent stops the workers), and exit once the parent is gone."""
+    """In a worker process: ignore SIGINT (the parent stops the workers), and exit once the parent is gone.
+
+    The parent is the process that started this one: for a ``multiprocessing`` child, the pid its parent gave
+    it, not ``getppid()`` now, so a worker whose parent was killed while it started (a pool spawns its workers
+    as tasks come) exits here instead of taking the tasks already in its queue and running them as an orphan."""
+    import multiprocessing
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    parent = os.getppid()
+    started_by = multiprocessing.parent_process()
+    parent = started_by.pid if started_by is not None else os.getppid()
+    if os.getppid() != parent:
+        os._exit(1)
 
     def watch():
         import time

@@ -6,6 +6,7 @@ import sqlite3
 import subprocess
 import sys
 import threading
+import time
 import warnings
 
 import numpy as np
@@ -32,6 +33,51 @@ def test_owner_names_one_process_for_good():
     assert not owner_alive(f"{host}:{pid}:{start + 1}")  # a recycled pid: another start time
     assert owner_alive(f"other-host:{pid}:1")            # another host's process: nothing here can tell
     assert owner_alive("not an owner")
+
+
+_ORPHAN_WORKER = """
+import multiprocessing as mp, os, sys, time
+from pathlib import Path
+
+def late_worker(marker):
+    parent = mp.parent_process().pid
+    t0 = time.monotonic()
+    while os.getppid() == parent and time.monotonic() - t0 < 30:  # its parent dies before it is set up
+        time.sleep(0.02)
+    from mobipi_pipeline.process_control import follow_parent
+    follow_parent(poll_s=0.1)
+    time.sleep(2)  # (where it would take the tasks already in its queue)
+    Path(marker).write_text("ran as an orphan")
+
+if __name__ == "__main__":
+    child = mp.get_context("spawn").Process(target=late_worker, args=(sys.argv[1],))
+    child.start()
+    print(child.pid, flush=True)
+    os._exit(0)
+"""
+
+
+def test_a_worker_whose_parent_died_while_it_started_exits(tmp_path):
+    """A pool spawns its workers as tasks come: one still starting when its parent is killed (-9) must not
+    take the parent's init for its own (its ppid is then the reaper's) and run on as an orphan."""
+    script, marker = tmp_path / "spawner.py", tmp_path / "marker"
+    script.write_text(_ORPHAN_WORKER)
+    out = subprocess.run([sys.executable, str(script), str(marker)], capture_output=True, text=True, timeout=60,
+                         cwd=tmp_path)
+    pid = int(out.stdout.split()[0])
+    deadline = time.monotonic() + 40
+    while os.path.exists(f"/proc/{pid}") and _state(pid) != "Z" and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not os.path.exists(f"/proc/{pid}") or _state(pid) == "Z", "the orphan worker still runs"
+    assert not marker.exists(), marker.read_text()
+
+
+def _state(pid):
+    try:
+        text = open(f"/proc/{pid}/stat").read()
+    except OSError:
+        return "gone"
+    return text[text.rindex(")") + 2:].split()[0]
 
 
 def test_temp_sweep_removes_only_what_dead_owners_left(tmp_path):
