@@ -55,7 +55,10 @@ def _peer_env() -> dict:
 @pytest.fixture(scope="module")
 def lerobot_models(scenes, tmp_path_factory):
     """The export of one close_door demo, and a pretrained_model folder of each of ACT and Diffusion from
-    lerobot-train on it (3 steps, its CPU defaults but for batch size and no ImageNet download)."""
+    lerobot-train on it (3 steps, its CPU defaults but for batch size, no ImageNet download and networks small
+    enough for a test: Diffusion's U-Net at (64, 128, 256) channels and 10 denoising steps, not 255 M parameters
+    and 100 steps; ACT's feed-forward 512 wide. What the tests compare, the actions of one path against the
+    other's, does not depend on the sizes)."""
     if not (PEER / "python").exists():
         pytest.skip("LeRobot's environment is not built (./scripts/setup.sh --peers)")
     from mobipi_pipeline.demos.lerobot_export import export_lerobot
@@ -66,7 +69,8 @@ def lerobot_models(scenes, tmp_path_factory):
     demos = write_dataset(root / "demos.hdf5", "close_door", rep.episodes, camera_size=SIZE)
     export_lerobot(demos, root / "export")
     procs = {}
-    for kind, more in {"act": ["--policy.pretrained_backbone_weights=null"], "diffusion": []}.items():
+    for kind, more in {"act": ["--policy.pretrained_backbone_weights=null", "--policy.dim_feedforward=512"],
+                       "diffusion": ["--policy.down_dims=[64,128,256]", "--policy.num_inference_steps=10"]}.items():
         procs[kind] = subprocess.Popen(
             [str(PEER / "lerobot-train"), f"--policy.type={kind}", *more, "--dataset.repo_id=mobipi/local",
              f"--dataset.root={root / 'export'}", "--steps=3", "--batch_size=2", "--policy.device=cpu",
