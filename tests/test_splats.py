@@ -38,6 +38,33 @@ def test_single_gaussian_lands_where_projected():
     assert meta["radii"].shape == (1, 1, 2) and int(meta["radii"][0, 0, 0]) >= 1
 
 
+def test_the_clamp_before_exp_changes_no_value_or_gradient(monkeypatch):
+    """exp's argument is clamped at POWER_MIN (the CPU's exp is slow below about -88): the renders and gradients
+    are bit for bit those of no clamp, on Gaussians from tiny to a frame's width, opaque to faint."""
+    import mobipi_pipeline.splats.rasterizer_torch as rt
+
+    g = torch.Generator().manual_seed(3)
+    n = 300
+    means = torch.cat([torch.rand(n, 2, generator=g) * 2 - 1, 1.5 + 2 * torch.rand(n, 1, generator=g)], 1)
+    quats = torch.randn(n, 4, generator=g)
+    scales = torch.exp(torch.empty(n, 3).uniform_(-6, -1, generator=g))
+    op = torch.rand(n, generator=g) * 0.999
+    col = torch.rand(n, 4, generator=g)
+    vm, K = torch.eye(4)[None], torch.tensor([[[40.0, 0, 24], [0, 40.0, 24], [0, 0, 1]]])
+
+    def run():
+        params = [t.clone().requires_grad_(True) for t in (means, quats, scales, op, col)]
+        out, alpha, _ = rt.rasterization(*params, vm, K, 48, 48, render_mode="RGB+ED", backgrounds=torch.ones(1, 4))
+        (out.square().sum() + alpha.sum()).backward()
+        return [out.detach(), alpha.detach()] + [p.grad for p in params]
+
+    clamped = run()
+    assert rt.POWER_MIN > -88  # (where the slow path starts: the clamp is there to stay above it)
+    monkeypatch.setattr(rt, "POWER_MIN", -float("inf"))
+    for a, b in zip(clamped, run()):
+        assert torch.equal(a, b)
+
+
 def test_gradients_match_finite_differences():
     means, quats, scales, op, col, vm, K = _tiny()
     params = [means, quats, scales, op, col]

@@ -23,6 +23,10 @@ from torch import Tensor
 
 ALPHA_MIN = 1.0 / 255.0
 ALPHA_MAX = 0.99
+# exp's argument is clamped here first: below it alpha < ALPHA_MIN for any opacity <= 1 (so the pixel is skipped,
+# value and gradient alike), and the CPU's exp takes ~10 times longer on arguments under about -88 (its
+# underflow path): 0.47 against 4.4-5.2 ms per 512k values on one core, 12 of a 100-step training's 65 s
+POWER_MIN = -30.0
 
 
 def quat_to_rotmat(quats: Tensor) -> Tensor:
@@ -140,7 +144,7 @@ def rasterization(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tenso
                     dy = py.reshape(-1, 1) - mu[sel, 1][None]
                     a, b, cc = cn[sel, 0], cn[sel, 1], cn[sel, 2]
                     power = -0.5 * (a * dx * dx + cc * dy * dy) - b * dx * dy
-                    alpha = torch.clamp(op[sel][None] * torch.exp(torch.clamp(power, max=0.0)), max=ALPHA_MAX)
+                    alpha = torch.clamp(op[sel][None] * torch.exp(torch.clamp(power, min=POWER_MIN, max=0.0)), max=ALPHA_MAX)
                     alpha = torch.where((alpha >= ALPHA_MIN) & (power <= 0), alpha, torch.zeros_like(alpha))
                     trans = torch.cumprod(torch.cat([torch.ones_like(alpha[:, :1]), 1 - alpha], 1), 1)
                     w = alpha * trans[:, :-1]
