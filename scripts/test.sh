@@ -7,7 +7,8 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
-n="$(nproc 2>/dev/null || echo 1)"
+# (nproc itself follows OMP_NUM_THREADS: with it set to 1 the suite ran in one process)
+n="$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc 2>/dev/null || echo 1)"
 workers="${MOBIPI_TEST_WORKERS:-$(( n < 4 ? n : 4 ))}"
 if ! [[ "$workers" =~ ^[1-9][0-9]*$ ]]; then
   echo "MOBIPI_TEST_WORKERS must be a positive whole number, got '$workers'" >&2

@@ -162,6 +162,9 @@ def ui(tmp_path_factory):
     _make_bank(lake)
     _materialize(env, ["pose_optimisation_runs"], "test-0|close_door")
     env["MOBIPI_MLFLOW_UI"] = mlflow_ui  # `dagster dev` started with it: the stored links follow (ui_links.py)
+    # MLflow's job runner (its GenAI jobs' Huey consumers) off, as `mobipi stack up` starts its server: the pages
+    # checked here do not use it, and it is several processes of CPU beside the other test files
+    env["MLFLOW_SERVER_ENABLE_JOB_EXECUTION"] = "false"
     procs, logs = [], {}
     try:
         for name, cmd in (("dagster", [str(BIN / "dagster"), "dev", "-h", "127.0.0.1", "-p", str(d_port)]),

@@ -296,6 +296,9 @@ class MlflowServer(_Detached):
         self.artifacts.mkdir(parents=True, exist_ok=True)
         exe = str(Path(sys.executable).with_name("mlflow"))
         env = {**os.environ, "MLFLOW_BACKEND_STORE_URI": self.backend_uri}  # off the command line: a password
+        # MLflow's job runner (Huey consumers for its GenAI jobs, which the project has none of) stays off unless
+        # asked for: 8 Python processes and ~45 s of CPU at every start, measured beside the suite's stack tests
+        env.setdefault("MLFLOW_SERVER_ENABLE_JOB_EXECUTION", "false")
         proc = spawn([exe, "server", "--artifacts-destination", str(self.artifacts), "--host", self.host,
                       "--port", str(self.port), "--workers", "2"], self.log, self.pidfile, env=env)
         wait_port("MLflow server", self.host, self.port, timeout_s, self.log, proc)
