@@ -46,6 +46,20 @@ def _descendants(pid):
     return out
 
 
+def _processes_with_env(key: str, value: str) -> list[int]:
+    """Live processes whose environment has ``key=value``: every process a command started, re-parented or not
+    (a worker that outlived its parent is no one's descendant any more, but it keeps the environment)."""
+    want = f"{key}={value}".encode()
+    out = []
+    for env in Path("/proc").glob("[0-9]*/environ"):
+        try:
+            if want in env.read_bytes().split(b"\0") and _alive(int(env.parent.name)):
+                out.append(int(env.parent.name))
+        except (OSError, ValueError):
+            continue
+    return out
+
+
 def _alive(pid):
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -179,6 +193,9 @@ def test_signals_stop_mobipi_run_and_every_worker(tmp_path, how):
     _wait_for_temp_folder(proc, lake)
     family = _descendants(proc.pid)
     assert len(family) >= 2  # the pool's workers (and what Dagster starts below them)
+    lake_env = ("MOBIPI_DATA_LAKE", env["MOBIPI_DATA_LAKE"])
+    seen = set(_processes_with_env(*lake_env))  # (the check below finds the run and its workers by it)
+    assert proc.pid in seen and seen & set(family)
     if how == "SIGINT":  # Ctrl-C: the terminal signals the whole process group
         os.killpg(proc.pid, signal.SIGINT)
     else:
@@ -200,6 +217,11 @@ def test_signals_stop_mobipi_run_and_every_worker(tmp_path, how):
     while any(_alive(p) for p in family) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not [p for p in family if _alive(p)], "processes left behind"
+    # and none that started after `family` was taken (a pool worker spawned as the signal came) lives on
+    while _processes_with_env(*lake_env) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    left = _processes_with_env(*lake_env)
+    assert not left, "processes left behind:\n" + "\n".join(_process_state(p) for p in left)
     if how == "SIGKILL":
         assert proc.returncode == -9
         repaired = subprocess.run([MOBIPI, "home"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
