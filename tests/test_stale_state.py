@@ -65,19 +65,13 @@ def test_a_worker_whose_parent_died_while_it_started_exits(tmp_path):
     out = subprocess.run([sys.executable, str(script), str(marker)], capture_output=True, text=True, timeout=60,
                          cwd=tmp_path)
     pid = int(out.stdout.split()[0])
+    from test_fault_tolerance import _alive
+
     deadline = time.monotonic() + 40
-    while os.path.exists(f"/proc/{pid}") and _state(pid) != "Z" and time.monotonic() < deadline:
+    while _alive(pid) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not os.path.exists(f"/proc/{pid}") or _state(pid) == "Z", "the orphan worker still runs"
+    assert not _alive(pid), "the orphan worker still runs"
     assert not marker.exists(), marker.read_text()
-
-
-def _state(pid):
-    try:
-        text = open(f"/proc/{pid}/stat").read()
-    except OSError:
-        return "gone"
-    return text[text.rindex(")") + 2:].split()[0]
 
 
 def test_temp_sweep_removes_only_what_dead_owners_left(tmp_path):
