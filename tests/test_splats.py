@@ -39,8 +39,9 @@ def test_single_gaussian_lands_where_projected():
 
 
 def test_the_clamp_before_exp_changes_no_value_or_gradient(monkeypatch):
-    """exp's argument is clamped at POWER_MIN (the CPU's exp is slow below about -88): the renders and gradients
-    are bit for bit those of no clamp, on Gaussians from tiny to a frame's width, opaque to faint."""
+    """exp's argument is clamped at POWER_MIN (the CPU's exp is slow below about -88): the dense path's renders and
+    gradients are bit for bit those of no clamp, on Gaussians from tiny to a frame's width, opaque to faint (the
+    compiled path, with the same clamp, is checked against the dense one below)."""
     import mobipi_pipeline.splats.rasterizer_torch as rt
 
     g = torch.Generator().manual_seed(3)
@@ -54,7 +55,8 @@ def test_the_clamp_before_exp_changes_no_value_or_gradient(monkeypatch):
 
     def run():
         params = [t.clone().requires_grad_(True) for t in (means, quats, scales, op, col)]
-        out, alpha, _ = rt.rasterization(*params, vm, K, 48, 48, render_mode="RGB+ED", backgrounds=torch.ones(1, 4))
+        out, alpha, _ = rt.rasterization(*params, vm, K, 48, 48, render_mode="RGB+ED", backgrounds=torch.ones(1, 4),
+                                         compositing="dense")
         (out.square().sum() + alpha.sum()).backward()
         return [out.detach(), alpha.detach()] + [p.grad for p in params]
 
@@ -63,6 +65,42 @@ def test_the_clamp_before_exp_changes_no_value_or_gradient(monkeypatch):
     monkeypatch.setattr(rt, "POWER_MIN", -float("inf"))
     for a, b in zip(clamped, run()):
         assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_the_compiled_compositing_gives_the_dense_values_and_gradients(dtype):
+    """The CPU's compiled compositing (composite_cpu) against the dense per-tile tensors with autograd, on
+    Gaussians from sub-pixel to a quarter of the frame, faint to saturated (alpha clamped at 0.99), two cameras,
+    colour + label channels + expected depth over a background, every output's gradient reaching the means,
+    rotations, scales, opacities and features; and the screen-space means' gradient densification reads."""
+    g = torch.Generator().manual_seed(7)
+    n = 600
+    means = torch.cat([torch.rand(n, 2, generator=g) * 2 - 1, 1.5 + 2 * torch.rand(n, 1, generator=g)], 1)
+    quats = torch.randn(n, 4, generator=g)
+    scales = torch.exp(torch.empty(n, 3).uniform_(-6, -1.5, generator=g))
+    op = torch.cat([torch.rand(n - 50, generator=g), torch.ones(50)])  # the last 50 saturate where they peak
+    col = torch.rand(n, 5, generator=g)
+    vm = torch.eye(4).repeat(2, 1, 1)
+    vm[1, :3, 3] = torch.tensor([0.15, -0.1, 0.2])
+    K = torch.tensor([[40.0, 0, 26], [0, 40.0, 21], [0, 0, 1]]).expand(2, 3, 3)  # 52 x 40: partial tiles
+    weights = torch.rand(2, 40, 52, 6, generator=g, dtype=dtype)
+
+    def run(compositing):
+        params = [t.to(dtype).clone().requires_grad_(True) for t in (means, quats, scales, op, col)]
+        out, alpha, meta = rasterization(*params, vm.to(dtype), K.to(dtype), 52, 40, render_mode="RGB+ED",
+                                         backgrounds=torch.full((2, 5), 0.3, dtype=dtype), compositing=compositing)
+        meta["means2d"].retain_grad()
+        ((out * weights).sum() + (alpha * weights[..., :1]).sum()).backward()
+        return [out.detach(), alpha.detach()] + [p.grad for p in params] + [meta["means2d"].grad]
+
+    tol = 1e-10 if dtype == torch.float64 else 2e-4
+    dense, compiled = run("dense"), run("compiled")
+    assert float((dense[1] > 0.5).float().mean()) > 0.2  # the frames are not empty
+    for name, a, b in zip(["render", "alpha", "means", "quats", "scales", "opacities", "colours", "means2d"],
+                          dense, compiled):
+        scale = float(a.abs().max())
+        assert scale > 0, name
+        assert float((a - b).abs().max()) <= tol * max(1.0, scale), (name, float((a - b).abs().max()), scale)
 
 
 def test_gradients_match_finite_differences():

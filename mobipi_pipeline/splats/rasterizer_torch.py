@@ -10,8 +10,11 @@
 
 Steps as gsplat's classic mode: projection with the EWA Jacobian (with gsplat's frustum clamp) and a 0.3 px
 low-pass, 3-sigma screen radii, 16 px tile binning, per-tile depth sort, front-to-back alpha compositing with
-alpha = min(0.99, o * exp(-q/2)) and alpha < 1/255 skipped. Autograd gives the backward pass. Used on machines
-without CUDA; a GPU test checks it against gsplat.
+alpha = min(0.99, o * exp(-q/2)) and alpha < 1/255 skipped. The projection is torch (autograd gives its backward
+pass); the compositing is ``composite_cpu``'s compiled loops on the CPU (forward and backward: 16 views at 112 px
+0.21 s against 0.43-0.63 s dense, a 100-step training 12-17 s against 31-40 s on one core) or the dense per-tile
+tensors of ``composite_dense`` (any device; the reference a test checks the compiled path against). Used on
+machines without CUDA; a GPU test checks it against gsplat.
 """
 
 from __future__ import annotations
@@ -63,11 +66,48 @@ def project(means, quats, scales, viewmat, K, width, height, near_plane=0.01, fa
     return mean2, cov2, z, valid
 
 
+def composite_dense(mu: Tensor, cn: Tensor, op: Tensor, feat: Tensor, x0: Tensor, x1: Tensor, y0: Tensor, y1: Tensor,
+                    width: int, height: int, tile_size: int) -> tuple[Tensor, Tensor]:
+    """Colour [H,W,D] and transmittance [H,W] of depth-sorted Gaussians (screen means, conics, opacities,
+    features) over their tile ranges x0..x1, y0..y1: per tile, every pixel x Gaussian pair as dense tensors, the
+    backward pass by autograd. On any device; the reference ``composite_cpu`` is checked against."""
+    dtype, device = mu.dtype, mu.device
+    ys, xs = torch.meshgrid(torch.arange(height, dtype=dtype, device=device) + 0.5,
+                            torch.arange(width, dtype=dtype, device=device) + 0.5, indexing="ij")
+    rows_out, rows_t = [], []
+    for ty in range(math.ceil(height / tile_size)):
+        row_c, row_t = [], []
+        for tx in range(math.ceil(width / tile_size)):
+            sel = torch.nonzero((x0 <= tx) & (x1 >= tx) & (y0 <= ty) & (y1 >= ty)).squeeze(1)
+            py = ys[ty * tile_size:(ty + 1) * tile_size, tx * tile_size:(tx + 1) * tile_size]
+            px = xs[ty * tile_size:(ty + 1) * tile_size, tx * tile_size:(tx + 1) * tile_size]
+            th, tw = py.shape
+            if len(sel) == 0:
+                row_c.append(torch.zeros(th, tw, feat.shape[1], dtype=dtype, device=device))
+                row_t.append(torch.ones(th, tw, dtype=dtype, device=device))
+                continue
+            dx = px.reshape(-1, 1) - mu[sel, 0][None]
+            dy = py.reshape(-1, 1) - mu[sel, 1][None]
+            a, b, cc = cn[sel, 0], cn[sel, 1], cn[sel, 2]
+            power = -0.5 * (a * dx * dx + cc * dy * dy) - b * dx * dy
+            alpha = torch.clamp(op[sel][None] * torch.exp(torch.clamp(power, min=POWER_MIN, max=0.0)), max=ALPHA_MAX)
+            alpha = torch.where((alpha >= ALPHA_MIN) & (power <= 0), alpha, torch.zeros_like(alpha))
+            trans = torch.cumprod(torch.cat([torch.ones_like(alpha[:, :1]), 1 - alpha], 1), 1)
+            w = alpha * trans[:, :-1]
+            row_c.append((w @ feat[sel]).reshape(th, tw, -1))
+            row_t.append(trans[:, -1].reshape(th, tw))
+        rows_out.append(torch.cat(row_c, 1))
+        rows_t.append(torch.cat(row_t, 1))
+    return torch.cat(rows_out, 0), torch.cat(rows_t, 0)
+
+
 def rasterization(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, colors: Tensor, viewmats: Tensor,
                   Ks: Tensor, width: int, height: int, near_plane: float = 0.01, far_plane: float = 1e10,
                   render_mode: str = "RGB", backgrounds: Tensor | None = None, sh_degree: int | None = None,
                   packed: bool = False, tile_size: int = 16, eps2d: float = 0.3, rasterize_mode: str = "classic",
-                  absgrad: bool = False, **unused):
+                  absgrad: bool = False, compositing: str = "auto", **unused):
+    """``compositing``: "compiled" (``composite_cpu``, CPU tensors only), "dense" (``composite_dense``, any
+    device) or "auto" (compiled on the CPU, dense elsewhere)."""
     if sh_degree is not None:
         raise NotImplementedError("the torch rasteriser takes plain colours (sh_degree=None)")
     if rasterize_mode != "classic":
@@ -82,12 +122,15 @@ def rasterization(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tenso
             raise ValueError(f"{name} has shape {tuple(t.shape)}, expected {shape}")
     if tuple(viewmats.shape[1:]) != (4, 4) or tuple(Ks.shape) != (C, 3, 3):
         raise ValueError(f"viewmats {tuple(viewmats.shape)} / Ks {tuple(Ks.shape)} must be [C,4,4] / [C,3,3]")
+    if compositing not in ("auto", "compiled", "dense"):
+        raise ValueError(f"compositing {compositing!r}: auto, compiled or dense")
+    compiled = compositing == "compiled" or (compositing == "auto" and means.device.type == "cpu")
+    if compiled:
+        from mobipi_pipeline.splats.composite_cpu import composite as composite_compiled
     want_depth = render_mode in ("D", "ED", "RGB+D", "RGB+ED")
     want_color = render_mode in ("RGB", "RGB+D", "RGB+ED")
     renders, alphas = [], []
     m2_all, radii_all, depths_all, conics_all = [], [], [], []
-    ys, xs = torch.meshgrid(torch.arange(height, dtype=means.dtype, device=means.device) + 0.5,
-                            torch.arange(width, dtype=means.dtype, device=means.device) + 0.5, indexing="ij")
     proj = []
     for c in range(C):
         mean2, cov2, z, valid = project(means, quats, scales, viewmats[c], Ks[c], width, height, near_plane, far_plane, eps2d)
@@ -128,32 +171,8 @@ def rasterization(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tenso
                 x1 = ((mu[:, 0] + rx[order]) // tile_size).clamp(max=(width - 1) // tile_size)
                 y0 = ((mu[:, 1] - ry[order]) // tile_size).clamp(min=0)
                 y1 = ((mu[:, 1] + ry[order]) // tile_size).clamp(max=(height - 1) // tile_size)
-            rows_out, rows_t = [], []
-            for ty in range(math.ceil(height / tile_size)):
-                row_c, row_t = [], []
-                for tx in range(math.ceil(width / tile_size)):
-                    sel = torch.nonzero((x0 <= tx) & (x1 >= tx) & (y0 <= ty) & (y1 >= ty)).squeeze(1)
-                    py = ys[ty * tile_size:(ty + 1) * tile_size, tx * tile_size:(tx + 1) * tile_size]
-                    px = xs[ty * tile_size:(ty + 1) * tile_size, tx * tile_size:(tx + 1) * tile_size]
-                    th, tw = py.shape
-                    if len(sel) == 0:
-                        row_c.append(torch.zeros(th, tw, feat.shape[1], dtype=means.dtype, device=means.device))
-                        row_t.append(torch.ones(th, tw, dtype=means.dtype, device=means.device))
-                        continue
-                    dx = px.reshape(-1, 1) - mu[sel, 0][None]
-                    dy = py.reshape(-1, 1) - mu[sel, 1][None]
-                    a, b, cc = cn[sel, 0], cn[sel, 1], cn[sel, 2]
-                    power = -0.5 * (a * dx * dx + cc * dy * dy) - b * dx * dy
-                    alpha = torch.clamp(op[sel][None] * torch.exp(torch.clamp(power, min=POWER_MIN, max=0.0)), max=ALPHA_MAX)
-                    alpha = torch.where((alpha >= ALPHA_MIN) & (power <= 0), alpha, torch.zeros_like(alpha))
-                    trans = torch.cumprod(torch.cat([torch.ones_like(alpha[:, :1]), 1 - alpha], 1), 1)
-                    w = alpha * trans[:, :-1]
-                    row_c.append((w @ feat[sel]).reshape(th, tw, -1))
-                    row_t.append(trans[:, -1].reshape(th, tw))
-                rows_out.append(torch.cat(row_c, 1))
-                rows_t.append(torch.cat(row_t, 1))
-            out_c = torch.cat(rows_out, 0)
-            out_t = torch.cat(rows_t, 0)
+            fn = composite_compiled if compiled else composite_dense
+            out_c, out_t = fn(mu, cn, op, feat, x0, x1, y0, y1, width, height, tile_size)
         alpha_img = 1.0 - out_t
         parts = []
         if want_color:
