@@ -12,10 +12,13 @@ from mobipi_pipeline.sim.tasks import TASKS, goal_state, training_base_pose
 
 @pytest.mark.parametrize("scene_key", list(CANONICAL_SCENES))
 def test_every_task_in_every_scene(scenes, scene_key):
+    """One env a scene, switched from task to task (``set_task``: the same as an env built for the task, a test
+    below checks), as the scene's artifacts use it."""
     spec = scenes(scene_key)
-    for task in TASKS:
-        env = KitchenTaskEnv(spec, task, camera_names=[])
-        try:
+    env = KitchenTaskEnv(spec, next(iter(TASKS)), camera_names=[])
+    try:
+        for task in TASKS:
+            env.set_task(task)
             env.reset_episode(seed=1)
             assert not env._check_success(), (scene_key, task)
             np.testing.assert_allclose(env.base_pose(), training_base_pose(spec, task), atol=1e-6)
@@ -27,8 +30,8 @@ def test_every_task_in_every_scene(scenes, scene_key):
             assert np.isfinite(v.depth).all() and v.depth.min() > 0.05
             env.set_fixture_state(goal_state(spec, task, env.episode_info))
             assert env._check_success(), (scene_key, task)
-        finally:
-            env.close()
+    finally:
+        env.close()
 
 
 def test_initial_states_are_seeded(scenes):

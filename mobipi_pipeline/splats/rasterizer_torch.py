@@ -12,7 +12,7 @@ Steps as gsplat's classic mode: projection with the EWA Jacobian (with gsplat's 
 low-pass, 3-sigma screen radii, 16 px tile binning, per-tile depth sort, front-to-back alpha compositing with
 alpha = min(0.99, o * exp(-q/2)) and alpha < 1/255 skipped. The projection is torch (autograd gives its backward
 pass); the compositing is ``composite_cpu``'s compiled loops on the CPU (forward and backward: 16 views at 112 px
-0.21 s against 0.43-0.63 s dense, a 100-step training 12-17 s against 31-40 s on one core) or the dense per-tile
+0.32 s against 0.56-0.74 s dense, a 100-step training 16-19 s against 42-51 s on one core) or the dense per-tile
 tensors of ``composite_dense`` (any device; the reference a test checks the compiled path against). Used on
 machines without CUDA; a GPU test checks it against gsplat.
 """
