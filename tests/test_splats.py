@@ -1,5 +1,7 @@
 """The torch rasteriser (gradients vs finite differences, basic geometry) and CPU splat training on a scan."""
 
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -101,6 +103,27 @@ def test_the_compiled_compositing_gives_the_dense_values_and_gradients(dtype):
         scale = float(a.abs().max())
         assert scale > 0, name
         assert float((a - b).abs().max()) <= tol * max(1.0, scale), (name, float((a - b).abs().max()), scale)
+
+
+def test_the_compiled_compositing_leaves_torchs_thread_count_as_it_was():
+    """numba's OpenMP layer sets the process's OpenMP thread count to every core when it starts; torch's own
+    (here 1, as a suite worker or a pool worker has it) must be the same after a render (a fresh process: the
+    layer starts on its first kernel)."""
+    import subprocess
+    import sys
+
+    code = ("import torch; torch.set_num_threads(1); import numba; "
+            "from mobipi_pipeline.splats.rasterizer_torch import rasterization; "
+            "p = [torch.tensor([[0.0, 0, 2]]), torch.tensor([[1.0, 0, 0, 0]]), torch.full((1, 3), 0.1), "
+            "torch.tensor([0.5]), torch.ones(1, 3)]; "
+            "out, _, _ = rasterization(*p, torch.eye(4)[None], torch.tensor([[[20.0, 0, 8], [0, 20, 8], [0, 0, 1]]]), "
+            "16, 16, compositing='compiled'); "
+            "print(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS, float(out.sum()) > 0)")
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")}
+    env["NUMBA_NUM_THREADS"] = "2"  # (the layer starts with 2 threads even on a 1-core machine)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["1", "2", "True"], out.stdout
 
 
 def test_gradients_match_finite_differences():
