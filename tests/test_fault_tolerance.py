@@ -109,9 +109,14 @@ def test_four_concurrent_materialisations_on_a_fresh_home(tmp_path):
     for p in set(parts):
         assert {f.name for f in (tmp_path / "lake" / "smoke" / "kitchen_scenes" / p).iterdir()} >= SCENE_FILES
     assert not any((tmp_path / "lake" / "smoke" / ".tmp").iterdir())
+    # kitchens log nothing to MLflow: no store was made for them (the kill -9 test below: one that exists is
+    # still repaired by the next materialisation)
+    store = tmp_path / "lake" / "mlflow" / "mlflow.db"
+    assert not store.exists()
     # a later command on the same home works (the home of the broken race failed every later command)
     done = subprocess.run([MOBIPI, "home"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0 and "'SUCCESS': 4" in done.stdout, done.stderr[-2000:]
+    assert store.is_file()  # `mobipi home` readies both stores
 
 
 WRITER = """

@@ -7,6 +7,7 @@ repairs what dead processes left behind (``stale_state``): runs stuck STARTED / 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 from mobipi_pipeline.errors import InputError, StepFailed, unknown_choice
 from mobipi_pipeline.profiles import get_profile, profile_choices, profile_ref
@@ -51,9 +52,12 @@ def _profiles_with_partition(key: str, current: str) -> list[str]:
     return names
 
 
-def prepare(printer=print):
+def prepare(printer=print, new_mlflow_store: bool = True):
     """The Dagster home (``$DAGSTER_HOME``, default ``<project>/.dagster_home``) ready, stale state repaired;
-    returns the home's path."""
+    returns the home's path. ``new_mlflow_store`` False: an embedded MLflow store that does not exist yet is left
+    to the first step that logs to it (its resource creates it under the same lock) instead of made here: a
+    command that logs nothing (``mobipi materialize kitchen_scenes``) skips MLflow's import and the store's
+    schema, ~4 of its ~14 CPU-s on a fresh lake."""
     from mobipi_pipeline.io.data_lake import PROJECT_ROOT, DataLake
     from mobipi_pipeline.resources import MlflowTracking
     from mobipi_pipeline.resources.data_lake import repair_stale_state
@@ -66,7 +70,9 @@ def prepare(printer=print):
     instance = dg.DagsterInstance.get()
     repair_stale_state(instance, DataLake().root, log=printer)
     tracking = MlflowTracking()
-    tracking._client()  # creates the store once, under its lock; marks dead processes' runs FAILED
+    uri = tracking.resolved_uri()
+    if new_mlflow_store or not uri.startswith("sqlite:///") or Path(uri[len("sqlite:///"):]).exists():
+        tracking._client()  # creates the store once, under its lock; marks dead processes' runs FAILED
     from mobipi_pipeline.resources.ui_links import relink_mlflow
 
     ui = tracking.ui_base()
@@ -125,7 +131,7 @@ def _split(values):
 def cmd_materialize(args) -> int:
     profile = get_profile(args.run_profile or args.profile)
     os.environ["MOBIPI_PROFILE"] = profile_ref(profile)
-    home, _ = prepare()
+    home, _ = prepare(new_mlflow_store=False)
     from mobipi_pipeline.main_job import _Materializer
     from mobipi_pipeline.resources import DataLakeResource
 
