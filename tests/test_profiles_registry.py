@@ -147,13 +147,16 @@ def test_feasibility_sweep_test_episodes_default_to_the_evaluation_count():
 
 @pytest.fixture
 def file_profiles(monkeypatch):
-    """Profile files read in a test leave this process's registry as they found it."""
+    """Profile files read in a test leave this process's registry as they found it: every name a test's files
+    registered goes again (a "policy" profile left behind once changed another file's list of valid profiles
+    on the same worker)."""
     from mobipi_pipeline import profiles
 
     monkeypatch.setattr(profiles, "_FILES", {})
-    for name in ("quick", "tweak", "imported"):
-        monkeypatch.setitem(PROFILES, name, None)  # (undone: the key goes again)
-    return profiles
+    before = dict(PROFILES)
+    yield profiles
+    PROFILES.clear()
+    PROFILES.update(before)
 
 
 def test_a_profile_file_sets_fields_over_its_base_and_travels_as_its_path(tmp_path, file_profiles):
