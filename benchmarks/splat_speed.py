@@ -6,6 +6,11 @@ rendered and a plain sum backpropagated, at the trained splat's Gaussian count),
 optimiser or densification.
 
     python benchmarks/splat_speed.py --scan DIR [--steps 7000,30000] [--backend auto]
+
+``--cpu-compositing SPLAT``: on the CPU only, the compiled compositing against the dense one (its limit: the
+reference path it replaces) on a trained splat folder and its scan: one training view's forward + backward at the
+scan's size and a search's batch of 16 views at 112 px (no gradient), the two paths alternating, ``--reps``
+rounds, on torch's thread count.
 """
 
 from __future__ import annotations
@@ -25,7 +30,12 @@ def main() -> None:
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--cpu-views", type=int, default=5)
     ap.add_argument("--out", default=None, help="write the figures as JSON here")
+    ap.add_argument("--cpu-compositing", metavar="SPLAT", default=None,
+                    help="a splat folder: time the CPU's compiled compositing against the dense one on it, then stop")
+    ap.add_argument("--reps", type=int, default=3)
     args = ap.parse_args()
+    if args.cpu_compositing:
+        return compare_cpu_compositing(args.scan, args.cpu_compositing, args.reps)
     from mobipi_pipeline.scans.nerfstudio_format import read_scan
     from mobipi_pipeline.splats.model import get_rasterizer, gl_c2w_to_viewmat, render
     from mobipi_pipeline.splats.rasterizer_torch import rasterization as torch_rast
@@ -91,6 +101,50 @@ def main() -> None:
     if args.out:
         with open(args.out, "w") as f:
             json.dump(figures, f, indent=2)
+
+
+def compare_cpu_compositing(scan_dir: str, splat_dir: str, reps: int) -> None:
+    import functools
+    from pathlib import Path
+
+    from harness import fail
+
+    from mobipi_pipeline.errors import InputError
+    from mobipi_pipeline.scans.nerfstudio_format import read_scan
+    from mobipi_pipeline.splats.model import gl_c2w_to_viewmat, load_splat, render
+    from mobipi_pipeline.splats.rasterizer_torch import rasterization
+
+    if not Path(scan_dir, "transforms.json").is_file():
+        fail(f"--scan: {scan_dir} is not a scan folder (no transforms.json)")
+    try:
+        params, _ = load_splat(Path(splat_dir))
+    except InputError as e:
+        fail(f"--cpu-compositing: {e}")
+    scan = read_scan(scan_dir)
+    vm = torch.tensor(gl_c2w_to_viewmat(scan.c2w), dtype=torch.float32)
+    K = torch.tensor(scan.K, dtype=torch.float32)
+    K112 = K.clone()
+    K112[:2] *= 112 / scan.size[0]
+    n = min(16, len(scan))
+    print(f"splat {splat_dir}: {len(params['means'])} Gaussians; scan {scan_dir}: {scan.size[0]}^2; "
+          f"torch threads {torch.get_num_threads()}")
+    times = {"dense": {"train_step": [], "search_batch": []}, "compiled": {"train_step": [], "search_batch": []}}
+    for r in range(reps + 1):  # the first round warms both paths (numba's cache, allocators) and is not counted
+        for mode in ("dense", "compiled"):
+            rast = functools.partial(rasterization, compositing=mode)
+            step = raster_step_seconds(params, scan, rast, "cpu")
+            t = time.perf_counter()
+            with torch.no_grad():
+                render(params, vm[:n], K112[None].expand(n, 3, 3), 112, 112, rast, label_subset=[1])
+            batch = time.perf_counter() - t
+            if r:
+                times[mode]["train_step"].append(step)
+                times[mode]["search_batch"].append(batch)
+    for what, label in (("train_step", f"one training view {scan.size[0]}^2, forward + backward"),
+                        ("search_batch", f"{n} views at 112^2, no gradient")):
+        d, c = (np.median(times[m][what]) for m in ("dense", "compiled"))
+        print(f"{label}: compiled {c:.3f} s, dense {d:.3f} s (the limit it replaces): {c / d:.2f} of it "
+              f"(medians of {reps})")
 
 
 def raster_step_seconds(params, scan, rast, dev: str, reps: int = 20) -> float:
