@@ -78,6 +78,27 @@ def _box(mu, ext, g, x_lo, x_hi, y_lo, y_hi):
     return x0, x1, y0, y1
 
 
+@njit(cache=True)
+def _tile(t, n_tx, tile, width, height):
+    """Tile t's pixel ranges [x_lo, x_hi) x [y_lo, y_hi) (the last row and column may be partial)."""
+    x_lo, y_lo = (t % n_tx) * tile, (t // n_tx) * tile
+    return x_lo, min(x_lo + tile, width), y_lo, min(y_lo + tile, height)
+
+
+@njit(cache=True)
+def _alpha(o, a, b, c, dx, dy):
+    """(alpha, exp(power)) of a Gaussian (opacity o, conic a, b, c) at pixel offset (dx, dy); alpha 0 where the
+    pair is skipped (power > 0 or alpha < ALPHA_MIN)."""
+    power = -0.5 * (a * dx * dx + c * dy * dy) - b * dx * dy
+    if power > 0.0:
+        return 0.0, 0.0
+    ep = np.exp(max(power, POWER_MIN))
+    alpha = min(o * ep, ALPHA_MAX)
+    if alpha < ALPHA_MIN:
+        return 0.0, 0.0
+    return alpha, ep
+
+
 @njit(parallel=True, cache=True)
 def _forward(mu, conic, op, feat, offsets, ids, width, height, tile):
     D = feat.shape[1]
@@ -90,9 +111,7 @@ def _forward(mu, conic, op, feat, offsets, ids, width, height, tile):
         s, e = offsets[t], offsets[t + 1]
         if s == e:
             continue
-        ty, tx = t // n_tx, t % n_tx
-        x_lo, y_lo = tx * tile, ty * tile
-        x_hi, y_hi = min(x_lo + tile, width), min(y_lo + tile, height)
+        x_lo, x_hi, y_lo, y_hi = _tile(t, n_tx, tile, width, height)
         T = np.ones((y_hi - y_lo, x_hi - x_lo))
         acc = np.zeros((y_hi - y_lo, x_hi - x_lo, D))
         for k in range(s, e):
@@ -103,11 +122,8 @@ def _forward(mu, conic, op, feat, offsets, ids, width, height, tile):
                 dy = py + 0.5 - mu[g, 1]
                 for px in range(x0, x1):
                     dx = px + 0.5 - mu[g, 0]
-                    power = -0.5 * (a * dx * dx + c * dy * dy) - b * dx * dy
-                    if power > 0.0:
-                        continue
-                    alpha = min(o * np.exp(max(power, POWER_MIN)), ALPHA_MAX)
-                    if alpha < ALPHA_MIN:
+                    alpha, _ = _alpha(o, a, b, c, dx, dy)
+                    if alpha == 0.0:
                         continue
                     w = alpha * T[py - y_lo, px - x_lo]
                     for d in range(D):
@@ -135,9 +151,7 @@ def _backward(mu, conic, op, feat, offsets, ids, width, height, tile, g_out, g_t
         s, e = offsets[t], offsets[t + 1]
         if s == e:
             continue
-        ty, tx = t // n_tx, t % n_tx
-        x_lo, y_lo = tx * tile, ty * tile
-        x_hi, y_hi = min(x_lo + tile, width), min(y_lo + tile, height)
+        x_lo, x_hi, y_lo, y_hi = _tile(t, n_tx, tile, width, height)
         n_pairs = 0
         for k in range(s, e):
             x0, x1, y0, y1 = _box(mu, ext, ids[k], x_lo, x_hi, y_lo, y_hi)
@@ -156,11 +170,8 @@ def _backward(mu, conic, op, feat, offsets, ids, width, height, tile, g_out, g_t
                     dx = px + 0.5 - mu[g, 0]
                     t_before[i] = T[py - y_lo, px - x_lo]
                     i += 1
-                    power = -0.5 * (a * dx * dx + c * dy * dy) - b * dx * dy
-                    if power > 0.0:
-                        continue
-                    alpha = min(o * np.exp(max(power, POWER_MIN)), ALPHA_MAX)
-                    if alpha < ALPHA_MIN:
+                    alpha, _ = _alpha(o, a, b, c, dx, dy)
+                    if alpha == 0.0:
                         continue
                     T[py - y_lo, px - x_lo] *= 1.0 - alpha
         # d L / d T_final x T_final per pixel (each alpha's share of it below), and the sum over the Gaussians
@@ -185,12 +196,8 @@ def _backward(mu, conic, op, feat, offsets, ids, width, height, tile, g_out, g_t
                     dx = px + 0.5 - mu[g, 0]
                     Tj = t_before[j]
                     j += 1
-                    power = -0.5 * (a * dx * dx + c * dy * dy) - b * dx * dy
-                    if power > 0.0:
-                        continue
-                    ep = np.exp(max(power, POWER_MIN))
-                    alpha = min(o * ep, ALPHA_MAX)
-                    if alpha < ALPHA_MIN:
+                    alpha, ep = _alpha(o, a, b, c, dx, dy)
+                    if alpha == 0.0:
                         continue
                     w = alpha * Tj
                     fg = 0.0
