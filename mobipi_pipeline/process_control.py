@@ -24,15 +24,20 @@ OWNER_TAG = "mobipi/owner"  # the Dagster run tag / MLflow run tag that names a 
 _HOST = re.sub(r"[^A-Za-z0-9_.\-]", "-", socket.gethostname())[:40] or "host"
 
 
-def _start_ticks(pid: int) -> int | None:
-    """The start time of ``pid`` in clock ticks since boot, None where it does not exist (or no /proc)."""
+def _stat_fields(pid: int) -> list[str] | None:
+    """The fields of ``/proc/<pid>/stat`` after the command name (field 3 on), None where there is none."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return None
     # the command name (field 2) may hold spaces and parentheses: the fields after it follow its last ')'
-    fields = stat[stat.rindex(")") + 2:].split()
-    return int(fields[19])  # field 22 of the whole line
+    return stat[stat.rindex(")") + 2:].split()
+
+
+def _start_ticks(pid: int) -> int | None:
+    """The start time of ``pid`` in clock ticks since boot, None where it does not exist (or no /proc)."""
+    fields = _stat_fields(pid)
+    return None if fields is None else int(fields[19])  # field 22 of the whole line
 
 
 def owner(pid: int | None = None) -> str:
@@ -47,13 +52,14 @@ def parse_owner(text: str) -> tuple[str, int, int] | None:
 
 
 def owner_alive(text: str) -> bool:
-    """False only where ``text`` names a process of this host that has ended; a process of another host, or
-    a string that names no process, counts as alive (nothing here can tell)."""
+    """False only where ``text`` names a process of this host that has ended (a zombie included: it runs nothing
+    more); a process of another host, or a string that names no process, counts as alive (nothing here can tell)."""
     parsed = parse_owner(text)
     if parsed is None or parsed[0] != _HOST:
         return True
     _, pid, start = parsed
-    ticks = _start_ticks(pid)
+    fields = _stat_fields(pid)
+    ticks = None if fields is None else int(fields[19])
     if ticks is None:
         if Path("/proc/self/stat").exists():
             return False
@@ -64,6 +70,8 @@ def owner_alive(text: str) -> bool:
         except PermissionError:
             return True
         return True
+    if fields[0] in ("Z", "X"):  # ended, not yet reaped: an orphan waits for init, which may reap it seconds later
+        return False
     return start == 0 or ticks == start
 
 

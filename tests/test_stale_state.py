@@ -35,6 +35,24 @@ def test_owner_names_one_process_for_good():
     assert owner_alive("not an owner")
 
 
+def test_an_ended_process_not_yet_reaped_is_no_owner():
+    """A process that has exited but is not reaped yet (a zombie: an orphan waits for init, which here reaps it
+    ~1 s later, more under load) runs nothing more: a run or temp folder it owned is stale. kill -9 of `mobipi run`
+    left a run STARTED once (the sweep after it ran while its pool worker was such a zombie)."""
+    p = subprocess.Popen(["sleep", "30"])
+    who = owner(p.pid)
+    assert owner_alive(who)
+    p.kill()
+    deadline = time.monotonic() + 10
+    state = lambda: open(f"/proc/{p.pid}/stat").read().rsplit(")", 1)[1].split()[0]  # noqa: E731
+    while state() != "Z" and time.monotonic() < deadline:  # (not waited for: it stays a zombie)
+        time.sleep(0.01)
+    assert state() == "Z"
+    assert not owner_alive(who)
+    p.wait()
+    assert not owner_alive(who)
+
+
 _ORPHAN_WORKER = """
 import multiprocessing as mp, os, sys, time
 from pathlib import Path
