@@ -244,7 +244,7 @@ def test_the_heartbeat_keeps_a_delivered_message_fresh_in_redis(stack):
     from kombu import Connection, Exchange, Queue
 
     from mobipi_pipeline.cluster.heartbeat import Heartbeat, find_delivery_tag
-    from mobipi_pipeline.cluster.queues import CELERY_SETTINGS, UNACKED_INDEX_KEY
+    from mobipi_pipeline.cluster.queues import CELERY_SETTINGS, UNACKED_INDEX_KEY, VISIBILITY_S
 
     url = stack["env"]["MOBIPI_CELERY_BROKER"]
     queue = Queue("heartbeat-check", Exchange("heartbeat-check", type="direct"), routing_key="heartbeat-check")
@@ -255,12 +255,15 @@ def test_the_heartbeat_keeps_a_delivered_message_fresh_in_redis(stack):
         client = redis.Redis.from_url(url)
         tag = find_delivery_tag(client, "task-hb-1")
         assert tag == message.delivery_tag
-        client.zadd(UNACKED_INDEX_KEY, {tag: 1000.0})  # as if last seen long ago
+        # last seen half a visibility timeout ago: older than any beat, not yet expired (an expired one is the live
+        # workers' to restore, and one of their sweeps could take it before the first beat: a loaded run's failure)
+        old = time.time() - VISIBILITY_S / 2
+        client.zadd(UNACKED_INDEX_KEY, {tag: old})
         with Heartbeat(url, "task-hb-1", every_s=0.2) as hb:
             deadline = time.monotonic() + 10
             while hb.beats < 2 and time.monotonic() < deadline:
                 time.sleep(0.1)
-        assert hb.beats >= 2 and client.zscore(UNACKED_INDEX_KEY, tag) > time.time() - 10
+        assert hb.beats >= 2 and client.zscore(UNACKED_INDEX_KEY, tag) > old + 5
         message.ack()
         assert client.zscore(UNACKED_INDEX_KEY, tag) is None
         with Heartbeat(url, "task-hb-1", every_s=0.2) as hb:
