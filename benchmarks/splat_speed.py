@@ -7,8 +7,8 @@ optimiser or densification.
 
     python benchmarks/splat_speed.py --scan DIR [--steps 7000,30000] [--backend auto]
 
-``--cpu-compositing SPLAT``: on the CPU only, the compiled compositing against the dense one (its limit: the
-reference path it replaces) on a trained splat folder and its scan: one training view's forward + backward at the
+``--cpu-kernels SPLAT``: on the CPU only, the compiled projection and compositing against the torch ops (its
+limit: the reference path they replace) on a trained splat folder and its scan: one training view's forward + backward at the
 scan's size and a search's batch of 16 views at 112 px (no gradient), the two paths alternating, ``--reps``
 rounds, on torch's thread count.
 """
@@ -30,12 +30,12 @@ def main() -> None:
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--cpu-views", type=int, default=5)
     ap.add_argument("--out", default=None, help="write the figures as JSON here")
-    ap.add_argument("--cpu-compositing", metavar="SPLAT", default=None,
-                    help="a splat folder: time the CPU's compiled compositing against the dense one on it, then stop")
+    ap.add_argument("--cpu-kernels", metavar="SPLAT", default=None,
+                    help="a splat folder: time the CPU's compiled kernels against the torch ops on it, then stop")
     ap.add_argument("--reps", type=int, default=3)
     args = ap.parse_args()
-    if args.cpu_compositing:
-        return compare_cpu_compositing(args.scan, args.cpu_compositing, args.reps)
+    if args.cpu_kernels:
+        return compare_cpu_kernels(args.scan, args.cpu_kernels, args.reps)
     from mobipi_pipeline.scans.nerfstudio_format import read_scan
     from mobipi_pipeline.splats.model import get_rasterizer, gl_c2w_to_viewmat, render
     from mobipi_pipeline.splats.rasterizer_torch import rasterization as torch_rast
@@ -103,7 +103,7 @@ def main() -> None:
             json.dump(figures, f, indent=2)
 
 
-def compare_cpu_compositing(scan_dir: str, splat_dir: str, reps: int) -> None:
+def compare_cpu_kernels(scan_dir: str, splat_dir: str, reps: int) -> None:
     import functools
     from pathlib import Path
 
@@ -119,7 +119,7 @@ def compare_cpu_compositing(scan_dir: str, splat_dir: str, reps: int) -> None:
     try:
         params, _ = load_splat(Path(splat_dir))
     except InputError as e:
-        fail(f"--cpu-compositing: {e}")
+        fail(f"--cpu-kernels: {e}")
     scan = read_scan(scan_dir)
     vm = torch.tensor(gl_c2w_to_viewmat(scan.c2w), dtype=torch.float32)
     K = torch.tensor(scan.K, dtype=torch.float32)
@@ -143,7 +143,7 @@ def compare_cpu_compositing(scan_dir: str, splat_dir: str, reps: int) -> None:
     for what, label in (("train_step", f"one training view {scan.size[0]}^2, forward + backward"),
                         ("search_batch", f"{n} views at 112^2, no gradient")):
         d, c = (np.median(times[m][what]) for m in ("dense", "compiled"))
-        print(f"{label}: compiled {c:.3f} s, dense {d:.3f} s (the limit it replaces): {c / d:.2f} of it "
+        print(f"{label}: compiled {c:.3f} s, torch ops {d:.3f} s (the limit they replace): {c / d:.2f} of it "
               f"(medians of {reps})")
 
 

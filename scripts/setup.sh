@@ -64,9 +64,9 @@ fi
 # imports from source, ~10 s of CPU each (measured, 2 cores: `mobipi materialize kitchen_scenes` 30 s -> 15 s;
 # this step: 52 s). Errors are ignored: one torch test module is Python 3.12 syntax.
 .venv/bin/python -m compileall -q -j 0 .venv/lib/python3.11/site-packages mobipi_pipeline >/dev/null 2>&1 || true
-# The CPU rasteriser's compositing kernels (numba, splats/composite_cpu.py) compiled once here into numba's cache
-# beside them (~30 s of CPU), not by the first processes that render (each would compile them for itself).
-.venv/bin/python -c "from mobipi_pipeline.splats.composite_cpu import compile_kernels as c; c()"
+# The CPU rasteriser's kernels (numba: splats/project_cpu.py, splats/composite_cpu.py) compiled once here into
+# numba's cache beside them (~40 s of CPU), not by the first processes that render (each would compile them).
+.venv/bin/python -c "from mobipi_pipeline.splats.rasterizer_torch import compile_cpu_kernels as c; c()"
 # robosuite's private macros (its own documented setup step): quiet console logging, images the right way up.
 # Written before robosuite is first imported (found, not imported), so its import warnings stay off the console.
 .venv/bin/python - <<'PY'

@@ -70,8 +70,9 @@ def test_the_clamp_before_exp_changes_no_value_or_gradient(monkeypatch):
 
 
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
-def test_the_compiled_compositing_gives_the_dense_values_and_gradients(dtype):
-    """The CPU's compiled compositing (composite_cpu) against the dense per-tile tensors with autograd, on
+def test_the_compiled_cpu_path_gives_the_dense_values_and_gradients(dtype):
+    """The CPU's compiled projection and compositing (project_cpu, composite_cpu) against the torch ops (the
+    projection's, then the dense per-tile tensors) with autograd, on
     Gaussians from sub-pixel to a quarter of the frame, faint to saturated (alpha clamped at 0.99), two cameras,
     colour + label channels + expected depth over a background, every output's gradient reaching the means,
     rotations, scales, opacities and features; and the screen-space means' gradient densification reads."""
@@ -105,7 +106,49 @@ def test_the_compiled_compositing_gives_the_dense_values_and_gradients(dtype):
         assert float((a - b).abs().max()) <= tol * max(1.0, scale), (name, float((a - b).abs().max()), scale)
 
 
-def test_the_compiled_compositing_leaves_torchs_thread_count_as_it_was():
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32], ids=["float64", "float32"])
+def test_the_compiled_projection_gives_the_torch_values_and_gradients(dtype):
+    """project_cpu against the torch projection (rasterizer_torch.screen_space) with autograd: Gaussians in front
+    of a rotated camera, beside it beyond gsplat's frustum clamp (x / z past 1.3 half-widths) and behind it;
+    screen means, conics, depths, radii and the kept mask, and the gradients of the first three (random weights)
+    reaching the means, rotations and scales."""
+    from mobipi_pipeline.splats.project_cpu import project
+    from mobipi_pipeline.splats.rasterizer_torch import screen_space
+
+    g = torch.Generator().manual_seed(3)
+    n = 3000
+    means = ((torch.rand(n, 3, generator=g, dtype=torch.float64) - 0.5) * torch.tensor([8.0, 6.0, 6.0], dtype=torch.float64)
+             + torch.tensor([0.0, 0.0, 2.0], dtype=torch.float64)).to(dtype)
+    quats = torch.randn(n, 4, generator=g, dtype=torch.float64).to(dtype)
+    scales = (torch.rand(n, 3, generator=g, dtype=torch.float64) * 0.2 + 0.005).to(dtype)
+    a = 0.3
+    vm = torch.eye(4, dtype=dtype)
+    vm[:3, :3] = torch.tensor([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]], dtype=dtype)
+    vm[:3, 3] = torch.tensor([0.1, -0.2, 0.5], dtype=dtype)
+    K = torch.tensor([[60.0, 0, 32], [0, 55, 30], [0, 0, 1]], dtype=dtype)
+    weights = [torch.randn(s, generator=g, dtype=torch.float64).to(dtype) for s in ((n, 2), (n, 3), (n,))]
+
+    def run(fn):
+        params = [t.clone().requires_grad_(True) for t in (means, quats, scales)]
+        out = fn(*params, vm, K, 64, 60)
+        sum((o * w).sum() for o, w in zip(out[:3], weights)).backward()
+        return out, [p.grad for p in params]
+
+    (ref, ref_grads), (got, got_grads) = run(screen_space), run(project)
+    z = (means @ vm[:3, :3].T + vm[:3, 3])[:, 2]
+    x_over_z = (means @ vm[:3, :3].T + vm[:3, 3])[:, 0] / z
+    assert int((z < 0.01).sum()) > 300 and int(((x_over_z.abs() > 1.3 * 32 / 60) & (z > 0.01)).sum()) > 300
+    assert 300 < int(ref[4].sum()) < n  # some kept, some not
+    assert torch.equal(ref[4], got[4]) and torch.equal(ref[3], got[3])
+    tol = 1e-12 if dtype == torch.float64 else 2e-5
+    for name, a_, b_ in zip(["means2d", "conics", "depths", "d means", "d quats", "d scales"],
+                            [*ref[:3], *ref_grads], [*got[:3], *got_grads]):
+        scale = float(a_.detach().abs().max())
+        assert scale > 0, name
+        assert float((a_ - b_).detach().abs().max()) <= tol * scale, (name, float((a_ - b_).abs().max()), scale)
+
+
+def test_the_compiled_kernels_leave_torchs_thread_count_as_it_was():
     """numba's OpenMP layer sets the process's OpenMP thread count to every core when it starts; torch's own
     (here 1, as a suite worker or a pool worker has it) must be the same after a render (a fresh process: the
     layer starts on its first kernel)."""

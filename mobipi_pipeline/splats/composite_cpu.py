@@ -13,10 +13,11 @@ the caller (tiles run in parallel on torch's thread count).
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import torch
 from numba import njit, prange
+
+from mobipi_pipeline.splats.kernel_threads import as_array, run_on_torch_threads
 
 ALPHA_MIN = 1.0 / 255.0
 ALPHA_MAX = 0.99
@@ -223,28 +224,11 @@ def _backward(mu, conic, op, feat, offsets, ids, width, height, tile, g_out, g_t
     return g_mu, g_conic, g_op, g_feat
 
 
-def _run(kernel, *args):
-    """``kernel(*args)`` on torch's thread count. numba's OpenMP layer sets the process's OpenMP thread count to all
-    cores when it starts, and torch reads its own from there: it is put back after each call (else every torch op
-    after the first render ran on all cores, beside whatever else the machine runs)."""
-    n = torch.get_num_threads()
-    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
-    try:
-        return kernel(*args)
-    finally:
-        if torch.get_num_threads() != n:
-            torch.set_num_threads(n)
-
-
-def _np(t: torch.Tensor) -> np.ndarray:
-    return t.detach().contiguous().numpy()
-
-
 class _Composite(torch.autograd.Function):
     @staticmethod
     def forward(ctx, mu, conic, op, feat, offsets, ids, width, height, tile):
-        arrays = (_np(mu), _np(conic), _np(op), _np(feat))
-        out, trans = _run(_forward, *arrays, offsets, ids, width, height, tile)
+        arrays = (as_array(mu), as_array(conic), as_array(op), as_array(feat))
+        out, trans = run_on_torch_threads(_forward, *arrays, offsets, ids, width, height, tile)
         ctx.arrays, ctx.bins = arrays, (offsets, ids, width, height, tile)
         return torch.from_numpy(out), torch.from_numpy(trans)
 
@@ -253,9 +237,9 @@ class _Composite(torch.autograd.Function):
         offsets, ids, width, height, tile = ctx.bins
         mu = ctx.arrays[0]
         dt = mu.dtype
-        g_out = np.zeros((height, width, ctx.arrays[3].shape[1]), dt) if g_out is None else _np(g_out)
-        g_trans = np.zeros((height, width), dt) if g_trans is None else _np(g_trans)
-        per_entry = _run(_backward, *ctx.arrays, offsets, ids, width, height, tile, g_out, g_trans)
+        g_out = np.zeros((height, width, ctx.arrays[3].shape[1]), dt) if g_out is None else as_array(g_out)
+        g_trans = np.zeros((height, width), dt) if g_trans is None else as_array(g_trans)
+        per_entry = run_on_torch_threads(_backward, *ctx.arrays, offsets, ids, width, height, tile, g_out, g_trans)
         index = torch.from_numpy(ids)
         grads = [torch.zeros(a.shape, dtype=torch.from_numpy(a).dtype).index_add_(0, index, torch.from_numpy(p))
                  for a, p in zip(ctx.arrays, per_entry)]

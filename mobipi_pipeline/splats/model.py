@@ -54,6 +54,15 @@ def init_params(xyz: np.ndarray, rgb: np.ndarray, labels: np.ndarray, n_labels: 
     return {k: torch.nn.Parameter(v.to(device)) for k, v in p.items()}
 
 
+def label_probabilities(logits: torch.Tensor) -> torch.Tensor:
+    """Softmax over each Gaussian's label logits [N,L]. On the CPU over the first axis of the transposed view: torch's
+    CPU softmax along a short last axis (13 labels) takes ~9 times longer (20k Gaussians: 4.0 against 0.44 ms, the
+    backward 2.2 against 0.7 ms; one thread), a sixth of a training step; the same values to float rounding."""
+    if logits.device.type == "cpu":
+        return torch.softmax(logits.t(), 0).t()
+    return torch.softmax(logits, -1)
+
+
 def render(params: dict, viewmats: torch.Tensor, Ks: torch.Tensor, width: int, height: int, rasterize,
            with_labels: bool = True, background=1.0, label_subset: list[int] | None = None):
     """Render colour [C,H,W,3], expected depth [C,H,W], label probabilities [C,H,W,L] (or None), alpha, meta.
@@ -63,7 +72,7 @@ def render(params: dict, viewmats: torch.Tensor, Ks: torch.Tensor, width: int, h
     colors = torch.sigmoid(params["colors"])
     feats = [colors]
     if with_labels:
-        probs = torch.softmax(params["labels"], -1)
+        probs = label_probabilities(params["labels"])
         feats.append(probs if label_subset is None else probs[:, list(label_subset)])
     feat = torch.cat(feats, -1)
     C = viewmats.shape[0]

@@ -32,6 +32,15 @@ ALPHA_MAX = 0.99
 POWER_MIN = -30.0
 
 
+def compile_cpu_kernels() -> None:
+    """Compiles the CPU path's kernels (``project_cpu``, ``composite_cpu``) into numba's cache beside them, or loads
+    them from it: ~40 s of CPU the first time (scripts/setup.sh runs it once), a fraction of a second after."""
+    from mobipi_pipeline.splats import composite_cpu, project_cpu
+
+    project_cpu.compile_kernels()
+    composite_cpu.compile_kernels()
+
+
 def quat_to_rotmat(quats: Tensor) -> Tensor:
     q = quats / quats.norm(dim=-1, keepdim=True)
     w, x, y, z = q.unbind(-1)
@@ -64,6 +73,24 @@ def project(means, quats, scales, viewmat, K, width, height, near_plane=0.01, fa
     cov2 = cov2 + eps2d * torch.eye(2, dtype=means.dtype, device=means.device)
     mean2 = torch.stack([fx * x / zs + cx, fy * y / zs + cy], -1)
     return mean2, cov2, z, valid
+
+
+def screen_space(means, quats, scales, viewmat, K, width, height, near_plane=0.01, far_plane=1e10, eps2d=0.3):
+    """Screen means [N,2], conics [N,3], depths [N], radii [N,2] int32 (0 where not kept) and the kept mask [N]
+    of one camera, as torch ops (autograd gives the backward pass; any device). ``project_cpu.project`` gives the
+    same as compiled loops on the CPU."""
+    mean2, cov2, z, valid = project(means, quats, scales, viewmat, K, width, height, near_plane, far_plane, eps2d)
+    det = cov2[:, 0, 0] * cov2[:, 1, 1] - cov2[:, 0, 1] ** 2
+    valid = valid & (det > 0)
+    det = torch.where(valid, det, torch.ones_like(det))
+    conic = torch.stack([cov2[:, 1, 1] / det, -cov2[:, 0, 1] / det, cov2[:, 0, 0] / det], -1)
+    with torch.no_grad():
+        rx = torch.ceil(3.0 * torch.sqrt(cov2[:, 0, 0].clamp(min=0)))
+        ry = torch.ceil(3.0 * torch.sqrt(cov2[:, 1, 1].clamp(min=0)))
+        inside = (mean2[:, 0] + rx > 0) & (mean2[:, 0] - rx < width) & (mean2[:, 1] + ry > 0) & (mean2[:, 1] - ry < height)
+        keep = valid & inside & (rx > 0) & (ry > 0)
+        radii = torch.stack([rx, ry], -1).to(torch.int32) * keep[:, None].to(torch.int32)
+    return mean2, conic, z, radii, keep
 
 
 def composite_dense(mu: Tensor, cn: Tensor, op: Tensor, feat: Tensor, x0: Tensor, x1: Tensor, y0: Tensor, y1: Tensor,
@@ -106,8 +133,9 @@ def rasterization(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tenso
                   render_mode: str = "RGB", backgrounds: Tensor | None = None, sh_degree: int | None = None,
                   packed: bool = False, tile_size: int = 16, eps2d: float = 0.3, rasterize_mode: str = "classic",
                   absgrad: bool = False, compositing: str = "auto", **unused):
-    """``compositing``: "compiled" (``composite_cpu``, CPU tensors only), "dense" (``composite_dense``, any
-    device) or "auto" (compiled on the CPU, dense elsewhere)."""
+    """``compositing``: "compiled" (the compiled loops of ``project_cpu`` and ``composite_cpu``, CPU tensors only),
+    "dense" (``screen_space`` and ``composite_dense``: torch ops, any device) or "auto" (compiled on the CPU, dense
+    elsewhere)."""
     if sh_degree is not None:
         raise NotImplementedError("the torch rasteriser takes plain colours (sh_degree=None)")
     if rasterize_mode != "classic":
@@ -129,33 +157,28 @@ def rasterization(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tenso
         from mobipi_pipeline.splats.composite_cpu import composite as composite_compiled
     want_depth = render_mode in ("D", "ED", "RGB+D", "RGB+ED")
     want_color = render_mode in ("RGB", "RGB+D", "RGB+ED")
+    screen = screen_space
+    if compiled:
+        from mobipi_pipeline.splats.project_cpu import project as screen
+        if viewmats.requires_grad or Ks.requires_grad:  # (the compiled projection has no camera gradient)
+            screen = screen_space
     renders, alphas = [], []
-    m2_all, radii_all, depths_all, conics_all = [], [], [], []
-    proj = []
+    m2_all, radii_all, depths_all, conics_all, keeps = [], [], [], [], []
     for c in range(C):
-        mean2, cov2, z, valid = project(means, quats, scales, viewmats[c], Ks[c], width, height, near_plane, far_plane, eps2d)
-        det = cov2[:, 0, 0] * cov2[:, 1, 1] - cov2[:, 0, 1] ** 2
-        valid = valid & (det > 0)
-        det = torch.where(valid, det, torch.ones_like(det))
-        conic = torch.stack([cov2[:, 1, 1] / det, -cov2[:, 0, 1] / det, cov2[:, 0, 0] / det], -1)
-        with torch.no_grad():
-            rx = torch.ceil(3.0 * torch.sqrt(cov2[:, 0, 0].clamp(min=0)))
-            ry = torch.ceil(3.0 * torch.sqrt(cov2[:, 1, 1].clamp(min=0)))
-            inside = (mean2[:, 0] + rx > 0) & (mean2[:, 0] - rx < width) & (mean2[:, 1] + ry > 0) & (mean2[:, 1] - ry < height)
-            keep = valid & inside & (rx > 0) & (ry > 0)
-            radii = torch.stack([rx, ry], -1).to(torch.int32) * keep[:, None].to(torch.int32)
+        mean2, conic, z, radii, keep = screen(means, quats, scales, viewmats[c], Ks[c], width, height, near_plane,
+                                              far_plane, eps2d)
         m2_all.append(mean2)
         radii_all.append(radii)
         depths_all.append(z)
         conics_all.append(conic)
-        proj.append((rx, ry, keep))
+        keeps.append(keep)
     # compositing reads the stacked screen means, so their gradient (used by densification) is populated
     means2d = torch.stack(m2_all)
     for c in range(C):
         col = colors[c] if colors.dim() == 3 else colors
         D = col.shape[-1] if want_color else 0
-        mean2, z, conic = means2d[c], depths_all[c], conics_all[c]
-        rx, ry, keep = proj[c]
+        mean2, z, conic, keep = means2d[c], depths_all[c], conics_all[c], keeps[c]
+        rx, ry = radii_all[c].to(means.dtype).unbind(-1)
         out_c = torch.zeros(height, width, D + (1 if want_depth else 0), dtype=means.dtype, device=means.device)
         out_t = torch.ones(height, width, dtype=means.dtype, device=means.device)
         idx = torch.nonzero(keep).squeeze(1)
