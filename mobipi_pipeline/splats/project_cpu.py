@@ -7,7 +7,7 @@ plus the 0.3 px low-pass, with gsplat's frustum clamp of ``x / z`` and ``y / z``
 conic = its inverse; screen mean ``(fx x / z + cx, fy y / z + cy)``; depth ``z``; radii ``ceil(3 sqrt(cov))`` per
 axis; kept where ``near < z < far``, the covariance's determinant is positive and the 3-sigma box touches the
 image. The torch ops build a dozen [N,3,3] tensors a camera and autograd keeps them; a loop does each Gaussian
-in registers (a training step's projection 0.1 of its time before, the search's 16-view renders ~0.25).
+in registers (20k random Gaussians, one core: forward 1.0 ms against 9.5 ms, forward + backward 4.9 against 19 ms).
 """
 
 from __future__ import annotations

@@ -10,11 +10,11 @@
 
 Steps as gsplat's classic mode: projection with the EWA Jacobian (with gsplat's frustum clamp) and a 0.3 px
 low-pass, 3-sigma screen radii, 16 px tile binning, per-tile depth sort, front-to-back alpha compositing with
-alpha = min(0.99, o * exp(-q/2)) and alpha < 1/255 skipped. The projection is torch (autograd gives its backward
-pass); the compositing is ``composite_cpu``'s compiled loops on the CPU (forward and backward: 16 views at 112 px
-0.32 s against 0.56-0.74 s dense, a 100-step training 16-19 s against 42-51 s on one core) or the dense per-tile
-tensors of ``composite_dense`` (any device; the reference a test checks the compiled path against). Used on
-machines without CUDA; a GPU test checks it against gsplat.
+alpha = min(0.99, o * exp(-q/2)) and alpha < 1/255 skipped. On the CPU the projection and the compositing are
+compiled loops (``project_cpu``, ``composite_cpu``; forward and backward: a 64 px training view 0.053 s against
+0.19 s with torch ops, 16 views at 112 px 0.27 s against 1.06 s, one core); elsewhere, and as the reference a test
+checks them against, torch ops with autograd (``screen_space``, ``composite_dense``). Used on machines without
+CUDA; a GPU test checks it against gsplat.
 """
 
 from __future__ import annotations
