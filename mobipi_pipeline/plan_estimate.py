@@ -66,18 +66,18 @@ def policy_ratio(algo: str, size: str) -> float:
 
 CPU_2CORE = Machine(
     name="2-core CPU", cores=2, gpu=False,
-    source="docs/results/2026-12-22_cpu_smoke_door_quarter_turn/steps.txt (smoke: 2 CPU steps at a time, each with "
+    source="docs/results/2026-12-25_cpu_smoke_compiled_kernels/steps.txt (smoke: 2 CPU steps at a time, each with "
            "about one core)",
-    startup_s=22.0, run_s=2.0,
-    scan_view_core_s=(5.0 - 2.0) / 160,          # scans: 4-6 s for 32 positions x 5 cameras
-    demo_core_s=(244.0 - 2.0) / 16,              # close_door's 16 demos: 244 s
-    bank_demo_s=(26.0 - 2.0) / 16,               # its bank: 26 s
-    policy_step_s={"tiny": (188.0 - 2.0) / 2_500},  # tiny BeT, 2,500 steps: 188 s
-    splat_step_s=(111.0 - 2.0) / 400,            # 400 steps: 88 and 134 s
-    search_eval_s={"splat": (137.0 - 2.0) / 576,  # 4 searches of 144 evaluations: 130 and 144 s
+    startup_s=7.0, run_s=2.0,                     # a worker's first kitchen 9 s, the next 2 s
+    scan_view_core_s=(6.0 - 2.0) / 160,          # scans: 6 s for 32 positions x 5 cameras
+    demo_core_s=(179.0 - 2.0) / 16,              # close_door's 16 demos: 179 s
+    bank_demo_s=(24.0 - 2.0) / 16,               # its bank: 24 s
+    policy_step_s={"tiny": (172.0 - 2.0) / 2_500},  # tiny BeT, 2,500 steps: 172 s
+    splat_step_s=(32.5 - 2.0) / 400,             # 400 steps: 32 and 33 s
+    search_eval_s={"splat": (68.5 - 2.0) / 576,  # 4 searches of 144 evaluations: 68 and 69 s
                    "simulator": 0.08},
-    eval_step_core_s=(281.0 - 2.0) / 16 / 400,    # 16 episodes of at most 400 steps: 290 and 272 s
-    sweep_step_core_s=(80.0 - 2.0) / 10 / 400,    # 10 episodes: 80 s
+    eval_step_core_s=(222.5 - 2.0) / 16 / 400,    # 16 episodes of at most 400 steps: 222 and 223 s
+    sweep_step_core_s=(37.0 - 2.0) / 10 / 400,    # 10 episodes: 37 s
     assumed={"search_eval_s[simulator]": "the splat's per-evaluation cost on the CPU less its render (not run)",
              "paper policy step": "SIZE_STEP_RATIO's 3 small steps"},
 )

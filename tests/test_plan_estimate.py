@@ -32,9 +32,9 @@ def test_the_schedule_follows_the_main_jobs_lanes_and_order():
 
 def test_the_smoke_estimate_reproduces_its_reference_run_and_small_fits_20_minutes():
     smoke, small = get_profile("smoke"), get_profile("small")
-    # the 2-core CPU's smoke run the CPU costs come from: 846 s (docs/results/2026-12-22_cpu_smoke_door_quarter_turn)
+    # the 2-core CPU's smoke run the CPU costs come from: 626 s (docs/results/2026-12-25_cpu_smoke_compiled_kernels)
     est = estimate(main_job.plan(smoke), smoke, CPU_2CORE)
-    assert est.jobs == 2 and est.gpu_slots == 0 and 0.8 * 846 <= est.seconds <= 1.2 * 846
+    assert est.jobs == 2 and est.gpu_slots == 0 and 0.8 * 626 <= est.seconds <= 1.2 * 626
     assert [k[0] for k, _ in est.critical_path][-1] == "benchmark_report"
     assert lanes(GPU_16CORE) == (4, 4) and lanes(CPU_2CORE.at(8), jobs=3) == (3, 0)
     gpu = estimate(main_job.plan(small), small, GPU_16CORE)
