@@ -25,7 +25,7 @@ bundle() {
     --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_24_x86_64 \
     --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 -d "$B.tmp/wheels" \
     dagster==1.13.27 mlflow-skinny==3.18.0 sqlalchemy==2.1.10 alembic==1.20.1 mujoco==3.3.7 gsplat==1.5.3 \
-    diffusers==0.43.0 fast-simplification==0.2.0 glfw==2.11.1 PyOpenGL==4.0.0 termcolor cma==4.5.0 2>&1 \
+    diffusers==0.43.0 fast-simplification==0.2.0 glfw==2.11.1 PyOpenGL==4.0.0 termcolor cma==4.5.0 pytest==9.2.0 2>&1 \
     | grep -v "^WARNING: Location" || true
   local have="absl-py annotated-doc anyio certifi charset-normalizer click cloudpickle cuda-bindings cuda-pathfinder
     etils filelock fsspec grpcio h11 hf-xet huggingface-hub idna jaxtyping jinja2 markdown-it-py markupsafe mdurl

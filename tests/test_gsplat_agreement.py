@@ -1,5 +1,6 @@
 """On a CUDA machine: gsplat's rasterization and the project's torch rasteriser agree on the same Gaussians and
-cameras (colour within 2e-3 mean / 5e-2 max absolute, expected depth within 1 cm median where alpha > 0.5)."""
+cameras (colour within 2e-3 mean / 5e-2 max absolute, expected depth within 1 cm median where alpha > 0.5), the
+rasteriser's torch ops on the GPU and its compiled CPU kernels alike."""
 
 import math
 
@@ -51,6 +52,19 @@ def test_gsplat_and_torch_rasterisers_agree():
     both = ((ma["radii"] > 0).all(-1) & (mb["radii"] > 0).all(-1)).cpu().numpy()  # gsplat zeroes culled entries
     assert both.mean() > 0.9
     np.testing.assert_allclose(ma["means2d"].cpu().numpy()[both], mb["means2d"].detach().cpu().numpy()[both], atol=1e-2)
+    # the CPU's compiled projection and compositing (what a machine without CUDA renders with) against gsplat too
+    c, cc, mc = torch_rast(*(t.cpu() for t in (means, quats, scales, op, col, vm, K)), 128, 128,
+                           render_mode="RGB+ED", backgrounds=bg.cpu(), compositing="compiled")
+    d_cpu = (a[..., :-1].cpu() - c[..., :-1]).abs()
+    mask = ((aa[..., 0] > 0.5).cpu() & (cc[..., 0] > 0.5))
+    d_dep = (a[..., -1].cpu() - c[..., -1]).abs()[mask]
+    print(f"compiled CPU path: colour mean {d_cpu.mean():.2e} max {d_cpu.max():.2e}; depth median {d_dep.median():.2e} m")
+    assert float(d_cpu.mean()) < 2e-3 and float(d_cpu.max()) < 5e-2 and float(d_dep.median()) < 0.01
+    # and the same rasteriser's torch ops on the GPU (float32 on both; the CPU's projection computes in float64)
+    d_ops = (b[..., :-1].cpu() - c[..., :-1]).abs()
+    d_ops_dep = (b[..., -1].cpu() - c[..., -1]).abs()[mask]
+    print(f"compiled CPU path vs torch ops on the GPU: colour max {d_ops.max():.2e}; depth max {d_ops_dep.max():.2e} m")
+    assert float(d_ops.max()) < 2e-3 and float(d_ops_dep.max()) < 2e-3
 
 
 @cuda
