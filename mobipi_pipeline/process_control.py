@@ -59,8 +59,7 @@ def owner_alive(text: str) -> bool:
         return True
     _, pid, start = parsed
     fields = _stat_fields(pid)
-    ticks = None if fields is None else int(fields[19])
-    if ticks is None:
+    if fields is None:
         if Path("/proc/self/stat").exists():
             return False
         try:  # no /proc (macOS): only whether the pid exists
@@ -72,7 +71,7 @@ def owner_alive(text: str) -> bool:
         return True
     if fields[0] in ("Z", "X"):  # ended, not yet reaped: an orphan waits for init, which may reap it seconds later
         return False
-    return start == 0 or ticks == start
+    return start == 0 or int(fields[19]) == start  # (field 22: the start time, as _start_ticks reads it)
 
 
 def run_owner() -> str:

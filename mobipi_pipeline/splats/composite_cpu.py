@@ -241,7 +241,7 @@ class _Composite(torch.autograd.Function):
         g_trans = np.zeros((height, width), dt) if g_trans is None else as_array(g_trans)
         per_entry = run_on_torch_threads(_backward, *ctx.arrays, offsets, ids, width, height, tile, g_out, g_trans)
         index = torch.from_numpy(ids)
-        grads = [torch.zeros(a.shape, dtype=torch.from_numpy(a).dtype).index_add_(0, index, torch.from_numpy(p))
+        grads = [torch.from_numpy(p).new_zeros(a.shape).index_add_(0, index, torch.from_numpy(p))
                  for a, p in zip(ctx.arrays, per_entry)]
         return (*grads, None, None, None, None, None)
 

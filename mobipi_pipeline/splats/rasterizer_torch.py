@@ -153,15 +153,15 @@ def rasterization(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tenso
     if compositing not in ("auto", "compiled", "dense"):
         raise ValueError(f"compositing {compositing!r}: auto, compiled or dense")
     compiled = compositing == "compiled" or (compositing == "auto" and means.device.type == "cpu")
-    if compiled:
-        from mobipi_pipeline.splats.composite_cpu import composite as composite_compiled
-    want_depth = render_mode in ("D", "ED", "RGB+D", "RGB+ED")
-    want_color = render_mode in ("RGB", "RGB+D", "RGB+ED")
     screen = screen_space
     if compiled:
-        from mobipi_pipeline.splats.project_cpu import project as screen
-        if viewmats.requires_grad or Ks.requires_grad:  # (the compiled projection has no camera gradient)
-            screen = screen_space
+        from mobipi_pipeline.splats.composite_cpu import composite as composite_compiled
+        from mobipi_pipeline.splats.project_cpu import project as project_compiled
+
+        if not (viewmats.requires_grad or Ks.requires_grad):  # (the compiled projection has no camera gradient)
+            screen = project_compiled
+    want_depth = render_mode in ("D", "ED", "RGB+D", "RGB+ED")
+    want_color = render_mode in ("RGB", "RGB+D", "RGB+ED")
     renders, alphas = [], []
     m2_all, radii_all, depths_all, conics_all, keeps = [], [], [], [], []
     for c in range(C):
