@@ -199,8 +199,9 @@ def page(browser):
     ctx = browser.new_context(viewport={"width": 1400, "height": 1000})
     pg = ctx.new_page()
     pg.set_default_timeout(60_000)
-    # Dagster's first-visit dialog can open later than ``_skip_dagster_welcome`` waits on a slow machine (its
-    # backdrop then takes the next click): dismissed before any action whenever it is up
+    # Dagster's first-visit dialog opens on a profile's first Dagster page, at a time of its own (its backdrop then
+    # takes the next click): dismissed before any action whenever it is up. A wait for it on every page was 5 s a
+    # page where it never came
     skip = pg.get_by_role("button", name="Skip")
     pg.add_locator_handler(skip, lambda: skip.click())
     yield pg
@@ -210,18 +211,11 @@ def page(browser):
 def _shot(page, name: str) -> None:
     folder = os.environ.get("MOBIPI_SCREENSHOTS")
     if folder:
+        skip = page.get_by_role("button", name="Skip")  # Dagster's first-visit dialog, where it is up
+        if skip.is_visible():
+            skip.click()
         Path(folder).mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(Path(folder) / f"{name}.png"))
-
-
-def _skip_dagster_welcome(page) -> None:
-    """Dagster's first-visit newsletter dialog, where it appears."""
-    skip = page.get_by_role("button", name="Skip")
-    try:
-        skip.wait_for(timeout=5_000)
-        skip.click()
-    except Exception:  # no dialog this time
-        pass
 
 
 def test_the_lineage_lists_every_asset(ui, page):
@@ -234,7 +228,6 @@ def test_the_lineage_lists_every_asset(ui, page):
     shown: set[str] = set()
     for group, names in sorted(groups.items()):
         page.goto(f"{ui['dagster']}/locations/mobipi_pipeline/asset-groups/{group}", wait_until="load")
-        _skip_dagster_welcome(page)
         page.get_by_text(sorted(names)[0], exact=True).first.wait_for()
         text = page.inner_text("body")
         shown |= {n for n in names if n in text}
@@ -245,7 +238,6 @@ def test_the_lineage_lists_every_asset(ui, page):
 
 def test_the_report_plot_renders_as_an_image_and_links_its_mlflow_run(ui, page):
     page.goto(f"{ui['dagster']}/assets/benchmark_report", wait_until="load")
-    _skip_dagster_welcome(page)
     # written for MLflow's default port, the link opens the MLflow that `dagster dev` was told of
     assert not ui["mlflow"].endswith(":5000")
     link = page.locator(f"a[href^='{ui['mlflow']}/#/experiments/']").first
@@ -317,7 +309,6 @@ def test_benchmark_runs_share_metric_param_and_artifact_names(ui):
 
 def test_a_moved_home_serves_its_runs_and_leaves_the_original_alone(ui, page):
     page.goto(f"{ui['dagster']}/runs", wait_until="load")
-    _skip_dagster_welcome(page)
     page.get_by_text("materialize_kitchen_scenes").first.wait_for()
     page.get_by_text("materialize_benchmark_report").first.wait_for()
     assert (ui["first_home"] / "history" / "runs.db").read_bytes() == ui["first_runs"]
@@ -328,7 +319,6 @@ def test_the_kitchen_page_shows_its_floor_plan_with_fixtures(ui, page):
     """The simulator's top-down render showed an empty floor; the plan draws every fixture (labelled by kind),
     the targets and the training poses."""
     page.goto(f"{ui['dagster']}/assets/kitchen_scenes?partition=test-0", wait_until="load")
-    _skip_dagster_welcome(page)
     page.get_by_text("[Show Markdown]").first.click()
     page.get_by_text("floor plan (fixtures, targets, training poses)").first.wait_for()
     imgs = page.locator("img[src^='data:image/png;base64,']")
@@ -357,7 +347,6 @@ def test_the_pose_search_page_shows_its_summary_and_plots(ui, page):
     ours = [s for s in searches if s["method"] == "mobipi"]
     assert len(ours) == 4  # smoke: 2 seeds x 2 start poses
     page.goto(f"{ui['dagster']}/assets/pose_optimisation_runs?partition=test-0%7Cclose_door", wait_until="load")
-    _skip_dagster_welcome(page)
     page.get_by_text("median_distance_cm", exact=True).first.wait_for()
     text = page.inner_text("body")
     for key in ("median_yaw_error_deg", "best_score", "reaches_training_k", "chosen_poses", "plots"):
@@ -385,7 +374,6 @@ def test_partitions_are_the_profiles_scenes_and_tasks(ui, page):
                                     ("pose_optimisation_runs", 2, ("test-0", "test-1", "close_door"),
                                      ("test-2", "train-0", "close_drawer", "turn_on_stove"))):
         page.goto(f"{ui['dagster']}/assets/{asset}?view=partitions", wait_until="load")
-        _skip_dagster_welcome(page)
         page.get_by_text(f"{n} Partitions Selected").first.wait_for()
         text = page.inner_text("body")
         assert all(k in text for k in shown) and not any(k in text for k in absent), (asset, text[:1500])
@@ -396,7 +384,6 @@ def test_partitions_are_the_profiles_scenes_and_tasks(ui, page):
 
 def test_the_report_asset_shows_owner_kinds_columns_and_opens_the_report_page(ui, page):
     page.goto(f"{ui['dagster']}/assets/benchmark_report", wait_until="load")
-    _skip_dagster_welcome(page)
     owners = page.get_by_text("Owners", exact=True).first
     owners.wait_for()
     side = page.inner_text("body")
@@ -428,7 +415,6 @@ def test_the_report_asset_shows_owner_kinds_columns_and_opens_the_report_page(ui
 def test_the_scheduled_report_shows_its_freshness(ui, page):
     """The smoke report is rerun nightly: its page states the freshness policy and the daemon's verdict."""
     page.goto(f"{ui['dagster']}/assets/benchmark_report", wait_until="load")
-    _skip_dagster_welcome(page)
     page.get_by_text("Fails if more than 2 days since last materialization").first.wait_for()
     page.get_by_text("Warns if more than 26 hours since last materialization").first.wait_for()
     page.get_by_text("Passing").first.wait_for()  # materialised minutes ago (the freshness daemon's verdict)
@@ -466,7 +452,6 @@ def test_mlflow_parent_run_has_pooled_metrics_a_description_and_a_link_back(ui, 
     link = page.locator(f"a[href='{ui['dagster']}/runs/{dagster_run}']").first
     link.wait_for()
     page.goto(link.get_attribute("href"), wait_until="load")
-    _skip_dagster_welcome(page)
     page.get_by_text("materialize_benchmark_report").first.wait_for()
 
 
@@ -482,7 +467,6 @@ def test_mobipi_runs_are_listed_under_their_jobs_and_on_the_timeline(ui, page):
         (run,) = instance.get_runs(dg.RunsFilter(job_name="materialize_benchmark_report"))
     assert run.remote_job_origin is not None and run.remote_job_origin.location_name == CODE_LOCATION
     page.goto(f"{ui['dagster']}/locations/{CODE_LOCATION}/jobs/materialize_benchmark_report/runs", wait_until="load")
-    _skip_dagster_welcome(page)
     page.get_by_text(run.run_id[:8]).first.wait_for()  # the run, under its job
     _shot(page, "dagster_job_runs")
     # the Overview timeline draws a row per job with runs in its window: both of this home's jobs

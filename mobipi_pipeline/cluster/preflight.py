@@ -11,6 +11,10 @@ from mobipi_pipeline.errors import InputError
 
 _SEEN: dict[str, float] = {}  # queue -> when a worker was last seen on it
 _FRESH_S = 60.0
+# how long each ask for the workers' queues waits: a broadcast collects replies for its whole timeout (it cannot
+# know how many workers there are), so the first ask is short (loopback workers answer in milliseconds) and the
+# later ones longer, for a worker busy on a step that answers late; 15 s in all before "no worker"
+ASK_S = (1.0, 2.0, 4.0, 8.0)
 
 
 def _address(url: str) -> str:
@@ -19,7 +23,8 @@ def _address(url: str) -> str:
 
 
 def require_workers(broker: str, queues: list[str], timeout_s: float = 5.0) -> None:
-    """An InputError unless the broker answers and every queue in ``queues`` has a live worker."""
+    """An InputError unless the broker answers (within ``timeout_s``) and every queue in ``queues`` has a live
+    worker (asked for up to ``sum(ASK_S)``)."""
     now = time.monotonic()
     todo = [q for q in queues if now - _SEEN.get(q, -1e9) > _FRESH_S]
     if not todo:
@@ -34,8 +39,8 @@ def require_workers(broker: str, queues: list[str], timeout_s: float = 5.0) -> N
         raise InputError(f"the Celery broker {_address(broker)} does not answer ({type(e).__name__}): start the "
                          f"stack with `mobipi stack up`, or check MOBIPI_CELERY_BROKER") from None
     served: set[str] = set()
-    for _ in range(3):  # a worker busy on a step answers late; ask again before giving up
-        replies = app.control.inspect(timeout=timeout_s).active_queues() or {}
+    for wait_s in ASK_S:
+        replies = app.control.inspect(timeout=wait_s).active_queues() or {}
         served |= {q["name"] for qs in replies.values() for q in qs}
         if all(q in served for q in todo):
             break
