@@ -101,12 +101,13 @@ def test_first_frames_differ_but_pose_is_task_relative(generated):
     np.testing.assert_allclose(rel[0], rel[1], atol=1e-6)
 
 
-def test_same_seed_same_demos_serial_or_parallel(scenes):
-    """The same seed gives the same demos (actions and images), whether they are made here, after other work in
-    this process, or in fresh worker processes."""
-    specs = [scenes("train-3")]
-    serial = generate_demos("turn_on_faucet", specs, 2, seed=9, camera_size=SIZE, progress=False, num_sources=1)
-    par = generate_demos("turn_on_faucet", specs, 2, seed=9, camera_size=SIZE, progress=False, num_sources=1, workers=2)
+def test_same_seed_same_demos_serial_or_parallel(generated, scenes):
+    """The same seed gives the same demos (actions and images), whether they are made in this process after other
+    work (the module's stove demos, made after four other tasks') or in fresh worker processes."""
+    serial, _ = generated["turn_on_stove"]
+    par = generate_demos("turn_on_stove", [scenes("train-0"), scenes("train-1")], 2, seed=11, camera_size=SIZE,
+                         progress=False, num_sources=2, workers=2)
+    assert len(serial.episodes) == len(par.episodes) == 2
     assert [e.attempt for e in serial.episodes] == [e.attempt for e in par.episodes]
     for a, b in zip(serial.episodes, par.episodes):
         np.testing.assert_array_equal(a.actions, b.actions)
