@@ -17,7 +17,8 @@ fi
 xdist=()
 if [ "$workers" -gt 1 ]; then
   export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" MKL_NUM_THREADS="${MKL_NUM_THREADS:-1}"
-  xdist=(-n "$workers" --dist loadfile)
+  # files in collection order, which tests/conftest.py makes heaviest first (xdist's default: most tests first)
+  xdist=(-n "$workers" --dist loadfile --no-loadscope-reorder)
 fi
 .venv/bin/python -m pytest "${xdist[@]}" "$@"
 rc=$?
