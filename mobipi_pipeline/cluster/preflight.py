@@ -11,9 +11,10 @@ from mobipi_pipeline.errors import InputError
 
 _SEEN: dict[str, float] = {}  # queue -> when a worker was last seen on it
 _FRESH_S = 60.0
-# how long each ask for the workers' queues waits: a broadcast collects replies for its whole timeout (it cannot
-# know how many workers there are), so the first ask is short (loopback workers answer in milliseconds) and the
-# later ones longer, for a worker busy on a step that answers late; 15 s in all before "no worker"
+# how long each ask for the workers' queues waits: a broadcast ends only once no reply has come for its timeout
+# (kombu's pidbox: it cannot know how many workers there are), so every run through the stack waited a whole
+# timeout (5 s) here. The first ask is short (loopback workers answer in milliseconds), the later ones longer, for
+# a worker busy on a step that answers late: 15 s in all before "no worker", as before
 ASK_S = (1.0, 2.0, 4.0, 8.0)
 
 
