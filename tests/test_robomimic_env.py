@@ -65,36 +65,25 @@ def test_the_env_metadata_builds_the_kitchen_a_demo_replays_to_success_in(demos)
         env.close()
 
 
-@pytest.mark.skipif(not PEER.exists(), reason="robomimic's environment is not built (./scripts/setup.sh --peers)")
-def test_robomimics_train_script_runs_its_rollouts_in_a_kitchen_and_its_exit_status_says_so(demos, tmp_path):
-    cfg = {"algo_name": "bc",
-           "experiment": {"name": "kitchen", "validate": False, "epoch_every_n_steps": 3, "render_video": False,
-                          "save": {"enabled": False}, "logging": {"terminal_output_to_txt": False, "log_tb": False},
-                          "rollout": {"enabled": True, "n": 1, "horizon": 12, "rate": 1, "warmstart": 0}},
-           "train": {"data": str(demos), "output_dir": str(tmp_path / "out"), "num_epochs": 1, "batch_size": 4,
-                     "cuda": False, "seq_length": 1, "hdf5_cache_mode": "low_dim", "num_data_workers": 0},
-           "observation": {"modalities": {"obs": {
-               "low_dim": ["robot0_eef_pos_base", "robot0_eef_quat_base", "robot0_gripper_qpos"],
-               "rgb": ["agentview_left_image", "agentview_right_image"]}},
-               "encoder": {"rgb": {"obs_randomizer_class": None}}}}
-    (tmp_path / "cfg.json").write_text(json.dumps(cfg))
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
-    env["MUJOCO_GL"] = "egl"
-
-    def train(config: Path):
-        return subprocess.run([str(PEER), "-m", "mobipi_pipeline.peers.robomimic_train", "--config", str(config)],
-                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-
-    ok = train(tmp_path / "cfg.json")
-    assert ok.returncode == 0, ok.stdout[-3000:] + ok.stderr[-3000:]
-    assert "rollout: env=MobipiKitchen, horizon=12" in ok.stdout and "Env: MobipiKitchen" in ok.stdout
-    logs = json.loads(ok.stdout.split("Env: MobipiKitchen\n")[1].split("}")[0] + "}")
+def test_robomimics_train_script_runs_its_rollouts_in_a_kitchen_and_its_exit_status_says_so(robomimic_runs, tmp_path):
+    """The module's BC run (rollouts on: one episode of 12 steps in the kitchen) logged its rollout and ended
+    well; a config that reads an observation the demos lack fails, and so does the exit status; a config that is
+    not JSON is one line, exit 2."""
+    _, log = robomimic_runs["bc"]
+    assert "rollout: env=MobipiKitchen, horizon=12" in log and "Env: MobipiKitchen" in log
+    logs = json.loads(log.split("Env: MobipiKitchen\n")[1].split("}")[0] + "}")
     assert logs["Horizon"] <= 12 and logs["Success_Rate"] in (0.0, 1.0)
-    assert ok.stdout.rstrip().endswith("robomimic train: finished run successfully")
+    assert log.rstrip().endswith("robomimic train: finished run successfully")
     # an observation the demos do not have: robomimic fails, and so does the exit status (its own script: 0)
+    cfg = json.loads((robomimic_runs["bc"][0].parents[4] / "bc.json").read_text())  # (<root>/bc/<name>/<time>/models)
     cfg["observation"]["modalities"]["obs"]["low_dim"].append("robot0_joint_pos")
     cfg["train"]["output_dir"] = str(tmp_path / "out_bad")  # (robomimic asks before it reuses an output folder)
     (tmp_path / "bad.json").write_text(json.dumps(cfg))
+
+    def train(config: Path):
+        return subprocess.run([str(PEER), "-m", "mobipi_pipeline.peers.robomimic_train", "--config", str(config)],
+                              cwd=ROOT, env=_peer_env(), capture_output=True, text=True, timeout=600)
+
     bad = train(tmp_path / "bad.json")
     assert bad.returncode == 1, bad.stdout[-2000:] + bad.stderr[-2000:]
     last = bad.stderr.strip().splitlines()[-1]
@@ -139,18 +128,21 @@ def _peer_env() -> dict:
 
 
 @pytest.fixture(scope="module")
-def robomimic_models(demos, tmp_path_factory):
-    """A .pth of each algorithm from robomimic's own train script: 3 steps on the demos, rollouts off."""
+def robomimic_runs(demos, tmp_path_factory):
+    """Each algorithm's .pth and log from robomimic's own train script: 3 steps on the demos; BC's run with its
+    rollouts on (one episode of 12 steps in the kitchen), the others' off."""
     if not PEER.exists():
         pytest.skip("robomimic's environment is not built (./scripts/setup.sh --peers)")
     root = tmp_path_factory.mktemp("robomimic_models")
     procs = {}
     for algo, more in ALGOS.items():
+        rollout = ({"enabled": True, "n": 1, "horizon": 12, "rate": 1, "warmstart": 0} if algo == "bc"
+                   else {"enabled": False})
         cfg = {"algo_name": "bc",
                "experiment": {"name": algo, "validate": False, "epoch_every_n_steps": 3, "render_video": False,
                               "save": {"enabled": True, "every_n_epochs": 1},
                               "logging": {"terminal_output_to_txt": False, "log_tb": False},
-                              "rollout": {"enabled": False}},
+                              "rollout": rollout},
                "train": {"data": str(demos), "output_dir": str(root / algo), "num_epochs": 1, "batch_size": 4,
                          "cuda": False, "seq_length": 1, "hdf5_cache_mode": "low_dim", "num_data_workers": 0,
                          **more.get("train", {})},
@@ -166,8 +158,15 @@ def robomimic_models(demos, tmp_path_factory):
     for algo, p in procs.items():
         log, _ = p.communicate(timeout=600)
         assert p.returncode == 0, log[-3000:]
-        (out[algo],) = (root / algo).glob("*/*/models/model_epoch_1.pth")
+        # (with rollouts on, robomimic names the checkpoint after them too: model_epoch_1_MobipiKitchen_success_0.0)
+        (pth,) = (root / algo).glob("*/*/models/model_epoch_1*.pth")
+        out[algo] = (pth, log)
     return out
+
+
+@pytest.fixture(scope="module")
+def robomimic_models(robomimic_runs):
+    return {algo: pth for algo, (pth, _) in robomimic_runs.items()}
 
 
 def test_robomimic_policies_act_here_as_in_robomimics_own_rollout_loop(robomimic_models, scenes):
