@@ -237,7 +237,7 @@ def test_signals_stop_mobipi_run_and_every_worker(tmp_path, how):
         assert "Traceback" not in err and "Error" not in err and "Warning" not in err, err[-3000:]
     runs = _runs(home)
     assert runs and not [r for r in runs.values() if r.status == dg.DagsterRunStatus.STARTED]
-    subprocess.run([MOBIPI, "home"], cwd=ROOT, env=env, capture_output=True, timeout=300)
+    # no temp folder left: removed by the stopped run itself (SIGTERM, SIGINT), or by the repair above (kill -9)
     assert not any((lake / "smoke" / ".tmp").iterdir())
 
 
