@@ -57,12 +57,12 @@ def _wait_http(url: str, proc: subprocess.Popen, log: Path, timeout: float = 180
 
 
 def _stop(proc: subprocess.Popen) -> None:
-    """The server and every process it started (its own session): SIGTERM, then SIGKILL after 5 s (`dagster
+    """The server and every process it started (its own session): SIGTERM, then SIGKILL after 2 s (`dagster
     dev` takes ~30 s to end its web server after its daemon has stopped; nothing of it is checked here)."""
     if proc.poll() is None:
         os.killpg(proc.pid, signal.SIGTERM)
         try:
-            proc.wait(5)
+            proc.wait(2)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(10)

@@ -86,12 +86,11 @@ def _materialize(env: dict, partition: str, asset: str = "kitchen_scenes", **kw)
 
 
 def _runs(env: dict) -> list:
-    code = ("import dagster as dg, json; i = dg.DagsterInstance.get(); print(json.dumps([[r.run_id, r.job_name, "
-            "r.status.value, r.tags.get('dagster/partition')] for r in i.get_runs()]))")
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
-    import json
+    """[run id, job, status, partition] of each run of the stack's instance (its home's PostgreSQL storage)."""
+    import dagster as dg
 
-    return json.loads(out.splitlines()[-1])
+    with dg.DagsterInstance.from_config(env["DAGSTER_HOME"]) as instance:
+        return [[r.run_id, r.job_name, r.status.value, r.tags.get("dagster/partition")] for r in instance.get_runs()]
 
 
 def test_concurrent_runs_on_postgres_through_two_workers_match_the_embedded_default(stack):
