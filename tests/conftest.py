@@ -7,16 +7,16 @@ import pytest  # noqa: E402
 
 from mobipi_pipeline.sim.layout import scene_for_key  # noqa: E402
 
-# The test files that take longest, with the seconds of their tests in a full suite on the 2-core CPU (2026-12-25,
-# two workers). scripts/test.sh hands files to its workers in collection order (`--dist loadfile
-# --no-loadscope-reorder`), and this order is heaviest first: xdist's own order (most tests first) started
-# robomimic's, LeRobot's and the fault tests (few tests, minutes each) last, so one worker ran alone at the end.
-# Files not listed follow in their usual order; a new slow file belongs here.
-FILE_SECONDS = {"test_stack": 234, "test_browser": 210, "test_robomimic_env": 177, "test_fault_tolerance": 142,
-                "test_lerobot_policy": 95, "test_demos": 92, "test_score_search": 75, "test_policies": 75,
-                "test_dagster_kitchen_scenes": 52, "test_methods": 47, "test_bc_with_nav": 44, "test_gpu_lane": 44,
-                "test_occupancy": 44, "test_report_and_main_job": 44, "test_dagster_demos": 41,
-                "test_dagster_policies": 41, "test_kitchen_env": 35, "test_feature_bank": 31}
+# The test files that take longest, with the seconds of their tests in a full suite on the 2-core CPU (a fresh
+# clone of 72e4984, 2026-12-25, two workers). scripts/test.sh hands files to its workers in collection order
+# (`--dist loadfile --no-loadscope-reorder`), and this order is heaviest first: xdist's own order (most tests
+# first) started robomimic's, LeRobot's and the fault tests (few tests, minutes each) last, so one worker ran alone
+# at the end. Files not listed follow in their usual order; a new slow file belongs here.
+FILE_SECONDS = {"test_stack": 310, "test_browser": 289, "test_robomimic_env": 223, "test_fault_tolerance": 208,
+                "test_lerobot_policy": 127, "test_demos": 125, "test_score_search": 84, "test_policies": 77,
+                "test_methods": 60, "test_dagster_policies": 53, "test_dagster_demos": 45, "test_bc_with_nav": 41,
+                "test_gpu_lane": 40, "test_report_and_main_job": 40, "test_occupancy": 39, "test_feature_bank": 36,
+                "test_kitchen_env": 33, "test_dagster_kitchen_scenes": 25}
 
 
 def pytest_collection_modifyitems(items):
