@@ -213,7 +213,12 @@ def _shot(page, name: str) -> None:
     if folder:
         skip = page.get_by_role("button", name="Skip")  # Dagster's first-visit dialog, where it is up
         if skip.is_visible():
-            skip.click()
+            from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+            try:  # (the page's handler runs before this click and may take the dialog itself: no button then)
+                skip.click(timeout=5_000)
+            except PlaywrightTimeout:
+                pass
         Path(folder).mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(Path(folder) / f"{name}.png"))
 
