@@ -3,7 +3,9 @@ base cameras as RGB-D + segmentation (fixture labels). Each row's limit is print
 (``mujoco.mj_step`` for an env step's substeps, no controller, no robosuite) for the no-camera row, and the
 no-camera row for the rows that render. Each interleaved on one env: the no-camera step against robosuite's
 own (uncached) ``action_dim``; the step with the fused substep controllers against robosuite's controllers;
-the two-camera observation step with frustum culling against the plain render.
+the two-camera observation step with frustum culling against the plain render. And the first env of a fresh
+process, as every step process and rollout worker builds it, against robosuite's robot loading (which compiles
+the robot alone first), in alternating processes.
 
     .venv/bin/python benchmarks/sim_speed.py [--scene train-0] [--task turn_on_stove] [--steps 200]
 
@@ -68,6 +70,7 @@ def main() -> None:
     action_dim_cache_gain(spec, args.task, args.steps)
     fused_control_gain(spec, args.task, args.steps)
     frustum_cull_gain(spec, args.task, args.steps)
+    first_env_gain(args.scene, args.task)
     print(f"{'config':34s} {'build s':>8s} {'reset ms':>9s} {'steps/s':>8s}  limit: what it is measured against")
     for i, (label, build, reset, sps) in enumerate(rows):
         limit, what = (raw, "raw mj_step alone") if i == 0 else (rows[0][3], "the no-camera row")
@@ -129,6 +132,39 @@ def fused_control_gain(spec, task: str, steps: int, block: int = 20) -> None:
               f"{n / spent[False]:.1f} steps/s (x{spent[False] / spent[True]:.2f}; the same physics to the bit: "
               f"tests/test_fused_control.py)")
         env.close()
+
+
+_FIRST_ENV = r"""
+import sys, time
+from mobipi_pipeline.sim import kitchen_env as K
+from mobipi_pipeline.sim.layout import scene_for_key
+spec, cls = scene_for_key(sys.argv[1]), K.KitchenTaskEnv
+if sys.argv[3] == "robosuite":
+    cls = type("AsRobosuiteLoadsIt", (K.KitchenTaskEnv,), {"_load_robots": K.ManipulationEnv._load_robots})
+t = time.perf_counter()
+cls(spec, sys.argv[2], camera_names=["agentview_left"]).close()
+print(time.perf_counter() - t)
+"""
+
+
+def first_env_gain(scene: str, task: str, rounds: int = 5) -> None:
+    """The first env of a fresh process (one camera) with the robot alone left uncompiled
+    (``kitchen_env.robot_alone_not_compiled``) against robosuite's loading, which compiles it first: medians of
+    ``rounds`` processes each, alternating (the imports are outside the timed build)."""
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    spent = {"ours": [], "robosuite": []}
+    for _ in range(rounds):
+        for way in spent:
+            run = subprocess.run([sys.executable, "-c", _FIRST_ENV, scene, task, way], capture_output=True, text=True,
+                                 check=True)
+            spent[way].append(float(run.stdout.split()[-1]))
+    ours, theirs = float(np.median(spent["ours"])), float(np.median(spent["robosuite"]))
+    print(f"first env of a process, {rounds} processes each, alternating: {ours:.2f} s, robosuite's robot loading "
+          f"{theirs:.2f} s (x{theirs / ours:.2f}; the same compiled model to the byte: tests/test_kitchen_env.py)")
 
 
 def frustum_cull_gain(spec, task: str, steps: int, block: int = 20) -> None:

@@ -102,8 +102,9 @@ def test_first_frames_differ_but_pose_is_task_relative(generated):
 
 
 def test_same_seed_same_demos_serial_or_parallel(generated, scenes):
-    """The same seed gives the same demos (actions and images), whether they are made in this process after other
-    work (the module's stove demos, made after four other tasks') or in fresh worker processes."""
+    """The same seed gives the same demos (actions, images and the model's MJCF), whether they are made in this
+    process after other work (the module's stove demos, made after four other tasks') or in fresh worker
+    processes."""
     serial, _ = generated["turn_on_stove"]
     par = generate_demos("turn_on_stove", [scenes("train-0"), scenes("train-1")], 2, seed=11, camera_size=SIZE,
                          progress=False, num_sources=2, workers=2)
@@ -111,6 +112,7 @@ def test_same_seed_same_demos_serial_or_parallel(generated, scenes):
     assert [e.attempt for e in serial.episodes] == [e.attempt for e in par.episodes]
     for a, b in zip(serial.episodes, par.episodes):
         np.testing.assert_array_equal(a.actions, b.actions)
+        assert a.model_xml == b.model_xml and a.model_xml.startswith("<mujoco")
         for k in ("agentview_left_image", "agentview_right_image"):
             np.testing.assert_array_equal(a.obs[k][0], b.obs[k][0])
             np.testing.assert_array_equal(a.obs[k][-1], b.obs[k][-1])

@@ -107,6 +107,49 @@ def test_an_env_renders_the_same_after_another_env_comes_and_goes(scenes):
         env.close()
 
 
+_TWO_FIRST_ENVS = r"""
+import hashlib, json, os, sys, tempfile
+import mujoco
+from mobipi_pipeline.sim import kitchen_env as K
+from mobipi_pipeline.sim.layout import scene_for_key
+
+class AsRobosuiteLoadsIt(K.KitchenTaskEnv):  # robosuite's own robot loading: the robot alone compiled first
+    _load_robots = K.ManipulationEnv._load_robots
+
+out = {}
+for name, cls in (("ours", K.KitchenTaskEnv), ("robosuite", AsRobosuiteLoadsIt)):
+    env = cls(scene_for_key("train-0"), "close_door", camera_names=[], has_offscreen_renderer=False)
+    fd, path = tempfile.mkstemp(suffix=".mjb"); os.close(fd)
+    mujoco.mj_saveModel(env.sim.model._model, path, None)
+    digest = lambda b: hashlib.sha256(b).hexdigest()
+    out[name] = {"robot_alone": env.robots[0].robot_model.mujoco_model is not None,
+                 "model": digest(open(path, "rb").read()), "raw_xml": digest(env.sim.model.get_xml().encode()),
+                 "model_xml": digest(env.model_xml().encode())}
+    os.unlink(path)
+    env.close()
+print(json.dumps(out))
+"""
+
+
+def test_the_robot_alone_is_not_compiled_and_the_kitchen_compiles_the_same():
+    """The env skips robosuite's compile of the robot alone (its full-detail visual meshes, ~1 s of a process's
+    first env); the kitchen's compiled model is the same to the byte as robosuite's way gives, and its MJCF
+    text the same whatever the process compiled before. A fresh process, so that the first env's compile reads
+    every mesh itself."""
+    import json
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-c", _TWO_FIRST_ENVS], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    got = json.loads(run.stdout.strip().splitlines()[-1])
+    ours, theirs = got["ours"], got["robosuite"]
+    assert not ours["robot_alone"] and theirs["robot_alone"]
+    assert ours["model"] == theirs["model"]
+    assert ours["raw_xml"] != theirs["raw_xml"]  # MuJoCo's text differs with its asset cache's state ...
+    assert ours["model_xml"] == theirs["model_xml"]  # ... the env's does not
+
+
 def test_bad_inputs(scenes):
     spec = scenes("train-0")
     with pytest.raises(InputError, match="unknown task 'fly'"):

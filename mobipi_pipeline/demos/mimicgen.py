@@ -250,7 +250,7 @@ def generate_attempt(task: str, base_spec_json: str, attempt: int, seed: int, so
             ep.datagen["navigation"] = np.asarray([*nav["start"], nav["steps"], nav["position_error"]], np.float64)
         if success and render:
             ep.obs = render_observations(env, ep.states, camera_size)
-            ep.model_xml = env.sim.model.get_xml()
+            ep.model_xml = env.model_xml()
         ep.seconds = time.perf_counter() - t0
         return ep
     finally:

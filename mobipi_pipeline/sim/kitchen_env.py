@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import tempfile
 import xml.etree.ElementTree as ET
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +29,7 @@ macros.CONSOLE_LOGGING_LEVEL = "WARNING"
 from robosuite.controllers import load_composite_controller_config  # noqa: E402
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
 from robosuite.models.arenas import Arena  # noqa: E402
+from robosuite.models.robots.robot_model import RobotModel  # noqa: E402
 from robosuite.models.tasks import ManipulationTask  # noqa: E402
 from robosuite.utils.log_utils import ROBOSUITE_DEFAULT_LOGGER  # noqa: E402
 
@@ -54,6 +57,7 @@ from mobipi_pipeline.sim.camera_rig import BASE_CAMERA_RIG as BASE_CAMERAS  # no
 from mobipi_pipeline.sim.cameras import CAMERAS, EYE_IN_HAND  # noqa: E402,F401
 ROBOT_PREFIXES = ("robot0_", "mobilebase0_", "gripper0_")
 LABEL_BACKGROUND, LABEL_ROBOT = 0, 1
+_CONTENT_TYPE = re.compile(r' content_type="[^"]*"')
 # Arm joints at reset: tucked (gripper 0.34 m ahead of the base point, 1.28 m high, pointing down) so the arm
 # clears countertop appliances at the training poses and occludes less of the base cameras' view.
 INIT_ARM_QPOS = np.array([0.0, -0.7, 0.0, -2.6, 0.0, 1.9, math.pi / 4])
@@ -109,6 +113,21 @@ def cache_action_dim(robot) -> None:
     robot.__class__ = _CACHED_ROBOT_CLASSES[base]
 
 
+@contextmanager
+def robot_alone_not_compiled():
+    """Leave out the robot-alone MjModel that robosuite's ``Robot.load_model`` compiles (``RobotModel.
+    set_mujoco_model``) while the robots are loaded. Nothing in robosuite or here reads that model, and it is the
+    one compile of the robot's full-detail visual meshes (the kitchen's own compile takes their decimated copies):
+    ~1 s of the first env in every process. The kitchen's compiled model is the same to the byte
+    (``tests/test_kitchen_env.py``). The method is put back on leaving, so other robosuite envs keep theirs."""
+    original = RobotModel.set_mujoco_model
+    RobotModel.set_mujoco_model = lambda self, mujoco_model=None: None
+    try:
+        yield
+    finally:
+        RobotModel.set_mujoco_model = original
+
+
 class KitchenTaskEnv(ManipulationEnv):
     """One task in one kitchen. See the module docstring.
 
@@ -161,6 +180,10 @@ class KitchenTaskEnv(ManipulationEnv):
             cache_action_dim(robot)
 
     # --- model -------------------------------------------------------------------------------------------
+    def _load_robots(self):
+        with robot_alone_not_compiled():
+            super()._load_robots()
+
     def _load_model(self):
         super()._load_model()
         robot_model = self.robots[0].robot_model
@@ -425,6 +448,14 @@ class KitchenTaskEnv(ManipulationEnv):
         return self.step(self.mobile_action(a) if len(a) == MOBILE_ACTION_DIM else self.arm_action(a))
 
     # --- rendering ---------------------------------------------------------------------------------------
+    def model_xml(self) -> str:
+        """The compiled model as MJCF text (robosuite's ``get_xml``), the same for the same kitchen whatever this
+        process compiled before. MuJoCo writes a mesh's ``content_type`` only where this compile read the file
+        itself, not where its in-memory asset cache held it (an earlier env's compile), so the first env of a
+        process and every later one wrote different text; the attribute only restates the file's extension,
+        so it is left out."""
+        return _CONTENT_TYPE.sub("", self.sim.model.get_xml())
+
     def render_views(self, cameras, size: int = 128, depth: bool = True, segmentation: bool = True) -> dict[str, RenderedView]:
         """Render cameras now: RGB (uint8), metric depth and fixture labels, right way up."""
         if self.sim._render_context_offscreen is None:
