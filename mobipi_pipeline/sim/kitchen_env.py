@@ -13,6 +13,7 @@ import math
 import os
 import re
 import tempfile
+import threading
 import xml.etree.ElementTree as ET
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -113,19 +114,32 @@ def cache_action_dim(robot) -> None:
     robot.__class__ = _CACHED_ROBOT_CLASSES[base]
 
 
+_ROBOT_ALONE = threading.local()  # .skip: this thread is loading a KitchenTaskEnv's robots
+_robosuite_set_mujoco_model = RobotModel.set_mujoco_model
+
+
+def _set_mujoco_model(self, mujoco_model=None):
+    if mujoco_model is None and getattr(_ROBOT_ALONE, "skip", False):
+        return
+    _robosuite_set_mujoco_model(self, mujoco_model)
+
+
+RobotModel.set_mujoco_model = _set_mujoco_model
+
+
 @contextmanager
 def robot_alone_not_compiled():
     """Leave out the robot-alone MjModel that robosuite's ``Robot.load_model`` compiles (``RobotModel.
-    set_mujoco_model``) while the robots are loaded. Nothing in robosuite or here reads that model, and it is the
-    one compile of the robot's full-detail visual meshes (the kitchen's own compile takes their decimated copies):
-    ~1 s of the first env in every process. The kitchen's compiled model is the same to the byte
-    (``tests/test_kitchen_env.py``). The method is put back on leaving, so other robosuite envs keep theirs."""
-    original = RobotModel.set_mujoco_model
-    RobotModel.set_mujoco_model = lambda self, mujoco_model=None: None
+    set_mujoco_model``) while this thread loads the robots. Nothing in robosuite or here reads that model, and it
+    is the one compile of the robot's full-detail visual meshes (the kitchen's own compile takes their decimated
+    copies): ~1.3 s of the first env in every process. The kitchen's compiled model is the same to the byte
+    (``tests/test_kitchen_env.py``). Other threads and other robosuite envs compile it as robosuite does."""
+    before = getattr(_ROBOT_ALONE, "skip", False)
+    _ROBOT_ALONE.skip = True
     try:
         yield
     finally:
-        RobotModel.set_mujoco_model = original
+        _ROBOT_ALONE.skip = before
 
 
 class KitchenTaskEnv(ManipulationEnv):
