@@ -138,11 +138,9 @@ _FIRST_ENV = r"""
 import sys, time
 from mobipi_pipeline.sim import kitchen_env as K
 from mobipi_pipeline.sim.layout import scene_for_key
-spec, cls = scene_for_key(sys.argv[1]), K.KitchenTaskEnv
-if sys.argv[3] == "robosuite":
-    cls = type("AsRobosuiteLoadsIt", (K.KitchenTaskEnv,), {"_load_robots": K.ManipulationEnv._load_robots})
+spec = scene_for_key(sys.argv[1])
 t = time.perf_counter()
-cls(spec, sys.argv[2], camera_names=["agentview_left"]).close()
+K.KitchenTaskEnv(spec, sys.argv[2], camera_names=["agentview_left"], compile_robot_alone=sys.argv[3] == "robosuite").close()
 print(time.perf_counter() - t)
 """
 

@@ -113,12 +113,10 @@ import mujoco
 from mobipi_pipeline.sim import kitchen_env as K
 from mobipi_pipeline.sim.layout import scene_for_key
 
-class AsRobosuiteLoadsIt(K.KitchenTaskEnv):  # robosuite's own robot loading: the robot alone compiled first
-    _load_robots = K.ManipulationEnv._load_robots
-
 out = {}
-for name, cls in (("ours", K.KitchenTaskEnv), ("robosuite", AsRobosuiteLoadsIt)):
-    env = cls(scene_for_key("train-0"), "close_door", camera_names=[], has_offscreen_renderer=False)
+for name, robot_alone in (("ours", False), ("robosuite", True)):  # robosuite's loading compiles the robot alone
+    env = K.KitchenTaskEnv(scene_for_key("train-0"), "close_door", camera_names=[], has_offscreen_renderer=False,
+                           compile_robot_alone=robot_alone)
     fd, path = tempfile.mkstemp(suffix=".mjb"); os.close(fd)
     mujoco.mj_saveModel(env.sim.model._model, path, None)
     digest = lambda b: hashlib.sha256(b).hexdigest()

@@ -15,7 +15,7 @@ import re
 import tempfile
 import threading
 import xml.etree.ElementTree as ET
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 
 import numpy as np
@@ -157,13 +157,15 @@ class KitchenTaskEnv(ManipulationEnv):
             the same images to the bit; x1.14 on a render on llvmpipe).
         fused_control: run the controllers of the substeps between goals through ``fused_control`` (the same
             physics to the bit, without robosuite's lookups).
+        compile_robot_alone: load the robot as robosuite does, compiling it alone first (off:
+            ``robot_alone_not_compiled``; the same compiled model to the byte, ~1.3 s less for a process's first env).
     """
 
     def __init__(self, scene: SceneSpec, task: str, camera_names=("agentview_left", "agentview_right"),
                  camera_size: int = 128, camera_depths: bool = False, use_camera_obs: bool = True,
                  has_offscreen_renderer: bool = True, horizon: int | None = None, seed: int = 0,
                  arm_controller_overrides: dict | None = None, low_detail_robot: bool = True,
-                 frustum_cull: bool = True, fused_control: bool = True):
+                 frustum_cull: bool = True, fused_control: bool = True, compile_robot_alone: bool = False):
         self.scene = scene
         self.task = get_task(task)
         camera_names = list(camera_names)
@@ -174,6 +176,7 @@ class KitchenTaskEnv(ManipulationEnv):
         self._low_detail_robot = low_detail_robot
         self._frustum_cull = frustum_cull
         self._fused_control = fused_control
+        self._compile_robot_alone = compile_robot_alone
         self._fused: tuple[object, FusedControl | None] = (None, None)  # (composite controller, its fused substep)
         self._requested_pose: np.ndarray | None = None
         self._task_horizon = horizon is None  # the horizon follows the task (``set_task``)
@@ -195,7 +198,7 @@ class KitchenTaskEnv(ManipulationEnv):
 
     # --- model -------------------------------------------------------------------------------------------
     def _load_robots(self):
-        with robot_alone_not_compiled():
+        with nullcontext() if self._compile_robot_alone else robot_alone_not_compiled():
             super()._load_robots()
 
     def _load_model(self):
